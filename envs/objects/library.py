@@ -1,0 +1,119 @@
+"""The tabletop object library: procedural families by ``(family, seed)``, user mesh files,
+train/validation/test splits and families held out of training entirely.
+
+Convention: metres, canonical frame at the bounding-box centre, z up as generated.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from envs.objects.collision import convex_decomposition
+from envs.objects.families import FAMILIES
+from ove6d.mesh import ObjectModel, load_mesh, recenter
+from ove6d.symmetry import Symmetry
+
+HELDOUT_FAMILIES = ("mug", "bracket")
+"""Never used for training: the "unseen category" test objects."""
+TRAIN_FAMILIES = tuple(f for f in FAMILIES if f not in HELDOUT_FAMILIES)
+SPLITS = ("train", "val", "test", "heldout")
+DEFAULT_DENSITY_KG_M3 = 800.0
+
+
+@dataclass(frozen=True, eq=False)
+class TabletopObject(ObjectModel):
+    """An :class:`ObjectModel` with what physics needs.
+
+    Attributes:
+        family: procedural family name, or ``"user"`` / ``"shapenet"``.
+        seed: generator seed (-1 for files).
+        collision_parts: convex pieces in the canonical frame (metres).
+        density_kg_m3: material density; mass = density × mesh volume.
+    """
+
+    family: str = "user"
+    seed: int = -1
+    collision_parts: list[trimesh.Trimesh] = field(default_factory=list)
+    density_kg_m3: float = DEFAULT_DENSITY_KG_M3
+
+    @cached_property
+    def volume_m3(self) -> float:
+        """Enclosed volume; the convex hull's for meshes that are not watertight."""
+        mesh = self.mesh if self.mesh.is_watertight else self.mesh.convex_hull
+        return float(abs(mesh.volume))
+
+    @cached_property
+    def mass_kg(self) -> float:
+        return self.density_kg_m3 * self.volume_m3
+
+    def metadata(self) -> dict:
+        """JSON-safe summary: family, seed, diameter, extents, symmetry, volume, mass."""
+        return {"name": self.name, "family": self.family, "seed": self.seed,
+                "diameter_m": self.diameter_m, "extents_m": self.extents_m.tolist(),
+                "symmetry": self.symmetry.kind, "volume_m3": self.volume_m3,
+                "mass_kg": self.mass_kg, "collision_parts": len(self.collision_parts)}
+
+
+def object_name(family: str, seed: int) -> str:
+    return f"{family}-{seed:05d}"
+
+
+def make_object(family: str, seed: int) -> TabletopObject:
+    """The procedural object ``(family, seed)``: same arguments, same object, on any machine."""
+    if family not in FAMILIES:
+        raise ValueError(f"unknown family {family!r}; choose from {sorted(FAMILIES)}")
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    rng = np.random.default_rng([zlib.crc32(family.encode()), int(seed)])
+    shape = FAMILIES[family](rng)
+    offset = -np.asarray(shape.mesh.bounds).mean(axis=0)
+    mesh = recenter(shape.mesh)
+    parts = [p.copy().apply_translation(offset) for p in shape.collision_parts]
+    return TabletopObject(name=object_name(family, int(seed)), mesh=mesh,
+                          symmetry=shape.symmetry, family=family, seed=int(seed),
+                          collision_parts=parts, density_kg_m3=float(shape.density_kg_m3))
+
+
+def split_of(family: str, seed: int) -> str:
+    """Split of a procedural object: held-out families are ``"heldout"``; otherwise seeds ending
+    in 0-7 are train, 8 validation, 9 test."""
+    if family in HELDOUT_FAMILIES:
+        return "heldout"
+    return {8: "val", 9: "test"}.get(seed % 10, "train")
+
+
+def split_keys(split: str, per_family: int, families: tuple[str, ...] | None = None
+               ) -> list[tuple[str, int]]:
+    """The first ``per_family`` ``(family, seed)`` keys of ``split`` for each family, in a fixed
+    order (families in library order, seeds ascending)."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; choose from {SPLITS}")
+    if families is None:
+        families = HELDOUT_FAMILIES if split == "heldout" else TRAIN_FAMILIES
+    keys = []
+    for family in families:
+        seed, found = 0, 0
+        while found < per_family:
+            if split_of(family, seed) == split:
+                keys.append((family, seed))
+                found += 1
+            seed += 1
+    return keys
+
+
+def load_user_object(path: str | Path, units: str = "m", name: str | None = None,
+                     symmetry: Symmetry | None = None, density_kg_m3: float = DEFAULT_DENSITY_KG_M3,
+                     cache_dir: str | Path | None = None) -> TabletopObject:
+    """A mesh file as a tabletop object; collision pieces from CoACD, cached by mesh hash."""
+    path = Path(path)
+    mesh = load_mesh(path, units=units, center=True)
+    return TabletopObject(name=name or path.stem, mesh=mesh, symmetry=symmetry or Symmetry.none(),
+                          family="user", seed=-1,
+                          collision_parts=convex_decomposition(mesh, cache_dir=cache_dir),
+                          density_kg_m3=density_kg_m3)

@@ -1,0 +1,166 @@
+"""Object meshes: loading with units, validation, canonical frame, metadata and export.
+
+Convention: meshes are held in metres in the object's canonical frame, whose origin is the
+centre of the axis-aligned bounding box. Files are written in millimetres by default (BOP).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from ove6d.symmetry import Symmetry
+
+UNIT_SCALE_TO_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
+MIN_DIAMETER_M = 0.005
+MAX_DIAMETER_M = 5.0
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectModel:
+    """What the estimator needs to know about an object: its mesh and symmetry.
+
+    Attributes:
+        name: object id, unique within a codebook database or scene.
+        mesh: triangle mesh in metres, canonical frame.
+        symmetry: rotational symmetries (default none).
+    """
+
+    name: str
+    mesh: trimesh.Trimesh
+    symmetry: Symmetry = field(default_factory=Symmetry.none)
+
+    @cached_property
+    def diameter_m(self) -> float:
+        """Largest distance between two vertices, metres."""
+        return mesh_diameter(self.mesh)
+
+    @cached_property
+    def extents_m(self) -> np.ndarray:
+        """Bounding-box side lengths (3,), metres."""
+        return np.asarray(self.mesh.extents, dtype=np.float64)
+
+    @cached_property
+    def mesh_hash(self) -> str:
+        """SHA-256 of the vertices and faces: identifies the geometry (codebooks, caches)."""
+        return mesh_hash(self.mesh)
+
+
+def mesh_diameter(mesh: trimesh.Trimesh) -> float:
+    """Largest vertex-to-vertex distance in the mesh's units (exact, over hull vertices)."""
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    try:
+        points = vertices[mesh.convex_hull.vertices] if len(vertices) > 4 else vertices
+        points = np.asarray(points) if points.ndim == 2 else vertices
+    except Exception:  # qhull fails on flat or degenerate input; fall back to all vertices
+        points = vertices
+    best = 0.0
+    for start in range(0, len(points), 2048):  # bounded memory for large hulls
+        chunk = points[start : start + 2048]
+        d2 = ((chunk[:, None, :] - points[None, :, :]) ** 2).sum(-1)
+        best = max(best, float(d2.max()))
+    return best**0.5
+
+
+def mesh_hash(mesh: trimesh.Trimesh) -> str:
+    """SHA-256 hex digest of float64 vertices and int64 faces."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    return h.hexdigest()
+
+
+def recenter(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """Copy of ``mesh`` translated so that its bounding-box centre is the origin."""
+    out = mesh.copy()
+    out.apply_translation(-np.asarray(mesh.bounds).mean(axis=0))
+    return out
+
+
+def validate_mesh(mesh: trimesh.Trimesh, source: str) -> None:
+    """Raise ``ValueError`` naming ``source`` if the mesh cannot serve as an object (in metres).
+
+    Checks: has vertices and faces, all finite, non-degenerate (non-zero area, not flat), and a diameter
+    between 5 mm and 5 m (outside that the ``units`` are almost surely wrong).
+    """
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise TypeError(f"{source}: expected a triangle mesh, got {type(mesh).__name__}")
+    if len(mesh.vertices) == 0:
+        raise ValueError(f"{source}: mesh is empty (no vertices)")
+    if len(mesh.faces) == 0:
+        raise ValueError(f"{source}: mesh has no faces (a point cloud cannot be rendered)")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise ValueError(f"{source}: mesh has non-finite (NaN or inf) vertex coordinates")
+    if not mesh.area > 0:
+        raise ValueError(f"{source}: mesh has zero surface area (all faces degenerate)")
+    if float(np.min(mesh.extents)) < 1e-4:
+        raise ValueError(f"{source}: mesh is flat (zero volume: bounding box "
+                         f"{np.round(mesh.extents, 6).tolist()} m)")
+    diameter = mesh_diameter(mesh)
+    if not MIN_DIAMETER_M <= diameter <= MAX_DIAMETER_M:
+        raise ValueError(
+            f"{source}: object diameter is {diameter:.4g} m after unit conversion, outside "
+            f"[{MIN_DIAMETER_M}, {MAX_DIAMETER_M}] m; check the units option (m, cm, mm)")
+
+
+def load_mesh(path: str | Path, units: str = "m", center: bool = True) -> trimesh.Trimesh:
+    """Read OBJ/PLY/STL/GLB/GLTF/OFF into one triangle mesh in metres.
+
+    Args:
+        path: mesh file; scenes with several parts are merged.
+        units: unit of the file's coordinates: ``"m"``, ``"cm"`` or ``"mm"``.
+        center: move the bounding-box centre to the origin (the canonical frame).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: unknown units or suffix, unreadable file, or a mesh failing
+            :func:`validate_mesh`; the message names the file.
+    """
+    path = Path(path)
+    if units not in UNIT_SCALE_TO_M:
+        raise ValueError(f"units must be one of {sorted(UNIT_SCALE_TO_M)}, got {units!r}")
+    if not path.is_file():
+        raise FileNotFoundError(f"mesh file not found: {path}")
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise ValueError(f"{path}: unsupported mesh format {path.suffix!r}; use {MESH_SUFFIXES}")
+    try:
+        loaded = trimesh.load(path, force="mesh", process=True)
+    except Exception as exc:
+        raise ValueError(f"{path}: could not read mesh ({exc})") from exc
+    if not isinstance(loaded, trimesh.Trimesh):  # e.g. an empty scene or a point cloud
+        raise ValueError(f"{path}: file holds no triangle mesh ({type(loaded).__name__})")
+    mesh = trimesh.Trimesh(np.asarray(loaded.vertices, dtype=np.float64) * UNIT_SCALE_TO_M[units],
+                           np.asarray(loaded.faces), process=True)
+    validate_mesh(mesh, str(path))
+    return recenter(mesh) if center else mesh
+
+
+def load_object_model(path: str | Path, units: str = "m", name: str | None = None,
+                      symmetry: Symmetry | None = None, center: bool = True) -> ObjectModel:
+    """:func:`load_mesh` plus a name (default: the file stem) and an optional symmetry."""
+    path = Path(path)
+    mesh = load_mesh(path, units=units, center=center)
+    return ObjectModel(name or path.stem, mesh, symmetry or Symmetry.none())
+
+
+def export_mesh(mesh: trimesh.Trimesh, path: str | Path, units: str = "mm") -> Path:
+    """Write ``mesh`` (metres) to OBJ or PLY by the path's suffix, scaled to ``units``."""
+    path = Path(path)
+    if units not in UNIT_SCALE_TO_M:
+        raise ValueError(f"units must be one of {sorted(UNIT_SCALE_TO_M)}, got {units!r}")
+    if path.suffix.lower() not in (".obj", ".ply"):
+        raise ValueError(f"export_mesh writes .obj or .ply, got {path.suffix!r}")
+    scaled = trimesh.Trimesh(np.asarray(mesh.vertices) / UNIT_SCALE_TO_M[units],
+                             np.asarray(mesh.faces), process=False)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".ply":
+        scaled.export(path, file_type="ply", encoding="ascii")
+    else:
+        scaled.export(path, file_type="obj", include_normals=False, include_texture=False)
+    return path

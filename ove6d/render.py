@@ -1,0 +1,211 @@
+"""MuJoCo offscreen renderer of meshes at given object-to-camera poses.
+
+Convention: poses are ``R_obj2cam`` (3, 3) and ``t_obj2cam_m`` (3,) in the OpenCV camera frame
+(x right, y down, z forward), metres. Depth is z-depth in metres, float32, 0 where no surface.
+Labels are int32, 0 for background and ``i + 1`` for mesh ``i``.
+
+The world frame of the internal MuJoCo model *is* the OpenCV camera frame: a fixed MuJoCo camera
+sits at the origin with its axes turned so that it looks along +z with image-down along +y, and
+every mesh hangs on a mocap body whose world pose is its object-to-camera pose. Intrinsics are
+written into the model before each render, so one renderer serves any :class:`Camera` whose
+image fits the offscreen buffer. GL contexts are created once per image size and reused. A
+renderer is not thread-safe (a GL context belongs to one thread).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco  # ove6d/__init__.py has chosen the GL backend by now
+import numpy as np
+import trimesh
+
+from ove6d.camera import Camera, mujoco_camera_intrinsics, mujoco_camera_rotation
+from ove6d.transforms import as_rotation_matrices, quat_wxyz_from_matrix
+
+_HIDDEN_POS = np.array([0.0, 0.0, -1.0e4])  # far behind the camera: never rasterised
+
+
+@dataclass(frozen=True)
+class Rendering:
+    """One rendered frame.
+
+    Attributes:
+        depth_m: (H, W) float32 z-depth in metres, 0 = no surface.
+        labels: (H, W) int32, 0 = background, ``i + 1`` = mesh ``i`` (visible pixels).
+    """
+
+    depth_m: np.ndarray
+    labels: np.ndarray
+
+    def mask(self, index: int) -> np.ndarray:
+        """Visible mask (H, W) bool of mesh ``index``."""
+        return self.labels == index + 1
+
+
+class MeshRenderer:
+    """Render a fixed set of meshes at any poses through any pinhole camera.
+
+    Args:
+        meshes: triangle meshes (vertices in metres, in the object frame).
+        max_width, max_height: largest image the renderer will be asked for (offscreen buffer).
+    """
+
+    def __init__(self, meshes: Sequence[trimesh.Trimesh], max_width: int = 640,
+                 max_height: int = 480) -> None:
+        if len(meshes) == 0:
+            raise ValueError("MeshRenderer needs at least one mesh")
+        self.max_width, self.max_height = int(max_width), int(max_height)
+        self.model = _build_model(meshes, self.max_width, self.max_height)
+        self.data = mujoco.MjData(self.model)
+        self.num_meshes = len(meshes)
+        self._geom_to_label = np.zeros(self.model.ngeom + 1, dtype=np.int32)
+        for i in range(self.num_meshes):
+            self._geom_to_label[self.model.geom(f"mesh{i}").id] = i + 1
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._hide_all()
+
+    def render(self, camera: Camera, R_obj2cam: np.ndarray, t_obj2cam_m: np.ndarray,
+               indices: Sequence[int] | None = None) -> Rendering:
+        """Render meshes ``indices`` (default: all, in order) at the given poses.
+
+        Args:
+            camera: intrinsics, image size and clipping range.
+            R_obj2cam: (M, 3, 3) rotations, one per rendered mesh.
+            t_obj2cam_m: (M, 3) translations in metres.
+            indices: which meshes the M poses belong to; the others are not drawn.
+
+        Returns:
+            :class:`Rendering` with depth and visible-instance labels.
+        """
+        indices = list(range(self.num_meshes)) if indices is None else [int(i) for i in indices]
+        R, t = _check_poses(R_obj2cam, t_obj2cam_m, len(indices))
+        self._place(indices, R, t)
+        renderer = self._prepare(camera)
+        depth = self._depth(renderer, camera)
+        renderer.enable_segmentation_rendering()
+        renderer.update_scene(self.data, camera=0)
+        geom_ids = renderer.render()[..., 0]
+        renderer.disable_segmentation_rendering()
+        labels = self._geom_to_label[np.where(geom_ids < 0, self.model.ngeom, geom_ids)]
+        depth[labels == 0] = 0.0
+        return Rendering(depth_m=depth, labels=labels)
+
+    def render_depth_batch(self, camera: Camera, R_obj2cam: np.ndarray, t_obj2cam_m: np.ndarray,
+                           index: int = 0) -> np.ndarray:
+        """Depth images (B, H, W) float32 of mesh ``index`` alone at B poses.
+
+        The codebook and training workhorse: one GL context, one depth pass per pose.
+
+        Args:
+            R_obj2cam: (B, 3, 3) rotations.
+            t_obj2cam_m: (B, 3) translations, or (3,) shared by all poses.
+        """
+        R = as_rotation_matrices(R_obj2cam, "R_obj2cam").reshape(-1, 3, 3)
+        t = np.asarray(t_obj2cam_m, dtype=np.float64)
+        t = np.broadcast_to(t, (len(R), 3)) if t.shape == (3,) else t
+        R, t = _check_poses(R, t, len(R))
+        renderer = self._prepare(camera)
+        out = np.empty((len(R), camera.height, camera.width), dtype=np.float32)
+        for b in range(len(R)):
+            self._place([index], R[b : b + 1], t[b : b + 1])
+            out[b] = self._depth(renderer, camera)
+        return out
+
+    def close(self) -> None:
+        """Free the GL contexts."""
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+
+    def __enter__(self) -> MeshRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _hide_all(self) -> None:
+        self.data.mocap_pos[:] = _HIDDEN_POS
+        self.data.mocap_quat[:] = [1.0, 0.0, 0.0, 0.0]
+
+    def _place(self, indices: list[int], R: np.ndarray, t: np.ndarray) -> None:
+        for i in indices:
+            if not 0 <= i < self.num_meshes:
+                raise ValueError(f"mesh index {i} out of range for {self.num_meshes} meshes")
+        self._hide_all()
+        self.data.mocap_pos[indices] = t
+        self.data.mocap_quat[indices] = quat_wxyz_from_matrix(R)
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+
+    def _prepare(self, camera: Camera) -> mujoco.Renderer:
+        if camera.width > self.max_width or camera.height > self.max_height:
+            raise ValueError(
+                f"camera image {camera.width}x{camera.height} exceeds this renderer's buffer "
+                f"{self.max_width}x{self.max_height}; create MeshRenderer(max_width=..., "
+                "max_height=...) large enough")
+        attrs = mujoco_camera_intrinsics(camera)
+        self.model.cam_resolution[0] = attrs["resolution"]
+        self.model.cam_sensorsize[0] = attrs["sensorsize"]
+        self.model.cam_intrinsic[0] = (*attrs["focal"], *attrs["principal"])
+        self.model.vis.map.znear = camera.znear_m  # statistic.extent is 1: these are metres
+        self.model.vis.map.zfar = camera.zfar_m
+        key = (camera.height, camera.width)
+        if key not in self._renderers:
+            self._renderers[key] = mujoco.Renderer(self.model, camera.height, camera.width)
+        return self._renderers[key]
+
+    def _depth(self, renderer: mujoco.Renderer, camera: Camera) -> np.ndarray:
+        renderer.enable_depth_rendering()
+        renderer.update_scene(self.data, camera=0)
+        depth = renderer.render().astype(np.float32, copy=True)
+        renderer.disable_depth_rendering()
+        depth[depth >= camera.zfar_m * (1 - 1e-4)] = 0.0  # the far plane is "no surface"
+        return depth
+
+
+def _check_poses(R: np.ndarray, t: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    R = as_rotation_matrices(R, "R_obj2cam").reshape(-1, 3, 3)
+    t = np.asarray(t, dtype=np.float64).reshape(-1, 3)
+    if len(R) != count or len(t) != count:
+        raise ValueError(f"expected {count} poses, got {len(R)} rotations and {len(t)} translations")
+    if not np.all(np.isfinite(t)):
+        raise ValueError("t_obj2cam_m contains NaN or inf")
+    return R, t
+
+
+def _build_model(meshes: Sequence[trimesh.Trimesh], max_width: int,
+                 max_height: int) -> mujoco.MjModel:
+    spec = mujoco.MjSpec()
+    spec.modelname = "ove6d_mesh_renderer"
+    spec.visual.global_.offwidth = max_width
+    spec.visual.global_.offheight = max_height
+    spec.stat.extent = 1.0
+    spec.stat.center = [0.0, 0.0, 0.0]
+    spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
+    spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
+    camera = spec.worldbody.add_camera(name="cam")
+    camera.pos = [0.0, 0.0, 0.0]
+    camera.quat = quat_wxyz_from_matrix(mujoco_camera_rotation(np.eye(3)))
+    camera.sensor_size = [1.0, 1.0]  # overwritten per render; non-zero selects intrinsics mode
+    camera.intrinsic = [1.0, 1.0, 0.0, 0.0]
+    for i, mesh in enumerate(meshes):
+        vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        faces = np.asarray(mesh.faces, dtype=np.int32)
+        if len(faces) == 0 or not np.all(np.isfinite(vertices)):
+            raise ValueError(f"mesh {i} has no faces or non-finite vertices")
+        asset = spec.add_mesh(name=f"asset{i}")
+        asset.uservert = vertices.ravel().tolist()
+        asset.userface = faces.ravel().tolist()
+        asset.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL  # open meshes render too
+        body = spec.worldbody.add_body(name=f"body{i}", mocap=True)
+        body.add_geom(name=f"mesh{i}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"asset{i}",
+                      contype=0, conaffinity=0, rgba=_palette(i))
+    return spec.compile()
+
+
+def _palette(i: int) -> list[float]:
+    hue = (i * 0.618034) % 1.0
+    r, g, b = (0.5 + 0.4 * np.cos(2 * np.pi * (hue + k / 3)) for k in range(3))
+    return [float(r), float(g), float(b), 1.0]
