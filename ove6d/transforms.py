@@ -99,7 +99,7 @@ def look_at_rotation(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.
     if norm < 1e-12:
         raise ValueError("look_at_rotation: eye and target coincide")
     z = forward / norm
-    x = np.cross(z, -np.asarray(up, dtype=np.float64))
+    x = np.cross(z, np.asarray(up, dtype=np.float64))
     if np.linalg.norm(x) < 1e-9:
         raise ValueError("look_at_rotation: viewing direction is parallel to the up vector")
     x /= np.linalg.norm(x)

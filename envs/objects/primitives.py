@@ -93,24 +93,51 @@ def _revolved_hull(piece_rz: np.ndarray, a0: float, a1: float, steps: int) -> tr
 
 def merge_convex_strips(strips_rz: list[np.ndarray], tolerance_m: float = 0.001
                         ) -> list[np.ndarray]:
-    """Greedily merge consecutive 2D strips while their hull stays close to them: the area the
-    hull adds, spread along half its perimeter, is at most ``tolerance_m`` thick. Few, nearly
-    exact convex pieces."""
+    """Greedily merge consecutive convex 2D strips while the convex hull of the merged run stays
+    within ``tolerance_m`` of the strips themselves: few pieces that hug the profile."""
+    pieces: list[np.ndarray] = []
+    run = [strips_rz[0]]
+    for strip in strips_rz[1:]:
+        if _hull_excess_m(run + [strip]) <= tolerance_m:
+            run.append(strip)
+        else:
+            pieces.append(np.concatenate(run))
+            run = [strip]
+    pieces.append(np.concatenate(run))
+    return pieces
+
+
+def _hull_excess_m(strips: list[np.ndarray], samples: int = 256) -> float:
+    """How far the convex hull of the strips reaches beyond them: the largest distance from a
+    point of the hull's boundary to the nearest strip (strips are convex polygons)."""
     from scipy.spatial import ConvexHull
 
-    pieces: list[np.ndarray] = []
-    current, current_area = strips_rz[0], _polygon_area(strips_rz[0])
-    for strip in strips_rz[1:]:
-        candidate = np.concatenate([current, strip])
-        area = current_area + _polygon_area(strip)
-        hull = ConvexHull(candidate)  # in 2D: volume is the area, area the perimeter
-        if hull.volume - area <= tolerance_m * hull.area / 2:
-            current, current_area = candidate, area
-        else:
-            pieces.append(current)
-            current, current_area = strip, _polygon_area(strip)
-    pieces.append(current)
-    return pieces
+    points = np.concatenate(strips)
+    hull = points[ConvexHull(points).vertices]
+    edges = np.roll(hull, -1, axis=0) - hull
+    lengths = np.linalg.norm(edges, axis=1)
+    offsets = np.linspace(0.0, lengths.sum(), samples, endpoint=False)
+    index = np.searchsorted(np.cumsum(lengths), offsets, side="right")
+    start = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+    frac = (offsets - start[index]) / np.maximum(lengths[index], 1e-12)
+    probes = hull[index] + edges[index] * frac[:, None]
+    distance = np.full(samples, np.inf)
+    for strip in strips:
+        distance = np.minimum(distance, _distance_to_convex_polygon(probes, strip))
+    return float(distance.max())
+
+
+def _distance_to_convex_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    a = polygon
+    b = np.roll(polygon, -1, axis=0)
+    ab = b - a  # (E, 2)
+    ap = points[:, None, :] - a[None]  # (N, E, 2)
+    cross = ab[None, :, 0] * ap[..., 1] - ab[None, :, 1] * ap[..., 0]
+    inside = (cross >= -1e-12).all(axis=1) | (cross <= 1e-12).all(axis=1)
+    t = np.clip((ap * ab[None]).sum(-1) / np.maximum((ab**2).sum(-1), 1e-24)[None], 0.0, 1.0)
+    nearest = a[None] + t[..., None] * ab[None]
+    d = np.linalg.norm(points[:, None, :] - nearest, axis=-1).min(axis=1)
+    return np.where(inside, 0.0, d)
 
 
 def solid_profile_strips(r: np.ndarray, z: np.ndarray) -> list[np.ndarray]:
@@ -179,8 +206,3 @@ def _outward(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     if mesh.volume < 0:
         mesh.invert()
     return mesh
-
-
-def _polygon_area(points: np.ndarray) -> float:
-    x, y = points[:, 0], points[:, 1]
-    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))

@@ -1,0 +1,94 @@
+"""The ``ove6d`` command: one subcommand per job. ``ove6d SUBCOMMAND --help`` documents each."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ove6d.config import add_config_arguments, config_from_args
+from ove6d.demo import DemoConfig
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "handler"):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.handler(args) or 0)
+    except (ValueError, FileNotFoundError, TypeError) as exc:
+        print(f"ove6d {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ove6d", description="OVE6D pose estimation of unseen objects, with a MuJoCo world.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    demo = sub.add_parser("demo", help="render procedural objects on a table; write a montage",
+                          description="The main job on embedded defaults (no downloads).")
+    add_config_arguments(demo, DemoConfig)
+    demo.set_defaults(handler=_demo)
+
+    objects = sub.add_parser("objects", help="list or export procedural objects")
+    objects_sub = objects.add_subparsers(dest="action", metavar="ACTION", required=True)
+    listing = objects_sub.add_parser("list", help="families, splits and metadata")
+    listing.add_argument("--split", default="test", help="train, val, test or heldout")
+    listing.add_argument("--per-family", type=int, default=1, help="objects per family")
+    listing.set_defaults(handler=_objects_list)
+    export = objects_sub.add_parser("export", help="write OBJ + PLY (mm) and metadata JSON")
+    export.add_argument("--family", required=True, help="family name (see 'objects list')")
+    export.add_argument("--seed", type=int, required=True, help="generator seed")
+    export.add_argument("--out", required=True, help="output folder")
+    export.add_argument("--units", default="mm", choices=["m", "cm", "mm"], help="file units")
+    export.set_defaults(handler=_objects_export)
+    return parser
+
+
+def _demo(args: argparse.Namespace) -> int:
+    config = config_from_args(DemoConfig, args)
+    summary = run_and_report(config)
+    return 0 if summary else 1
+
+
+def run_and_report(config: DemoConfig) -> dict:
+    from ove6d.demo import run_demo
+
+    summary = run_demo(config)
+    print(f"{'object':18s} {'family':12s} {'diam mm':>8s} {'symmetry':>10s} {'visible px':>10s}")
+    for o in summary["objects"]:
+        print(f"{o['name']:18s} {o['family']:12s} {1000 * o['diameter_m']:8.1f} "
+              f"{o['symmetry']:>10s} {o['visible_px']:10d}")
+    out = Path(config.out_dir)
+    print(f"wrote {out / 'montage.png'} and {out / 'scene.json'} in {summary['seconds']:.1f} s")
+    return summary
+
+
+def _objects_list(args: argparse.Namespace) -> int:
+    from envs.objects.library import make_object, split_keys
+
+    for family, seed in split_keys(args.split, args.per_family):
+        print(json.dumps(make_object(family, seed).metadata()))
+    return 0
+
+
+def _objects_export(args: argparse.Namespace) -> int:
+    from envs.objects.library import make_object
+    from ove6d.mesh import export_mesh
+
+    obj = make_object(args.family, args.seed)
+    out = Path(args.out)
+    for suffix in (".obj", ".ply"):
+        export_mesh(obj.mesh, out / f"{obj.name}{suffix}", units=args.units)
+    meta = {**obj.metadata(), "units": args.units, **obj.symmetry.to_bop()}
+    (out / f"{obj.name}.json").write_text(json.dumps(meta, indent=2))
+    print(f"wrote {out / obj.name}.obj, .ply and .json ({args.units})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from envs.objects.families import FAMILIES
+from envs.objects.library import (
+    HELDOUT_FAMILIES,
+    TRAIN_FAMILIES,
+    make_object,
+    split_keys,
+    split_of,
+)
+
+
+def test_at_least_ten_families_and_two_held_out():
+    assert len(FAMILIES) >= 10
+    assert len(HELDOUT_FAMILIES) >= 2
+    assert not set(HELDOUT_FAMILIES) & set(TRAIN_FAMILIES)
+
+
+def test_splits_are_disjoint_and_cover_every_training_family():
+    train = set(split_keys("train", 8))
+    val, test = set(split_keys("val", 2)), set(split_keys("test", 2))
+    assert not train & val and not train & test and not val & test
+    assert {f for f, _ in test} == set(TRAIN_FAMILIES)
+    assert all(split_of(f, s) == "test" for f, s in test)
+    heldout = split_keys("heldout", 2)
+    assert {f for f, _ in heldout} == set(HELDOUT_FAMILIES)
+    assert not {f for f, _ in train} & set(HELDOUT_FAMILIES)
+
+
+def test_metadata_is_json_and_consistent():
+    obj = make_object("can", 9)
+    meta = json.loads(json.dumps(obj.metadata()))
+    assert meta["name"] == "can-00009" and meta["family"] == "can"
+    assert meta["symmetry"] == "continuous"
+    assert meta["mass_kg"] == pytest.approx(obj.density_kg_m3 * meta["volume_m3"])
+    bop = obj.symmetry.to_bop()
+    assert bop["symmetries_continuous"][0]["axis"] == pytest.approx([0.0, 0.0, 1.0])
+    assert len(bop["symmetries_discrete"]) == 1  # the end-over-end flip
+
+
+def test_bad_keys_raise():
+    with pytest.raises(ValueError, match="unknown family"):
+        make_object("teapot", 0)
+    with pytest.raises(ValueError, match="seed"):
+        make_object("can", -1)
+    with pytest.raises(ValueError, match="unknown split"):
+        split_keys("holdout", 1)
+
+
+def test_same_object_in_another_process():
+    # Seeds hash the family name with crc32, not Python's per-process salted hash().
+    code = "from envs.objects.library import make_object; print(make_object('blob', 5).mesh_hash)"
+    env = {**os.environ, "PYTHONHASHSEED": "12345"}
+    other = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                           check=True, cwd=Path(__file__).parents[3]).stdout.strip()
+    assert other == make_object("blob", 5).mesh_hash
