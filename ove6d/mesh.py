@@ -130,11 +130,20 @@ def load_mesh(path: str | Path, units: str = "m", center: bool = True) -> trimes
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise ValueError(f"{path}: unsupported mesh format {path.suffix!r}; use {MESH_SUFFIXES}")
     try:
-        loaded = trimesh.load(path, force="mesh", process=True)
+        loaded = trimesh.load(path, process=False)  # processing would silently drop NaN rows
     except Exception as exc:
         raise ValueError(f"{path}: could not read mesh ({exc})") from exc
-    if not isinstance(loaded, trimesh.Trimesh):  # e.g. an empty scene or a point cloud
+    if isinstance(loaded, trimesh.Scene):
+        parts = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)] if loaded.geometry else []
+        if not parts:
+            raise ValueError(f"{path}: mesh is empty (the file holds no triangles)")
+        loaded = trimesh.util.concatenate(parts)
+    if isinstance(loaded, trimesh.PointCloud):
+        raise ValueError(f"{path}: mesh has no faces (a point cloud cannot be rendered)")
+    if not isinstance(loaded, trimesh.Trimesh):
         raise ValueError(f"{path}: file holds no triangle mesh ({type(loaded).__name__})")
+    if not np.all(np.isfinite(loaded.vertices)):
+        raise ValueError(f"{path}: mesh has non-finite (NaN or inf) vertex coordinates")
     mesh = trimesh.Trimesh(np.asarray(loaded.vertices, dtype=np.float64) * UNIT_SCALE_TO_M[units],
                            np.asarray(loaded.faces), process=True)
     validate_mesh(mesh, str(path))

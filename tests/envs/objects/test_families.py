@@ -89,7 +89,10 @@ def _symmetric_renders(obj, R, S):
     return a, b
 
 
-@pytest.mark.parametrize("family", sorted(f for f in FAMILIES if make_object(f, 0).symmetry.kind != "none"))
+SYMMETRIC = sorted(f for f in FAMILIES if make_object(f, 0).symmetry.kind != "none")
+
+
+@pytest.mark.parametrize("family", SYMMETRIC)
 def test_symmetric_families_render_identically_under_their_symmetries(family, rng):
     obj = make_object(family, 0)
     R = random_rotations(rng, 1)[0]

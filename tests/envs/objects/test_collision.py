@@ -1,0 +1,47 @@
+import numpy as np
+import pytest
+import trimesh
+
+from envs.objects import collision
+from envs.objects.library import load_user_object
+from ove6d.mesh import export_mesh
+
+
+def _l_shape() -> trimesh.Trimesh:
+    a = trimesh.creation.box(extents=[0.12, 0.02, 0.04])
+    a.apply_translation([0.06, 0.01, 0.02])
+    b = trimesh.creation.box(extents=[0.02, 0.08, 0.04])
+    b.apply_translation([0.01, 0.04, 0.02])
+    return trimesh.boolean.union([a, b], engine="manifold")
+
+
+def test_coacd_splits_an_l_shape_and_caches_by_hash(tmp_path, monkeypatch):
+    mesh = _l_shape()
+    parts = collision.convex_decomposition(mesh, cache_dir=tmp_path)
+    assert len(parts) >= 2
+    assert sum(p.volume for p in parts) < 1.1 * mesh.volume  # not just one hull of the L
+    assert sum(p.volume for p in parts) > 0.9 * mesh.volume
+    assert len(list(tmp_path.glob("*.npz"))) == 1
+
+    import coacd
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("cache miss: CoACD ran again")
+
+    monkeypatch.setattr(coacd, "run_coacd", refuse)
+    cached = collision.convex_decomposition(mesh, cache_dir=tmp_path)
+    assert len(cached) == len(parts)
+    for p, q in zip(parts, cached):
+        np.testing.assert_array_equal(p.vertices, q.vertices)
+    # Another mesh (or other parameters) is another cache entry.
+    with pytest.raises(AssertionError, match="cache miss"):
+        collision.convex_decomposition(mesh, threshold=0.1, cache_dir=tmp_path)
+
+
+def test_user_object_from_file(tmp_path):
+    path = export_mesh(_l_shape(), tmp_path / "bracket.ply", units="mm")
+    obj = load_user_object(path, units="mm", density_kg_m3=2700.0, cache_dir=tmp_path / "cache")
+    assert obj.family == "user" and obj.name == "bracket"
+    assert len(obj.collision_parts) >= 2
+    assert obj.mass_kg == pytest.approx(2700.0 * obj.mesh.volume)
+    np.testing.assert_allclose(np.asarray(obj.mesh.bounds).mean(axis=0), 0.0, atol=1e-9)

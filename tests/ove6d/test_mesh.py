@@ -1,0 +1,84 @@
+import numpy as np
+import pytest
+import trimesh
+
+from envs.objects.library import make_object
+from ove6d.mesh import ObjectModel, export_mesh, load_mesh, load_object_model, mesh_diameter
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".ply", ".stl", ".glb", ".off"])
+def test_load_formats_with_units_and_recentring(tmp_path, suffix):
+    box = trimesh.creation.box(extents=[10.0, 6.0, 4.0])  # centimetres
+    box.apply_translation([3.0, -2.0, 7.0])
+    path = tmp_path / f"box{suffix}"
+    box.export(path)
+    mesh = load_mesh(path, units="cm")
+    np.testing.assert_allclose(mesh.extents, [0.10, 0.06, 0.04], atol=1e-9)
+    np.testing.assert_allclose(np.asarray(mesh.bounds).mean(axis=0), 0.0, atol=1e-9)
+    kept = load_mesh(path, units="cm", center=False)
+    np.testing.assert_allclose(np.asarray(kept.bounds).mean(axis=0), [0.03, -0.02, 0.07], atol=1e-9)
+
+
+def test_export_in_millimetres_round_trips(tmp_path):
+    obj = make_object("jar", 2)
+    for suffix in (".obj", ".ply"):
+        path = export_mesh(obj.mesh, tmp_path / f"jar{suffix}", units="mm")
+        raw = trimesh.load(path, force="mesh")
+        np.testing.assert_allclose(raw.extents, obj.extents_m * 1000, rtol=1e-5)
+        back = load_mesh(path, units="mm")
+        assert abs(back.volume - obj.mesh.volume) < 1e-3 * obj.mesh.volume
+
+
+def test_object_model_metadata(tmp_path):
+    path = tmp_path / "blob.ply"
+    export_mesh(make_object("blob", 0).mesh, path)
+    model = load_object_model(path, units="mm")
+    assert isinstance(model, ObjectModel) and model.name == "blob"
+    assert model.symmetry.kind == "none"
+    assert model.diameter_m == pytest.approx(mesh_diameter(model.mesh))
+    assert len(model.mesh_hash) == 64
+
+
+def test_diameter_of_a_box_is_its_diagonal():
+    box = trimesh.creation.box(extents=[0.3, 0.4, 1.2])
+    assert mesh_diameter(box) == pytest.approx(1.3)
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
+
+
+def test_bad_meshes_raise_naming_the_file(tmp_path):
+    cases = {
+        "empty.obj": ("", "empty|no triangle mesh"),
+        "nan.obj": ("v 0 0 0\nv 1 0 0\nv nan 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n",
+                    "non-finite"),
+        "points.ply": ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                       "property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n",
+                       "no faces|no triangle mesh"),
+        "flat.obj": ("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0.1 0.1 0\nf 1 2 3\nf 2 4 3\n", "flat"),
+    }
+    for name, (text, message) in cases.items():
+        path = _write(tmp_path / name, text)
+        with pytest.raises(ValueError, match=message) as info:
+            load_mesh(path)
+        assert name in str(info.value)
+
+
+def test_absurd_size_points_at_units(tmp_path):
+    path = tmp_path / "mm_box.stl"
+    trimesh.creation.box(extents=[80.0, 50.0, 30.0]).export(path)  # millimetres
+    with pytest.raises(ValueError, match="units"):
+        load_mesh(path, units="m")  # 80 m wide: wrong units
+    assert load_mesh(path, units="mm").extents.max() == pytest.approx(0.08)
+
+
+def test_bad_arguments(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        load_mesh(tmp_path / "missing.obj")
+    path = _write(tmp_path / "mesh.xyz", "1 2 3")
+    with pytest.raises(ValueError, match="unsupported"):
+        load_mesh(path)
+    with pytest.raises(ValueError, match="units"):
+        load_mesh(path, units="inch")
