@@ -34,6 +34,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_arguments(demo, DemoConfig)
     demo.set_defaults(handler=_demo)
 
+    train = sub.add_parser("train", help="train the OVE6D network on MuJoCo renders",
+                           description="Train (or resume) the network; see ove6d/training.")
+    for config_cls in _train_configs():
+        add_config_arguments(train, config_cls)
+    train.set_defaults(handler=_train)
+
     objects = sub.add_parser("objects", help="list or export procedural objects")
     objects_sub = objects.add_subparsers(dest="action", metavar="ACTION", required=True)
     listing = objects_sub.add_parser("list", help="families, splits and metadata")
@@ -66,6 +72,24 @@ def run_and_report(config: DemoConfig) -> dict:
     out = Path(config.out_dir)
     print(f"wrote {out / 'montage.png'} and {out / 'scene.json'} in {summary['seconds']:.1f} s")
     return summary
+
+
+def _train_configs() -> tuple[type, ...]:
+    from ove6d.training.augment import AugmentConfig
+    from ove6d.training.trainer import TrainConfig
+    from ove6d.training.triplets import TripletConfig
+
+    return TrainConfig, TripletConfig, AugmentConfig
+
+
+def _train(args: argparse.Namespace) -> int:
+    from ove6d.training.trainer import train
+
+    train_cls, triplet_cls, augment_cls = _train_configs()
+    out = train(config_from_args(train_cls, args), config_from_args(triplet_cls, args),
+                config_from_args(augment_cls, args))
+    print(f"run folder: {out}")
+    return 0
 
 
 def _objects_list(args: argparse.Namespace) -> int:

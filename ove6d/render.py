@@ -6,7 +6,8 @@ Labels are int32, 0 for background and ``i + 1`` for mesh ``i``.
 
 The world frame of the internal MuJoCo model *is* the OpenCV camera frame: a fixed MuJoCo camera
 sits at the origin with its axes turned so that it looks along +z with image-down along +y, and
-every mesh hangs on a mocap body whose world pose is its object-to-camera pose. Intrinsics are
+every mesh hangs on a mocap body whose world pose is its object-to-camera pose; meshes not
+drawn in a frame are switched off through their geom group, so one renderer can hold many. Intrinsics are
 written into the model before each render, so one renderer serves any :class:`Camera` whose
 image fits the offscreen buffer. GL contexts are created once per image size and reused. A
 renderer is not thread-safe (a GL context belongs to one thread).
@@ -24,7 +25,7 @@ import trimesh
 from ove6d.camera import Camera, mujoco_camera_intrinsics, mujoco_camera_rotation
 from ove6d.transforms import as_rotation_matrices, quat_wxyz_from_matrix
 
-_HIDDEN_POS = np.array([0.0, 0.0, -1.0e4])  # far behind the camera: never rasterised
+_HIDDEN_GROUP = 5  # meshes not drawn this frame sit in this geom group, switched off
 
 
 @dataclass(frozen=True)
@@ -60,11 +61,12 @@ class MeshRenderer:
         self.model = _build_model(meshes, self.max_width, self.max_height)
         self.data = mujoco.MjData(self.model)
         self.num_meshes = len(meshes)
+        self._geom_ids = np.array([self.model.geom(f"mesh{i}").id for i in range(len(meshes))])
         self._geom_to_label = np.zeros(self.model.ngeom + 1, dtype=np.int32)
-        for i in range(self.num_meshes):
-            self._geom_to_label[self.model.geom(f"mesh{i}").id] = i + 1
+        self._geom_to_label[self._geom_ids] = np.arange(1, len(meshes) + 1)
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
-        self._hide_all()
+        self._option = mujoco.MjvOption()
+        self._option.geomgroup[_HIDDEN_GROUP] = 0
 
     def render(self, camera: Camera, R_obj2cam: np.ndarray, t_obj2cam_m: np.ndarray,
                indices: Sequence[int] | None = None) -> Rendering:
@@ -85,7 +87,7 @@ class MeshRenderer:
         renderer = self._prepare(camera)
         depth = self._depth(renderer, camera)
         renderer.enable_segmentation_rendering()
-        renderer.update_scene(self.data, camera=0)
+        renderer.update_scene(self.data, camera=0, scene_option=self._option)
         geom_ids = renderer.render()[..., 0]
         renderer.disable_segmentation_rendering()
         labels = self._geom_to_label[np.where(geom_ids < 0, self.model.ngeom, geom_ids)]
@@ -125,15 +127,12 @@ class MeshRenderer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _hide_all(self) -> None:
-        self.data.mocap_pos[:] = _HIDDEN_POS
-        self.data.mocap_quat[:] = [1.0, 0.0, 0.0, 0.0]
-
     def _place(self, indices: list[int], R: np.ndarray, t: np.ndarray) -> None:
         for i in indices:
             if not 0 <= i < self.num_meshes:
                 raise ValueError(f"mesh index {i} out of range for {self.num_meshes} meshes")
-        self._hide_all()
+        self.model.geom_group[self._geom_ids] = _HIDDEN_GROUP
+        self.model.geom_group[self._geom_ids[indices]] = 0
         self.data.mocap_pos[indices] = t
         self.data.mocap_quat[indices] = quat_wxyz_from_matrix(R)
         mujoco.mj_kinematics(self.model, self.data)
@@ -158,7 +157,7 @@ class MeshRenderer:
 
     def _depth(self, renderer: mujoco.Renderer, camera: Camera) -> np.ndarray:
         renderer.enable_depth_rendering()
-        renderer.update_scene(self.data, camera=0)
+        renderer.update_scene(self.data, camera=0, scene_option=self._option)
         depth = renderer.render().astype(np.float32, copy=True)
         renderer.disable_depth_rendering()
         depth[depth >= camera.zfar_m * (1 - 1e-4)] = 0.0  # the far plane is "no surface"

@@ -87,6 +87,25 @@ class Symmetry:
                                   2 * np.pi * np.arange(continuous_steps) / continuous_steps)
         return np.einsum("aij,djk->adik", spins, self.discrete).reshape(-1, 3, 3)
 
+    def viewpoint_angles(self, R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
+        """Symmetry-aware angles (N, M) in radians between the viewing directions of rotations
+        R_a (N, 3, 3) and R_b (M, 3, 3), ignoring in-plane rotation.
+
+        The viewing direction of ``R_obj2cam`` in the object frame is ``R.T @ e_z`` (its third
+        row); a symmetry S maps it to ``S.T @ v``. About a continuous axis only the angle to
+        the axis matters.
+        """
+        v_a = np.asarray(R_a, dtype=np.float64).reshape(-1, 3, 3)[:, 2]
+        v_b = np.asarray(R_b, dtype=np.float64).reshape(-1, 3, 3)[:, 2]
+        orbit_b = np.einsum("sji,mj->smi", self.discrete, v_b)  # S^T v_b: (S, M, 3)
+        if self.continuous_axis is None:
+            cos = np.einsum("ni,smi->snm", v_a, orbit_b)
+            return np.arccos(np.clip(cos, -1.0, 1.0)).min(axis=0)
+        axis = self.continuous_axis
+        elev_a = np.arccos(np.clip(v_a @ axis, -1.0, 1.0))
+        elev_b = np.arccos(np.clip(orbit_b @ axis, -1.0, 1.0))  # (S, M)
+        return np.abs(elev_a[None, :, None] - elev_b[:, None, :]).min(axis=0)
+
     def to_bop(self) -> dict:
         """BOP ``models_info.json`` fields: ``symmetries_discrete`` (row-major 4×4, mm) and
         ``symmetries_continuous`` (axis and offset)."""

@@ -123,3 +123,14 @@ def rotation_angle_rad(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
     R_rel = np.einsum("...ji,...jk->...ik", R_a, R_b)
     cos = (np.trace(R_rel, axis1=-2, axis2=-1) - 1.0) / 2.0
     return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def viewpoint_rotations(directions: np.ndarray) -> np.ndarray:
+    """Object-to-camera rotations (N, 3, 3) of cameras looking at the object's origin from unit
+    ``directions`` (N, 3) (camera positions in the object frame), object +z shown upwards (+x
+    when looking along z). The viewing direction ``R.T @ e_z`` is ``-direction``."""
+    out = np.empty((len(directions), 3, 3))
+    for i, d in enumerate(np.asarray(directions, dtype=np.float64)):
+        up = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.999 else np.array([1.0, 0.0, 0.0])
+        out[i] = look_at_rotation(d, np.zeros(3), up).T
+    return out

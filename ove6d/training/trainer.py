@@ -1,0 +1,294 @@
+"""``ove6d train``: the OVE6D network trained on MuJoCo-rendered views of procedural objects.
+
+Losses as in the paper (weights 100 / 10 / 1, margins 0.1) with the viewpoint loss switchable
+between the paper's margin ranking and in-batch InfoNCE. Adam, cosine learning rate
+1e-3 -> 1e-5, weight decay 1e-5. Batch k is drawn from ``default_rng([seed, k])`` so a resumed
+run sees exactly the batches it would have seen. Checkpoints: ``model.safetensors``,
+``optimizer.safetensors`` and ``state.json`` in the run folder, every few minutes; a log
+``train_log.csv``. Nothing is unpickled on load.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from tqdm import tqdm
+
+from ove6d.network import PRESETS, NetworkConfig, OVE6DNet, angle_to_cos_sin, rotate_images
+from ove6d.training.augment import AugmentConfig
+from ove6d.training.losses import (
+    inplane_loss,
+    verification_loss,
+    viewpoint_infonce_loss,
+    viewpoint_margin_loss,
+)
+from ove6d.training.triplets import TripletConfig, TripletSampler
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    out_dir: str = field(default="runs/ove6d", metadata={"help": "run folder (resumed if present)"})
+    preset: str = field(default="cpu", metadata={"help": f"network preset: {sorted(PRESETS)}"})
+    steps: int = field(default=6000, metadata={"help": "optimizer steps (cosine schedule length)"})
+    max_minutes: float = field(default=0.0, metadata={"help": "stop after this long (0: never)"})
+    seed: int = field(default=0, metadata={"help": "seed of batches and initialisation"})
+    lr: float = field(default=1e-3, metadata={"help": "initial learning rate"})
+    lr_min: float = field(default=1e-5, metadata={"help": "final learning rate"})
+    weight_decay: float = field(default=1e-5, metadata={"help": "Adam weight decay"})
+    vp_loss: str = field(default="infonce", metadata={"help": "viewpoint loss: infonce or margin"})
+    temperature: float = field(default=0.1, metadata={"help": "InfoNCE temperature"})
+    weight_vp: float = field(default=100.0, metadata={"help": "viewpoint loss weight"})
+    weight_ocv: float = field(default=10.0, metadata={"help": "verification loss weight"})
+    weight_ior: float = field(default=1.0, metadata={"help": "in-plane loss weight"})
+    margin: float = field(default=0.1, metadata={"help": "ranking margins"})
+    objects_per_family: int = field(default=30, metadata={"help": "train-split objects a family"})
+    bf16: bool = field(default=True, metadata={"help": "bfloat16 autocast (CPU AMX)"})
+    workers: int = field(default=1, metadata={"help": "render processes (0: in the trainer)"})
+    threads: int = field(default=0, metadata={"help": "torch threads (0: all cores)"})
+    checkpoint_minutes: float = field(default=3.0, metadata={"help": "checkpoint period"})
+    log_every: int = field(default=20, metadata={"help": "steps between log rows"})
+    val_every: int = field(default=200, metadata={"help": "steps between validations"})
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown preset {self.preset!r}; choose from {sorted(PRESETS)}")
+        if self.vp_loss not in ("infonce", "margin"):
+            raise ValueError(f"vp_loss must be 'infonce' or 'margin', got {self.vp_loss!r}")
+        if self.steps < 1:
+            raise ValueError(f"steps must be >= 1, got {self.steps}")
+
+
+def training_objects(objects_per_family: int, split: str = "train") -> list:
+    """Procedural objects of a split (the train split excludes the held-out families)."""
+    from envs.objects.library import make_object, split_keys
+
+    return [make_object(f, s) for f, s in split_keys(split, objects_per_family)]
+
+
+@torch.no_grad()
+def validate(model: OVE6DNet, batches: list[dict[str, torch.Tensor]], config: TrainConfig
+             ) -> dict[str, float]:
+    """Losses and in-batch retrieval accuracy (query -> its own anchor ranked first among
+    the batch's anchors, symmetry-equivalent pairs excluded) on fixed validation batches."""
+    model.eval()
+    sums: dict[str, float] = {}
+    for batch in batches:
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=config.bf16):
+            losses = compute_losses(model, batch, config)
+            n = len(batch["anchors"])
+            features = model.features(torch.cat([batch["anchors"], batch["queries"]]).unsqueeze(1))
+            e = model.embed(features).float()
+        similarity = (e[n:] @ e[:n].T).masked_fill(batch["ignore"], float("-inf"))
+        accuracy = (similarity.argmax(dim=1) == torch.arange(n)).float().mean()
+        for k, v in {**losses, "top1": accuracy}.items():
+            sums[k] = sums.get(k, 0.0) + float(v) / len(batches)
+    model.train()
+    return sums
+
+
+class _Batches(torch.utils.data.IterableDataset):
+    """Batches ``start, start + 1, ...`` rendered in whichever process iterates."""
+
+    def __init__(self, objects_per_family: int, input_size: int, triplets: TripletConfig,
+                 augment: AugmentConfig, seed: int, start: int) -> None:
+        self.args = (objects_per_family, input_size, triplets, augment)
+        self.seed, self.start = seed, start
+
+    def __iter__(self) -> Iterator[dict[str, np.ndarray]]:
+        objects_per_family, input_size, triplets, augment = self.args
+        sampler = TripletSampler(training_objects(objects_per_family), input_size, triplets,
+                                 augment)
+        step = self.start
+        while True:
+            yield sampler.sample(np.random.default_rng([self.seed, step])).to_arrays()
+            step += 1
+
+
+def compute_losses(model: OVE6DNet, batch: dict[str, torch.Tensor], config: TrainConfig
+                   ) -> dict[str, torch.Tensor]:
+    """All three losses and their weighted sum for one batch (see the module docstring)."""
+    anchors = batch["anchors"].unsqueeze(1)
+    queries = batch["queries"].unsqueeze(1)
+    n = len(anchors)
+    memory = torch.channels_last
+    features = model.features(torch.cat([anchors, queries]).contiguous(memory_format=memory))
+    f_anchor, f_query = features[:n], features[n:]
+    e_anchor, e_query = model.embed(f_anchor).float(), model.embed(f_query).float()
+    negative = batch["negative"]
+    if config.vp_loss == "infonce":
+        vp = viewpoint_infonce_loss(e_query, e_anchor, batch["ignore"], config.temperature)
+    else:
+        vp = viewpoint_margin_loss(e_anchor, e_query, e_anchor[negative], config.margin)
+    true = angle_to_cos_sin(batch["theta_rad"])
+    predicted = model.inplane(f_query, f_anchor).float()
+    ior = inplane_loss(anchors, predicted, true)
+    rotated = rotate_images(f_anchor, true.to(f_anchor.dtype))
+    s_pos = model.verify(f_query, rotated).float()
+    s_neg = model.verify(f_query[negative], rotated).float()
+    ocv = verification_loss(s_pos, s_neg, config.margin)
+    total = config.weight_vp * vp + config.weight_ocv * ocv + config.weight_ior * ior
+    return {"loss": total, "vp": vp, "ocv": ocv, "ior": ior}
+
+
+def train(config: TrainConfig, triplets: TripletConfig | None = None,
+          augment: AugmentConfig | None = None) -> Path:
+    """Train (or resume) into ``config.out_dir``; returns the run folder."""
+    triplets = triplets or TripletConfig()
+    augment = augment or AugmentConfig()
+    out = Path(config.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    net_config = PRESETS[config.preset]
+    model = OVE6DNet(net_config).to(memory_format=torch.channels_last)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
+                                 weight_decay=config.weight_decay)
+    step = _resume(out, model, optimizer, config, net_config, triplets, augment)
+    if step >= config.steps:
+        print(f"{out}: already trained for {step} steps")
+        return out
+    data = _Batches(config.objects_per_family, net_config.input_size, triplets, augment,
+                    config.seed, step)
+    # Workers are spawned, not forked: a forked child inherits this process's GL state and
+    # hangs creating its own EGL context.
+    loader = torch.utils.data.DataLoader(
+        data, batch_size=None, num_workers=config.workers,
+        prefetch_factor=4 if config.workers else None,
+        multiprocessing_context="spawn" if config.workers else None)
+    log_path = out / "train_log.csv"
+    new_log = not log_path.exists()
+    log_file = log_path.open("a", newline="")
+    log = csv.writer(log_file)
+    if new_log:
+        log.writerow(["step", "wall_s", "lr", "loss", "vp", "ocv", "ior", "images_per_s",
+                      "val_loss", "val_vp", "val_ocv", "val_ior", "val_top1"])
+    val_sampler = TripletSampler(training_objects(2, "val"), net_config.input_size, triplets,
+                                 augment)
+    val_batches = [{k: torch.as_tensor(v) for k, v in
+                    val_sampler.sample(np.random.default_rng([config.seed, 1_000_000_007, i])).to_arrays()
+                    .items()} for i in range(2)]
+    val_sampler.close()
+    start = time.perf_counter()
+    last_checkpoint = start
+    previous_wall = _previous_wall(out)
+    meter: dict[str, float] = {}
+    images = 0
+    model.train()
+    bar = tqdm(total=config.steps, initial=step, desc="train", unit="step", dynamic_ncols=True)
+    try:
+        for arrays in loader:
+            if step >= config.steps:
+                break
+            lr = _cosine_lr(step, config)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            batch = {k: torch.as_tensor(v) for k, v in arrays.items()}
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=config.bf16):
+                losses = compute_losses(model, batch, config)
+            optimizer.zero_grad(set_to_none=True)
+            losses["loss"].backward()
+            optimizer.step()
+            step += 1
+            images += 2 * len(batch["anchors"])
+            for k, v in losses.items():
+                meter[k] = meter.get(k, 0.0) + v.item()
+            bar.update(1)
+            now = time.perf_counter()
+            if step % config.log_every == 0:
+                rows = {k: v / config.log_every for k, v in meter.items()}
+                rate = images / max(now - start, 1e-9)
+                val = []
+                if step % config.val_every == 0 or step == config.steps:
+                    scores = validate(model, val_batches, config)
+                    val = [f"{scores[k]:.5f}" for k in ("loss", "vp", "ocv", "ior", "top1")]
+                    bar.write(f"step {step}: validation top-1 {scores['top1']:.3f}, "
+                              f"vp {scores['vp']:.3f}, ior {scores['ior']:.3f}")
+                log.writerow([step, round(previous_wall + now - start, 1), f"{lr:.3e}",
+                              *(f"{rows[k]:.5f}" for k in ("loss", "vp", "ocv", "ior")),
+                              round(rate, 1), *val])
+                log_file.flush()
+                bar.set_postfix(loss=f"{rows['loss']:.3f}", vp=f"{rows['vp']:.3f}",
+                                ior=f"{rows['ior']:.3f}")
+                meter = {}
+            out_of_time = config.max_minutes and now - start > 60 * config.max_minutes
+            if now - last_checkpoint > 60 * config.checkpoint_minutes or out_of_time:
+                save_checkpoint(out, model, optimizer, step, config, net_config, triplets,
+                                augment, previous_wall + now - start)
+                last_checkpoint = now
+            if out_of_time:
+                print(f"\nstopped after {config.max_minutes} min at step {step}; rerun to resume")
+                break
+    finally:
+        bar.close()
+        log_file.close()
+    save_checkpoint(out, model, optimizer, step, config, net_config, triplets, augment,
+                    previous_wall + time.perf_counter() - start)
+    return out
+
+
+def _cosine_lr(step: int, config: TrainConfig) -> float:
+    progress = min(step / max(config.steps, 1), 1.0)
+    return config.lr_min + 0.5 * (config.lr - config.lr_min) * (1 + math.cos(math.pi * progress))
+
+
+def save_checkpoint(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer, step: int,
+                    config: TrainConfig, net_config: NetworkConfig, triplets: TripletConfig,
+                    augment: AugmentConfig, wall_s: float) -> None:
+    """Write model, optimizer and state atomically (temporary files, then rename)."""
+    state = {k: v.contiguous() for k, v in model.state_dict().items()}
+    _atomic(out / "model.safetensors", lambda p: save_file(state, p))
+    opt = optimizer.state_dict()
+    tensors = {f"{pid}.{name}": value.contiguous() for pid, entry in opt["state"].items()
+               for name, value in entry.items() if isinstance(value, torch.Tensor)}
+    _atomic(out / "optimizer.safetensors", lambda p: save_file(tensors, p))
+    meta = {"step": step, "wall_s": wall_s, "train": asdict(config), "network": asdict(net_config),
+            "triplets": asdict(triplets), "augment": asdict(augment)}
+    _atomic(out / "state.json", lambda p: Path(p).write_text(json.dumps(meta, indent=2)))
+
+
+def _atomic(path: Path, write) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    write(str(tmp))
+    os.replace(tmp, path)
+
+
+def _previous_wall(out: Path) -> float:
+    state = out / "state.json"
+    return float(json.loads(state.read_text()).get("wall_s", 0.0)) if state.exists() else 0.0
+
+
+def _resume(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer, config: TrainConfig,
+            net_config: NetworkConfig, triplets: TripletConfig, augment: AugmentConfig) -> int:
+    state_path = out / "state.json"
+    if not state_path.exists():
+        return 0
+    state = json.loads(state_path.read_text())
+    if state["network"] != asdict(net_config):
+        raise ValueError(f"{out} holds a run of another network ({state['network']}); "
+                         "use a new --out-dir")
+    saved = {**state["train"], "steps": config.steps, "max_minutes": config.max_minutes,
+             "workers": config.workers, "threads": config.threads}
+    if replace(config, **{k: saved[k] for k in ("steps", "max_minutes", "workers", "threads")}) \
+            != TrainConfig(**saved):
+        print(f"note: resuming {out} with changed options; the log keeps both")
+    model.load_state_dict(load_file(out / "model.safetensors"))
+    tensors = load_file(out / "optimizer.safetensors")
+    opt = optimizer.state_dict()
+    for key, value in tensors.items():
+        pid, name = key.split(".", 1)
+        opt["state"].setdefault(int(pid), {})[name] = value
+    optimizer.load_state_dict(opt)
+    print(f"resuming {out} at step {state['step']}")
+    return int(state["step"])
+

@@ -1,0 +1,168 @@
+"""Training batches of OVE6D views rendered by MuJoCo, preprocessed exactly as queries are.
+
+Per object, ``views_per_object`` anchor viewpoints ``R`` (a share of them 10-45° from another
+anchor: hard negatives). For each anchor: ``V`` rendered at ``R`` (clean, codebook-like) and
+``V_θ`` at ``Rz(θ) R`` (same viewpoint, turned in-plane; augmented, query-like). The paper's
+``V_γ`` (another viewpoint) is the nearest other anchor of the same object, so no extra render.
+
+Rendering goes straight into a small object-centred canvas whose focal already matches the
+zoomed crop (no full frame); the canvas is then preprocessed by :func:`ove6d.preprocess.preprocess`
+like any query. Symmetric objects: pairs whose viewpoints coincide up to a symmetry (and pairs
+within ``same_view_deg``) are flagged in ``ignore`` so they are never used as negatives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ove6d.camera import Camera
+from ove6d.mesh import ObjectModel
+from ove6d.preprocess import preprocess
+from ove6d.render import MeshRenderer
+from ove6d.training.augment import AugmentConfig, augment_depth
+from ove6d.transforms import axis_angle_matrix, inplane_rotation, random_rotations
+
+
+@dataclass(frozen=True)
+class TripletConfig:
+    objects_per_batch: int = field(default=8, metadata={"help": "objects per batch"})
+    views_per_object: int = field(default=12, metadata={"help": "anchor viewpoints per object"})
+    hard_fraction: float = field(default=0.5, metadata={"help": "anchors 10-45° from another"})
+    distance_factors: tuple[float, ...] = field(default=(4.0, 7.0),
+                                                metadata={"help": "camera distance / diameter"})
+    crop_margin: float = field(default=1.3, metadata={"help": "crop side / diameter"})
+    canvas_scale: float = field(default=1.5, metadata={"help": "render canvas side / crop side"})
+    same_view_deg: float = field(default=8.0, metadata={"help": "closer pairs are not negatives"})
+
+
+@dataclass(frozen=True)
+class TripletBatch:
+    """Arrays of one batch, N = objects × views.
+
+    Attributes:
+        anchors: (N, S, S) float32 clean crops ``V``.
+        queries: (N, S, S) float32 augmented in-plane-rotated crops ``V_θ``.
+        theta_rad: (N,) in-plane angle with ``query ≈ rotate(anchor, θ)``.
+        R_anchor: (N, 3, 3) anchor rotations in the anchor crop's virtual camera.
+        object_index: (N,) index into the sampler's objects.
+        negative: (N,) index of each anchor's ``V_γ`` (same object, another viewpoint).
+        ignore: (N, N) bool, pairs that must not be negatives (same viewpoint up to symmetry).
+    """
+
+    anchors: np.ndarray
+    queries: np.ndarray
+    theta_rad: np.ndarray
+    R_anchor: np.ndarray
+    object_index: np.ndarray
+    negative: np.ndarray
+    ignore: np.ndarray
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+class TripletSampler:
+    """Renders :class:`TripletBatch` es from a fixed list of objects.
+
+    Args:
+        objects: training objects (meshes in metres, symmetries).
+        input_size: crop side S of the network.
+        config: batch composition; augment: query augmentation.
+    """
+
+    def __init__(self, objects: list[ObjectModel], input_size: int,
+                 config: TripletConfig | None = None, augment: AugmentConfig | None = None) -> None:
+        if len(objects) < 2:
+            raise ValueError("TripletSampler needs at least 2 objects")
+        self.objects = objects
+        self.size = int(input_size)
+        self.config = config or TripletConfig()
+        self.augment = augment or AugmentConfig()
+        self.canvas = int(round(self.size * self.config.canvas_scale))
+        self.renderer = MeshRenderer([o.mesh for o in objects], self.canvas, self.canvas)
+        self.diameters = np.array([o.diameter_m for o in objects])
+
+    def canvas_camera(self, diameter_m: float, distance_m: float) -> Camera:
+        """Object-centred camera whose crop of ``crop_margin × diameter`` spans S pixels."""
+        focal = self.size * distance_m / (self.config.crop_margin * diameter_m)
+        centre = (self.canvas - 1) / 2
+        return Camera(self.canvas, self.canvas, focal, focal, centre, centre,
+                      znear_m=0.1 * distance_m, zfar_m=10.0 * distance_m)
+
+    def render_crops(self, index: int, R: np.ndarray, distance_m: float,
+                     rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Preprocessed crops (B, S, S) of object ``index`` at rotations R (B, 3, 3), augmented
+        when ``rng`` is given, and the rotations seen by each crop's virtual camera."""
+        diameter = float(self.diameters[index])
+        camera = self.canvas_camera(diameter, distance_m)
+        depths = self.renderer.render_depth_batch(camera, R, np.array([0.0, 0.0, distance_m]),
+                                                  index=index)
+        crops = np.zeros((len(R), self.size, self.size), np.float32)
+        R_virtual = np.array(R, dtype=np.float64, copy=True)
+        for b, depth in enumerate(depths):
+            crop = None
+            if rng is not None:
+                crop = preprocess(augment_depth(depth, diameter, rng, self.augment), None,
+                                  camera, diameter, self.size, self.config.crop_margin)
+            if crop is None:  # no augmentation, or it hid everything
+                crop = preprocess(depth, None, camera, diameter, self.size, self.config.crop_margin)
+            if crop is not None:
+                crops[b] = crop.image
+                R_virtual[b] = crop.R_ray.T @ R[b]
+        return crops, R_virtual
+
+    def sample(self, rng: np.random.Generator) -> TripletBatch:
+        cfg = self.config
+        chosen = rng.choice(len(self.objects), size=cfg.objects_per_batch,
+                            replace=len(self.objects) < cfg.objects_per_batch)
+        anchors, queries, thetas, rotations, owners, negatives = [], [], [], [], [], []
+        ignore_blocks = []
+        for slot, index in enumerate(chosen):
+            R = _anchor_rotations(rng, cfg.views_per_object, cfg.hard_fraction)
+            theta = rng.uniform(-np.pi, np.pi, size=len(R))
+            distance = rng.uniform(*cfg.distance_factors) * self.diameters[index]
+            V, R_virtual = self.render_crops(index, R, distance)
+            Q, _ = self.render_crops(index, inplane_rotation(theta) @ R, distance, rng)
+            angles = self.objects[index].symmetry.viewpoint_angles(R_virtual, R_virtual)
+            same = angles < np.deg2rad(cfg.same_view_deg)
+            ignore_blocks.append(same & ~np.eye(len(R), dtype=bool))
+            masked = np.where(same, np.inf, angles)
+            nearest = masked.argmin(axis=1)
+            nearest[~np.isfinite(masked.min(axis=1))] = (np.arange(len(R))[~np.isfinite(
+                masked.min(axis=1))] + 1) % len(R)  # all views alike (a sphere): any other
+            anchors.append(V)
+            queries.append(Q)
+            thetas.append(theta)
+            rotations.append(R_virtual)
+            owners.append(np.full(len(R), index))
+            negatives.append(nearest + slot * len(R))
+        n = cfg.objects_per_batch * cfg.views_per_object
+        ignore = np.zeros((n, n), dtype=bool)
+        for slot, block in enumerate(ignore_blocks):
+            s = slice(slot * cfg.views_per_object, (slot + 1) * cfg.views_per_object)
+            ignore[s, s] = block
+        # The same object drawn twice in one batch: its anchors across slots are not negatives.
+        owner = np.concatenate(owners)
+        slot_of = np.repeat(np.arange(cfg.objects_per_batch), cfg.views_per_object)
+        ignore |= (owner[:, None] == owner[None, :]) & (slot_of[:, None] != slot_of[None, :])
+        return TripletBatch(np.concatenate(anchors), np.concatenate(queries),
+                            np.concatenate(thetas).astype(np.float32), np.concatenate(rotations),
+                            owner, np.concatenate(negatives), ignore)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def _anchor_rotations(rng: np.random.Generator, count: int, hard_fraction: float) -> np.ndarray:
+    """``count`` rotations; the last ``hard_fraction`` of them 10-45° away from an earlier one."""
+    hard = int(round(count * hard_fraction))
+    base = random_rotations(rng, count - hard)
+    if hard == 0:
+        return base
+    parents = base[rng.integers(0, len(base), size=hard)]
+    axes = rng.normal(size=(hard, 3))
+    angles = np.deg2rad(rng.uniform(10.0, 45.0, size=hard))
+    turns = np.stack([axis_angle_matrix(a, g) for a, g in zip(axes, angles)])
+    return np.concatenate([base, turns @ parents])
