@@ -40,6 +40,20 @@ def build_parser() -> argparse.ArgumentParser:
         add_config_arguments(train, config_cls)
     train.set_defaults(handler=_train)
 
+    from ove6d.eval_net import EvalNetConfig
+
+    eval_net = sub.add_parser("eval-net", help="score network weights against baselines",
+                              description="Viewpoint retrieval, in-plane and verification "
+                              "accuracy on unseen objects; see ove6d/eval_net.py.")
+    add_config_arguments(eval_net, EvalNetConfig)
+    eval_net.set_defaults(handler=_eval_net)
+
+    export = sub.add_parser("export-weights", help="copy a training run's weights into a folder")
+    export.add_argument("--run", required=True, help="training run folder")
+    export.add_argument("--name", required=True, help="weights name, e.g. ove6d-cpu")
+    export.add_argument("--out", default=None, help="destination (default: the package)")
+    export.set_defaults(handler=_export_weights)
+
     objects = sub.add_parser("objects", help="list or export procedural objects")
     objects_sub = objects.add_subparsers(dest="action", metavar="ACTION", required=True)
     listing = objects_sub.add_parser("list", help="families, splits and metadata")
@@ -89,6 +103,24 @@ def _train(args: argparse.Namespace) -> int:
     out = train(config_from_args(train_cls, args), config_from_args(triplet_cls, args),
                 config_from_args(augment_cls, args))
     print(f"run folder: {out}")
+    return 0
+
+
+def _eval_net(args: argparse.Namespace) -> int:
+    from ove6d.eval_net import EvalNetConfig, evaluate
+
+    config = config_from_args(EvalNetConfig, args)
+    results = evaluate(config)
+    print((Path(config.out_dir) / "table.md").read_text())
+    print(f"wrote {config.out_dir}/results.json in {results['seconds']:.0f} s")
+    return 0
+
+
+def _export_weights(args: argparse.Namespace) -> int:
+    from ove6d.pretrained import WEIGHTS_DIR, export_run
+
+    path = export_run(args.run, args.name, args.out or WEIGHTS_DIR)
+    print(f"wrote {path} with its .json config and training log")
     return 0
 
 

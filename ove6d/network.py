@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -130,6 +131,23 @@ def angle_to_cos_sin(theta_rad: torch.Tensor) -> torch.Tensor:
 
 def cos_sin_to_angle(cos_sin: torch.Tensor) -> torch.Tensor:
     return torch.atan2(cos_sin[:, 1], cos_sin[:, 0])
+
+
+@torch.no_grad()
+def encode(model: OVE6DNet, crops: np.ndarray, batch_size: int = 256,
+           keep_features: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    """Embed crops (N, S, S) float32 in eval mode: embeddings (N, D) float32 and, when asked,
+    feature maps (N, C, S/8, S/8) float32."""
+    model.eval()
+    embeddings, features = [], []
+    for start in range(0, len(crops), batch_size):
+        x = torch.from_numpy(np.ascontiguousarray(crops[start : start + batch_size]))[:, None]
+        f = model.features(x.float())
+        embeddings.append(model.embed(f).numpy())
+        if keep_features:
+            features.append(f.numpy())
+    emb = np.concatenate(embeddings) if embeddings else np.zeros((0, model.config.embedding_dim))
+    return emb.astype(np.float32), (np.concatenate(features) if keep_features else None)
 
 
 def count_parameters(model: nn.Module) -> int:

@@ -106,6 +106,16 @@ class Symmetry:
         elev_b = np.arccos(np.clip(orbit_b @ axis, -1.0, 1.0))  # (S, M)
         return np.abs(elev_a[None, :, None] - elev_b[:, None, :]).min(axis=0)
 
+    def rotation_errors(self, R_est: np.ndarray, R_true: np.ndarray,
+                        continuous_steps: int = 360) -> np.ndarray:
+        """Symmetry-aware geodesic errors (N,) in radians: ``min_S angle(R_est, R_true @ S)``."""
+        R_est = np.asarray(R_est, dtype=np.float64).reshape(-1, 3, 3)
+        R_true = np.asarray(R_true, dtype=np.float64).reshape(-1, 3, 3)
+        group = self.rotations(continuous_steps)  # (G, 3, 3)
+        candidates = np.einsum("nij,gjk->ngik", R_true, group)
+        cos = (np.einsum("nji,ngjk->ngik", R_est, candidates).trace(axis1=2, axis2=3) - 1) / 2
+        return np.arccos(np.clip(cos, -1.0, 1.0)).min(axis=1)
+
     def to_bop(self) -> dict:
         """BOP ``models_info.json`` fields: ``symmetries_discrete`` (row-major 4×4, mm) and
         ``symmetries_continuous`` (axis and offset)."""

@@ -18,7 +18,8 @@ import numpy as np
 @dataclass(frozen=True)
 class AugmentConfig:
     occlusion_prob: float = field(default=0.6, metadata={"help": "chance of an occluding shape"})
-    occlusion_max_fraction: float = field(default=0.4, metadata={"help": "max object area hidden"})
+    occlusion_range: tuple[float, ...] = field(default=(0.0, 0.4),
+                                               metadata={"help": "object area hidden, min max"})
     rescale_prob: float = field(default=0.3, metadata={"help": "chance of down/up-scaling"})
     rescale_range: tuple[float, ...] = field(default=(0.2, 0.8), metadata={"help": "scale range"})
     noise_max_fraction: float = field(default=0.01,
@@ -53,7 +54,7 @@ def augment_depth(depth_m: np.ndarray, diameter_m: float, rng: np.random.Generat
     if scale_m > 0:
         depth = np.where(mask, depth + rng.laplace(0.0, scale_m, size=depth.shape), 0.0)
     if rng.random() < config.occlusion_prob:
-        mask &= ~_occluder(mask, rng.uniform(0.0, config.occlusion_max_fraction), rng)
+        mask &= ~occluder(mask, config.occlusion_range, rng)
     if rng.random() < config.cutout_prob:
         area = rng.uniform(*config.cutout_range) * h * w
         ch = int(np.clip(np.sqrt(area * rng.uniform(0.5, 2.0)), 1, h))
@@ -66,21 +67,37 @@ def augment_depth(depth_m: np.ndarray, diameter_m: float, rng: np.random.Generat
     return np.where(mask, depth, 0.0).astype(np.float32)
 
 
-def _occluder(mask: np.ndarray, fraction: float, rng: np.random.Generator) -> np.ndarray:
-    """A disc or rectangle centred at an object pixel hiding about ``fraction`` of the object."""
+def occluder(mask: np.ndarray, fraction_range: tuple[float, ...], rng: np.random.Generator,
+             tries: int = 20) -> np.ndarray:
+    """A disc or rectangle hiding a fraction of the object's pixels drawn from
+    ``fraction_range``; shapes are redrawn until the hidden fraction lies in the range (the
+    closest of ``tries`` attempts otherwise)."""
+    lo, hi = fraction_range
+    target = rng.uniform(lo, hi)
+    area = mask.sum()
+    best, best_gap = np.zeros_like(mask), np.inf
+    for _ in range(tries):
+        shape = _shape_near(mask, target, rng)
+        hidden = (shape & mask).sum() / area
+        gap = 0.0 if lo <= hidden <= hi else min(abs(hidden - lo), abs(hidden - hi))
+        if gap < best_gap:
+            best, best_gap = shape, gap
+        if gap == 0.0:
+            break
+    return best
+
+
+def _shape_near(mask: np.ndarray, fraction: float, rng: np.random.Generator) -> np.ndarray:
+    """A random disc or rectangle around the object's border of about ``2 × fraction`` of its
+    area (about half of it falls off the object)."""
     v, u = np.nonzero(mask)
     i = rng.integers(len(v))
-    # Centre on the object's border region more often than its middle: pick a pixel, then step
-    # away from the centroid so that the shape covers the object partially.
     cy, cx = v.mean(), u.mean()
     py, px = v[i] + 0.5 * (v[i] - cy), u[i] + 0.5 * (u[i] - cx)
-    area = fraction * len(v) * 2.0  # about half of the shape falls off the object
+    area = fraction * len(v) * 2.0
     yy, xx = np.mgrid[: mask.shape[0], : mask.shape[1]]
     if rng.random() < 0.5:
-        radius = np.sqrt(area / np.pi)
-        shape = (yy - py) ** 2 + (xx - px) ** 2 <= radius**2
-    else:
-        aspect = rng.uniform(0.3, 3.0)
-        half_h, half_w = 0.5 * np.sqrt(area * aspect), 0.5 * np.sqrt(area / aspect)
-        shape = (np.abs(yy - py) <= half_h) & (np.abs(xx - px) <= half_w)
-    return shape
+        return (yy - py) ** 2 + (xx - px) ** 2 <= area / np.pi
+    aspect = rng.uniform(0.3, 3.0)
+    half_h, half_w = 0.5 * np.sqrt(area * aspect), 0.5 * np.sqrt(area / aspect)
+    return (np.abs(yy - py) <= half_h) & (np.abs(xx - px) <= half_w)

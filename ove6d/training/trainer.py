@@ -16,7 +16,7 @@ import math
 import os
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +41,7 @@ class TrainConfig:
     preset: str = field(default="cpu", metadata={"help": f"network preset: {sorted(PRESETS)}"})
     steps: int = field(default=6000, metadata={"help": "optimizer steps (cosine schedule length)"})
     max_minutes: float = field(default=0.0, metadata={"help": "stop after this long (0: never)"})
+    stop_at: int = field(default=0, metadata={"help": "pause at this step (0: never); rerun"})
     seed: int = field(default=0, metadata={"help": "seed of batches and initialisation"})
     lr: float = field(default=1e-3, metadata={"help": "initial learning rate"})
     lr_min: float = field(default=1e-5, metadata={"help": "final learning rate"})
@@ -175,9 +176,9 @@ def train(config: TrainConfig, triplets: TripletConfig | None = None,
                       "val_loss", "val_vp", "val_ocv", "val_ior", "val_top1"])
     val_sampler = TripletSampler(training_objects(2, "val"), net_config.input_size, triplets,
                                  augment)
-    val_batches = [{k: torch.as_tensor(v) for k, v in
-                    val_sampler.sample(np.random.default_rng([config.seed, 1_000_000_007, i])).to_arrays()
-                    .items()} for i in range(2)]
+    val_rngs = [np.random.default_rng([config.seed, 1_000_000_007, i]) for i in range(2)]
+    val_batches = [{k: torch.as_tensor(v) for k, v in val_sampler.sample(rng).to_arrays().items()}
+                   for rng in val_rngs]
     val_sampler.close()
     start = time.perf_counter()
     last_checkpoint = start
@@ -221,13 +222,14 @@ def train(config: TrainConfig, triplets: TripletConfig | None = None,
                 bar.set_postfix(loss=f"{rows['loss']:.3f}", vp=f"{rows['vp']:.3f}",
                                 ior=f"{rows['ior']:.3f}")
                 meter = {}
-            out_of_time = config.max_minutes and now - start > 60 * config.max_minutes
+            out_of_time = (config.max_minutes and now - start > 60 * config.max_minutes) or \
+                step == config.stop_at
             if now - last_checkpoint > 60 * config.checkpoint_minutes or out_of_time:
                 save_checkpoint(out, model, optimizer, step, config, net_config, triplets,
                                 augment, previous_wall + now - start)
                 last_checkpoint = now
             if out_of_time:
-                print(f"\nstopped after {config.max_minutes} min at step {step}; rerun to resume")
+                print(f"\npaused at step {step} of {config.steps}; rerun to resume")
                 break
     finally:
         bar.close()
@@ -277,10 +279,9 @@ def _resume(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer, config
     if state["network"] != asdict(net_config):
         raise ValueError(f"{out} holds a run of another network ({state['network']}); "
                          "use a new --out-dir")
-    saved = {**state["train"], "steps": config.steps, "max_minutes": config.max_minutes,
-             "workers": config.workers, "threads": config.threads}
-    if replace(config, **{k: saved[k] for k in ("steps", "max_minutes", "workers", "threads")}) \
-            != TrainConfig(**saved):
+    free = ("steps", "max_minutes", "stop_at", "workers", "threads")
+    saved = {**state["train"], **{k: getattr(config, k) for k in free}}
+    if config != TrainConfig(**saved):
         print(f"note: resuming {out} with changed options; the log keeps both")
     model.load_state_dict(load_file(out / "model.safetensors"))
     tensors = load_file(out / "optimizer.safetensors")

@@ -92,9 +92,12 @@ class TripletSampler:
                       znear_m=0.1 * distance_m, zfar_m=10.0 * distance_m)
 
     def render_crops(self, index: int, R: np.ndarray, distance_m: float,
-                     rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     rng: np.random.Generator | None = None,
+                     augment: AugmentConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Preprocessed crops (B, S, S) of object ``index`` at rotations R (B, 3, 3), augmented
-        when ``rng`` is given, and the rotations seen by each crop's virtual camera."""
+        (by ``augment``, default the sampler's) when ``rng`` is given, and the rotations seen by
+        each crop's virtual camera."""
+        augment = augment or self.augment
         diameter = float(self.diameters[index])
         camera = self.canvas_camera(diameter, distance_m)
         depths = self.renderer.render_depth_batch(camera, R, np.array([0.0, 0.0, distance_m]),
@@ -104,7 +107,7 @@ class TripletSampler:
         for b, depth in enumerate(depths):
             crop = None
             if rng is not None:
-                crop = preprocess(augment_depth(depth, diameter, rng, self.augment), None,
+                crop = preprocess(augment_depth(depth, diameter, rng, augment), None,
                                   camera, diameter, self.size, self.config.crop_margin)
             if crop is None:  # no augmentation, or it hid everything
                 crop = preprocess(depth, None, camera, diameter, self.size, self.config.crop_margin)

@@ -1,0 +1,66 @@
+import csv
+import json
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from ove6d.cli import main
+from ove6d.pretrained import export_run, load_network, weights_id
+from ove6d.training.trainer import TrainConfig, train
+from ove6d.training.triplets import TripletConfig
+
+SMALL = TripletConfig(objects_per_batch=2, views_per_object=4)
+
+
+def _config(out, steps, **kw):
+    return TrainConfig(out_dir=str(out), preset="tiny", steps=steps, objects_per_family=1,
+                       workers=0, threads=1, log_every=1, val_every=2, **kw)
+
+
+def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
+    torch.manual_seed(0)
+    straight = train(_config(tmp_path / "straight", 4), SMALL)
+    train(_config(tmp_path / "resumed", 4, stop_at=2), SMALL)
+    assert json.loads((tmp_path / "resumed" / "state.json").read_text())["step"] == 2
+    resumed = train(_config(tmp_path / "resumed", 4), SMALL)
+    a = load_file(straight / "model.safetensors")
+    b = load_file(resumed / "model.safetensors")
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6)
+    rows = list(csv.DictReader((resumed / "train_log.csv").open()))
+    assert [int(r["step"]) for r in rows] == [1, 2, 3, 4]
+    assert rows[1]["val_top1"] != ""  # validation every 2 steps
+    assert json.loads((resumed / "state.json").read_text())["step"] == 4
+
+
+def test_export_and_load_weights(tmp_path):
+    run = train(_config(tmp_path / "run", 1), SMALL)
+    path = export_run(run, "test-weights", tmp_path / "weights")
+    model = load_network(path)
+    assert model.config.input_size == 32 and not model.training
+    assert model.weights_id == weights_id(path) and len(model.weights_id) == 16
+    (tmp_path / "weights" / "test-weights.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not a network config"):
+        load_network(path)
+
+
+def test_foreign_weights_are_refused(tmp_path):
+    run = train(_config(tmp_path / "run", 1), SMALL)
+    path = export_run(run, "w", tmp_path / "weights")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["network"]["width"] = 16
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="do not fit"):
+        load_network(path)
+    path.with_suffix(".json").unlink()
+    with pytest.raises(FileNotFoundError, match="config"):
+        load_network(path)
+
+
+def test_bad_train_options():
+    with pytest.raises(ValueError, match="vp_loss"):
+        TrainConfig(vp_loss="triplet")
+    with pytest.raises(ValueError, match="preset"):
+        TrainConfig(preset="giant")
+    assert main(["train", "--preset", "giant"]) == 2
