@@ -41,6 +41,15 @@ def build_parser() -> argparse.ArgumentParser:
     train.set_defaults(handler=_train)
 
     from ove6d.eval_net import EvalNetConfig
+    from ove6d.training.datagen import DatagenConfig
+
+    datagen = sub.add_parser("datagen", help="write training batches to disk as .npz shards",
+                             description="Render training triplets once; see "
+                             "ove6d/training/datagen.py.")
+    add_config_arguments(datagen, DatagenConfig)
+    for config_cls in _train_configs()[1:]:
+        add_config_arguments(datagen, config_cls)
+    datagen.set_defaults(handler=_datagen)
 
     eval_net = sub.add_parser("eval-net", help="score network weights against baselines",
                               description="Viewpoint retrieval, in-plane and verification "
@@ -53,6 +62,27 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--name", required=True, help="weights name, e.g. ove6d-cpu")
     export.add_argument("--out", default=None, help="destination (default: the package)")
     export.set_defaults(handler=_export_weights)
+
+    codebook = sub.add_parser("codebook", help="add, list or remove object codebooks")
+    codebook_sub = codebook.add_subparsers(dest="action", metavar="ACTION", required=True)
+    add = codebook_sub.add_parser("add", help="build the codebook of a mesh or procedural object")
+    add.add_argument("--db", required=True, help="codebook database folder")
+    add.add_argument("--mesh", help="mesh file (OBJ/PLY/STL/GLB/OFF)")
+    add.add_argument("--units", default="mm", choices=["m", "cm", "mm"], help="mesh file units")
+    add.add_argument("--object-id", help="id in the database (default: file stem)")
+    add.add_argument("--family", help="procedural family instead of a mesh file")
+    add.add_argument("--seed", type=int, default=0, help="procedural seed")
+    add.add_argument("--views", type=int, default=4000, help="viewpoints N")
+    add.add_argument("--weights", default=None, help="network weights (default: shipped)")
+    add.add_argument("--overwrite", action="store_true", help="replace an existing codebook")
+    add.set_defaults(handler=_codebook_add)
+    listing = codebook_sub.add_parser("list", help="objects in a database")
+    listing.add_argument("--db", required=True, help="codebook database folder")
+    listing.set_defaults(handler=_codebook_list)
+    remove = codebook_sub.add_parser("remove", help="delete one object's codebook")
+    remove.add_argument("--db", required=True, help="codebook database folder")
+    remove.add_argument("--object-id", required=True, help="id to remove")
+    remove.set_defaults(handler=_codebook_remove)
 
     objects = sub.add_parser("objects", help="list or export procedural objects")
     objects_sub = objects.add_subparsers(dest="action", metavar="ACTION", required=True)
@@ -106,6 +136,16 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _datagen(args: argparse.Namespace) -> int:
+    from ove6d.training.datagen import DatagenConfig, generate
+
+    _, triplet_cls, augment_cls = _train_configs()
+    out = generate(config_from_args(DatagenConfig, args), config_from_args(triplet_cls, args),
+                   config_from_args(augment_cls, args))
+    print(f"wrote shards and dataset.json to {out}")
+    return 0
+
+
 def _eval_net(args: argparse.Namespace) -> int:
     from ove6d.eval_net import EvalNetConfig, evaluate
 
@@ -121,6 +161,43 @@ def _export_weights(args: argparse.Namespace) -> int:
 
     path = export_run(args.run, args.name, args.out or WEIGHTS_DIR)
     print(f"wrote {path} with its .json config and training log")
+    return 0
+
+
+def _codebook_add(args: argparse.Namespace) -> int:
+    from ove6d.codebook import CodebookDatabase
+    from ove6d.mesh import load_object_model
+    from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
+
+    if bool(args.mesh) == bool(args.family):
+        raise ValueError("give either --mesh or --family")
+    if args.mesh:
+        obj = load_object_model(args.mesh, units=args.units, name=args.object_id)
+    else:
+        from envs.objects.library import make_object
+
+        obj = make_object(args.family, args.seed)
+    network = load_network(weights_path(args.weights or DEFAULT_WEIGHTS))
+    codebook = CodebookDatabase(args.db).add(network, obj, args.views, args.overwrite)
+    print(f"added {obj.name} ({args.views} views, diameter {1000 * obj.diameter_m:.1f} mm) in "
+          f"{codebook.meta['build_seconds']:.1f} s to {args.db}")
+    return 0
+
+
+def _codebook_list(args: argparse.Namespace) -> int:
+    from ove6d.codebook import CodebookDatabase
+
+    for meta in CodebookDatabase(args.db).list():
+        print(f"{meta['object_id']:24s} {meta['views']:6d} views  diameter "
+              f"{1000 * meta['diameter_m']:7.1f} mm  weights {meta['weights_id']}")
+    return 0
+
+
+def _codebook_remove(args: argparse.Namespace) -> int:
+    from ove6d.codebook import CodebookDatabase
+
+    CodebookDatabase(args.db).remove(args.object_id)
+    print(f"removed {args.object_id} from {args.db}")
     return 0
 
 

@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from ove6d.network import PRESETS, NetworkConfig, OVE6DNet, angle_to_cos_sin, rotate_images
 from ove6d.training.augment import AugmentConfig
+from ove6d.training.datagen import load_shard, shard_paths
 from ove6d.training.losses import (
     inplane_loss,
     verification_loss,
@@ -53,6 +54,7 @@ class TrainConfig:
     weight_ior: float = field(default=1.0, metadata={"help": "in-plane loss weight"})
     margin: float = field(default=0.1, metadata={"help": "ranking margins"})
     objects_per_family: int = field(default=30, metadata={"help": "train-split objects a family"})
+    data: str = field(default="", metadata={"help": "'ove6d datagen' folder (default: render)"})
     bf16: bool = field(default=True, metadata={"help": "bfloat16 autocast (CPU AMX)"})
     workers: int = field(default=1, metadata={"help": "render processes (0: in the trainer)"})
     threads: int = field(default=0, metadata={"help": "torch threads (0: all cores)"})
@@ -98,18 +100,23 @@ def validate(model: OVE6DNet, batches: list[dict[str, torch.Tensor]], config: Tr
 
 
 class _Batches(torch.utils.data.IterableDataset):
-    """Batches ``start, start + 1, ...`` rendered in whichever process iterates."""
+    """Batches ``start, start + 1, ...``: read from shards, or rendered in whichever process
+    iterates."""
 
     def __init__(self, objects_per_family: int, input_size: int, triplets: TripletConfig,
-                 augment: AugmentConfig, seed: int, start: int) -> None:
+                 augment: AugmentConfig, seed: int, start: int, data: str = "") -> None:
         self.args = (objects_per_family, input_size, triplets, augment)
         self.seed, self.start = seed, start
+        self.shards = shard_paths(data, input_size) if data else []
 
     def __iter__(self) -> Iterator[dict[str, np.ndarray]]:
         objects_per_family, input_size, triplets, augment = self.args
+        step = self.start
+        while self.shards:
+            yield load_shard(self.shards[step % len(self.shards)])
+            step += 1
         sampler = TripletSampler(training_objects(objects_per_family), input_size, triplets,
                                  augment)
-        step = self.start
         while True:
             yield sampler.sample(np.random.default_rng([self.seed, step])).to_arrays()
             step += 1
@@ -160,7 +167,7 @@ def train(config: TrainConfig, triplets: TripletConfig | None = None,
         print(f"{out}: already trained for {step} steps")
         return out
     data = _Batches(config.objects_per_family, net_config.input_size, triplets, augment,
-                    config.seed, step)
+                    config.seed, step, config.data)
     # Workers are spawned, not forked: a forked child inherits this process's GL state and
     # hangs creating its own EGL context.
     loader = torch.utils.data.DataLoader(
@@ -279,7 +286,7 @@ def _resume(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer, config
     if state["network"] != asdict(net_config):
         raise ValueError(f"{out} holds a run of another network ({state['network']}); "
                          "use a new --out-dir")
-    free = ("steps", "max_minutes", "stop_at", "workers", "threads")
+    free = ("steps", "max_minutes", "stop_at", "workers", "threads", "data")
     saved = {**state["train"], **{k: getattr(config, k) for k in free}}
     if config != TrainConfig(**saved):
         print(f"note: resuming {out} with changed options; the log keeps both")

@@ -6,9 +6,9 @@ anchor: hard negatives). For each anchor: ``V`` rendered at ``R`` (clean, codebo
 ``V_γ`` (another viewpoint) is the nearest other anchor of the same object, so no extra render.
 
 Rendering goes straight into a small object-centred canvas whose focal already matches the
-zoomed crop (no full frame); the canvas is then preprocessed by :func:`ove6d.preprocess.preprocess`
-like any query. Symmetric objects: pairs whose viewpoints coincide up to a symmetry (and pairs
-within ``same_view_deg``) are flagged in ``ignore`` so they are never used as negatives.
+zoomed crop (no full frame), preprocessed like any query (:class:`ove6d.views.ViewRenderer`).
+Symmetric objects: pairs whose viewpoints coincide up to a symmetry (and pairs within
+``same_view_deg``) are flagged in ``ignore`` so they are never used as negatives.
 """
 
 from __future__ import annotations
@@ -17,12 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ove6d.camera import Camera
 from ove6d.mesh import ObjectModel
-from ove6d.preprocess import preprocess
-from ove6d.render import MeshRenderer
-from ove6d.training.augment import AugmentConfig, augment_depth
+from ove6d.training.augment import AugmentConfig
 from ove6d.transforms import axis_angle_matrix, inplane_rotation, random_rotations
+from ove6d.views import ViewRenderer
 
 
 @dataclass(frozen=True)
@@ -80,41 +78,16 @@ class TripletSampler:
         self.size = int(input_size)
         self.config = config or TripletConfig()
         self.augment = augment or AugmentConfig()
-        self.canvas = int(round(self.size * self.config.canvas_scale))
-        self.renderer = MeshRenderer([o.mesh for o in objects], self.canvas, self.canvas)
         self.diameters = np.array([o.diameter_m for o in objects])
-
-    def canvas_camera(self, diameter_m: float, distance_m: float) -> Camera:
-        """Object-centred camera whose crop of ``crop_margin × diameter`` spans S pixels."""
-        focal = self.size * distance_m / (self.config.crop_margin * diameter_m)
-        centre = (self.canvas - 1) / 2
-        return Camera(self.canvas, self.canvas, focal, focal, centre, centre,
-                      znear_m=0.1 * distance_m, zfar_m=10.0 * distance_m)
+        self.views = ViewRenderer([o.mesh for o in objects], self.diameters, self.size,
+                                  self.config.crop_margin, self.config.canvas_scale)
 
     def render_crops(self, index: int, R: np.ndarray, distance_m: float,
                      rng: np.random.Generator | None = None,
                      augment: AugmentConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Preprocessed crops (B, S, S) of object ``index`` at rotations R (B, 3, 3), augmented
-        (by ``augment``, default the sampler's) when ``rng`` is given, and the rotations seen by
-        each crop's virtual camera."""
-        augment = augment or self.augment
-        diameter = float(self.diameters[index])
-        camera = self.canvas_camera(diameter, distance_m)
-        depths = self.renderer.render_depth_batch(camera, R, np.array([0.0, 0.0, distance_m]),
-                                                  index=index)
-        crops = np.zeros((len(R), self.size, self.size), np.float32)
-        R_virtual = np.array(R, dtype=np.float64, copy=True)
-        for b, depth in enumerate(depths):
-            crop = None
-            if rng is not None:
-                crop = preprocess(augment_depth(depth, diameter, rng, augment), None,
-                                  camera, diameter, self.size, self.config.crop_margin)
-            if crop is None:  # no augmentation, or it hid everything
-                crop = preprocess(depth, None, camera, diameter, self.size, self.config.crop_margin)
-            if crop is not None:
-                crops[b] = crop.image
-                R_virtual[b] = crop.R_ray.T @ R[b]
-        return crops, R_virtual
+        """See :meth:`ove6d.views.ViewRenderer.render_crops`; ``augment`` defaults to the
+        sampler's own (used when ``rng`` is given)."""
+        return self.views.render_crops(index, R, distance_m, rng, augment or self.augment)
 
     def sample(self, rng: np.random.Generator) -> TripletBatch:
         cfg = self.config
@@ -133,8 +106,8 @@ class TripletSampler:
             ignore_blocks.append(same & ~np.eye(len(R), dtype=bool))
             masked = np.where(same, np.inf, angles)
             nearest = masked.argmin(axis=1)
-            nearest[~np.isfinite(masked.min(axis=1))] = (np.arange(len(R))[~np.isfinite(
-                masked.min(axis=1))] + 1) % len(R)  # all views alike (a sphere): any other
+            alike = ~np.isfinite(masked.min(axis=1))  # every other view alike: take any
+            nearest[alike] = (np.flatnonzero(alike) + 1) % len(R)
             anchors.append(V)
             queries.append(Q)
             thetas.append(theta)
@@ -155,7 +128,7 @@ class TripletSampler:
                             owner, np.concatenate(negatives), ignore)
 
     def close(self) -> None:
-        self.renderer.close()
+        self.views.close()
 
 
 def _anchor_rotations(rng: np.random.Generator, count: int, hard_fraction: float) -> np.ndarray:

@@ -52,12 +52,15 @@ def test_rotate_images_matches_inplane_rotation_convention():
 
 
 def test_rotation_round_trip_and_angle_helpers():
-    image = torch.rand(2, 3, 32, 32)
+    yy, xx = torch.meshgrid(torch.arange(32.0), torch.arange(32.0), indexing="ij")
+    blob = torch.exp(-((yy - 12.0) ** 2 + (xx - 19.0) ** 2) / 20.0)  # smooth, off-centre
+    image = blob.expand(2, 3, 32, 32)
     cs = angle_to_cos_sin(torch.tensor([0.7, -2.0]))
     torch.testing.assert_close(cos_sin_to_angle(cs), torch.tensor([0.7, -2.0]))
-    back = rotate_images(rotate_images(image, cs), angle_to_cos_sin(-cos_sin_to_angle(cs)))
-    centre = (slice(None), slice(None), slice(12, 20), slice(12, 20))
-    assert (back - image)[centre].abs().mean() < 0.15  # bilinear resampling twice
+    turned = rotate_images(image, cs)
+    assert (turned - image).abs().max() > 0.5  # it moved
+    back = rotate_images(turned, angle_to_cos_sin(-cos_sin_to_angle(cs)))
+    assert (back - image).abs().max() < 0.05  # bilinear resampling twice
 
 
 def test_encode_numpy_batches():

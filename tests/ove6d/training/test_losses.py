@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
 import torch
-import torch.nn.functional as F
 
 from envs.objects.library import make_object
 from ove6d.network import angle_to_cos_sin, build_network

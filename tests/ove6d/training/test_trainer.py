@@ -14,8 +14,9 @@ SMALL = TripletConfig(objects_per_batch=2, views_per_object=4)
 
 
 def _config(out, steps, **kw):
-    return TrainConfig(out_dir=str(out), preset="tiny", steps=steps, objects_per_family=1,
-                       workers=0, threads=1, log_every=1, val_every=2, **kw)
+    kw = {"preset": "tiny", **kw}
+    return TrainConfig(out_dir=str(out), steps=steps, objects_per_family=1, workers=0,
+                       threads=1, log_every=1, val_every=2, **kw)
 
 
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
@@ -64,3 +65,24 @@ def test_bad_train_options():
     with pytest.raises(ValueError, match="preset"):
         TrainConfig(preset="giant")
     assert main(["train", "--preset", "giant"]) == 2
+
+
+def test_datagen_shards_train_like_rendered_batches(tmp_path):
+    from ove6d.training.datagen import DatagenConfig, generate, load_shard
+
+    data = generate(DatagenConfig(out=str(tmp_path / "data"), batches=2, input_size=32,
+                                  objects_per_family=1, seed=0), SMALL)
+    shards = sorted(data.glob("shard_*.npz"))
+    assert len(shards) == 2
+    meta = json.loads((data / "dataset.json").read_text())
+    assert len(meta["objects"]) == 10 and "mug" not in {o["family"] for o in meta["objects"]}
+    arrays = load_shard(shards[0])
+    assert arrays["anchors"].shape == (8, 32, 32) and arrays["ignore"].dtype == bool
+    # Shard k is batch k of the on-the-fly sampler: the same training either way.
+    from_disk = train(_config(tmp_path / "disk", 2, data=str(data)), SMALL)
+    rendered = train(_config(tmp_path / "render", 2), SMALL)
+    a, b = load_file(from_disk / "model.safetensors"), load_file(rendered / "model.safetensors")
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="px"):
+        train(_config(tmp_path / "bad", 2, data=str(data), preset="cpu"), SMALL)

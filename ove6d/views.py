@@ -1,0 +1,66 @@
+"""Object-centred views: render an object straight into a zoomed canvas and preprocess it
+exactly as a query (:func:`ove6d.preprocess.preprocess`). Shared by training triplets,
+codebooks and evaluation, so all three see identical crops.
+
+Convention: the object sits on the canvas camera's optical axis at ``distance_m``; the canvas
+focal makes ``crop_margin × diameter`` span the crop side S; the canvas is ``canvas_scale × S``
+wide so that the preprocessing can recentre on the mask. Returned rotations are those seen by
+each crop's virtual camera (``R_ray.T @ R``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import trimesh
+
+from ove6d.camera import Camera
+from ove6d.preprocess import preprocess
+from ove6d.render import MeshRenderer
+from ove6d.training.augment import AugmentConfig, augment_depth
+
+
+class ViewRenderer:
+    """Renders preprocessed crops (B, S, S) of any of a fixed set of meshes."""
+
+    def __init__(self, meshes: Sequence[trimesh.Trimesh], diameters_m: Sequence[float],
+                 input_size: int, crop_margin: float = 1.3, canvas_scale: float = 1.5) -> None:
+        self.size = int(input_size)
+        self.crop_margin = crop_margin
+        self.canvas = int(round(self.size * canvas_scale))
+        self.diameters = np.asarray(diameters_m, dtype=np.float64)
+        self.renderer = MeshRenderer(list(meshes), self.canvas, self.canvas)
+
+    def canvas_camera(self, diameter_m: float, distance_m: float) -> Camera:
+        """Object-centred camera whose crop of ``crop_margin × diameter`` spans S pixels."""
+        focal = self.size * distance_m / (self.crop_margin * diameter_m)
+        centre = (self.canvas - 1) / 2
+        return Camera(self.canvas, self.canvas, focal, focal, centre, centre,
+                      znear_m=0.1 * distance_m, zfar_m=10.0 * distance_m)
+
+    def render_crops(self, index: int, R: np.ndarray, distance_m: float,
+                     rng: np.random.Generator | None = None,
+                     augment: AugmentConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Crops (B, S, S) float32 of mesh ``index`` at rotations R (B, 3, 3), augmented by
+        ``augment`` when both it and ``rng`` are given, and the virtual cameras' rotations."""
+        diameter = float(self.diameters[index])
+        camera = self.canvas_camera(diameter, distance_m)
+        depths = self.renderer.render_depth_batch(camera, R, np.array([0.0, 0.0, distance_m]),
+                                                  index=index)
+        crops = np.zeros((len(R), self.size, self.size), np.float32)
+        R_virtual = np.array(R, dtype=np.float64, copy=True)
+        for b, depth in enumerate(depths):
+            crop = None
+            if rng is not None and augment is not None:
+                crop = preprocess(augment_depth(depth, diameter, rng, augment), None, camera,
+                                  diameter, self.size, self.crop_margin)
+            if crop is None:  # no augmentation, or it hid everything
+                crop = preprocess(depth, None, camera, diameter, self.size, self.crop_margin)
+            if crop is not None:
+                crops[b] = crop.image
+                R_virtual[b] = crop.R_ray.T @ R[b]
+        return crops, R_virtual
+
+    def close(self) -> None:
+        self.renderer.close()
