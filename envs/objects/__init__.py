@@ -1,0 +1,1 @@
+"""ShapeNet-like tabletop objects: procedural families, user meshes, ShapeNetCore, splits."""
