@@ -100,14 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    config = config_from_args(DemoConfig, args)
-    summary = run_and_report(config)
-    return 0 if summary else 1
-
-
-def run_and_report(config: DemoConfig) -> dict:
     from ove6d.demo import run_demo
 
+    config = config_from_args(DemoConfig, args)
     summary = run_demo(config)
     print(f"{'object':18s} {'family':12s} {'diam mm':>8s} {'symmetry':>10s} {'visible px':>10s}")
     for o in summary["objects"]:
@@ -115,7 +110,7 @@ def run_and_report(config: DemoConfig) -> dict:
               f"{o['symmetry']:>10s} {o['visible_px']:10d}")
     out = Path(config.out_dir)
     print(f"wrote {out / 'montage.png'} and {out / 'scene.json'} in {summary['seconds']:.1f} s")
-    return summary
+    return 0
 
 
 def _train_configs() -> tuple[type, ...]:

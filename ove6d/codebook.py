@@ -70,12 +70,12 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
     start = time.perf_counter()
     R = viewpoint_rotations(fibonacci_sphere(views))
     renderer = ViewRenderer([obj.mesh], [obj.diameter_m], network.config.input_size, crop_margin)
-    crops, rotations, features, embeddings = [], [], [], []
+    histograms, rotations, features, embeddings = [], [], [], []
     try:
         for s in range(0, views, batch_size):
             c, r = renderer.render_crops(0, R[s : s + batch_size], distance_factor * obj.diameter_m)
             e, f = encode(network, c, keep_features=True)
-            crops.append(histogram_descriptor(c))
+            histograms.append(histogram_descriptor(c))
             rotations.append(r)
             features.append(f.astype(np.float16))
             embeddings.append(e)
@@ -87,7 +87,7 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
             "distance_factor": distance_factor, "crop_margin": crop_margin,
             "input_size": network.config.input_size, "build_seconds": time.perf_counter() - start}
     return Codebook(meta, np.concatenate(embeddings), np.concatenate(rotations),
-                    np.concatenate(features), np.concatenate(crops), obj)
+                    np.concatenate(features), np.concatenate(histograms), obj)
 
 
 def save_codebook(codebook: Codebook, folder: str | Path) -> Path:

@@ -31,14 +31,6 @@ class DemoConfig:
     elevation_deg: float = field(default=55.0, metadata={"help": "camera elevation"})
 
 
-@dataclass(frozen=True)
-class PlacedObject:
-    name: str
-    mesh_index: int
-    R_obj2world: np.ndarray
-    t_obj2world_m: np.ndarray
-
-
 def arrange_on_table(footprints_m: list[float], heights_m: list[float], rng: np.random.Generator,
                      table_half_m: float = 0.3) -> list[tuple[np.ndarray, np.ndarray]]:
     """Upright, non-overlapping placements on the plane z = 0: ``(R_obj2world, t_obj2world_m)``

@@ -54,12 +54,11 @@ class ObjectModel:
 
 def mesh_diameter(mesh: trimesh.Trimesh) -> float:
     """Largest vertex-to-vertex distance in the mesh's units (exact, over hull vertices)."""
-    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    points = np.asarray(mesh.vertices, dtype=np.float64)
     try:
-        points = vertices[mesh.convex_hull.vertices] if len(vertices) > 4 else vertices
-        points = np.asarray(points) if points.ndim == 2 else vertices
-    except Exception:  # qhull fails on flat or degenerate input; fall back to all vertices
-        points = vertices
+        points = np.asarray(mesh.convex_hull.vertices, dtype=np.float64)
+    except Exception:  # qhull fails on flat or degenerate input: use every vertex
+        pass
     best = 0.0
     for start in range(0, len(points), 2048):  # bounded memory for large hulls
         chunk = points[start : start + 2048]

@@ -16,6 +16,7 @@ virtual camera maps to the real camera as ``R_obj2cam = R_ray @ R_virtual``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -73,6 +74,14 @@ def initial_location(depth_m: np.ndarray, mask: np.ndarray, camera: Camera
     return ray * d_c, d_c
 
 
+@lru_cache(maxsize=8)
+def _pixel_grid(size: int) -> np.ndarray:
+    """(size², 2) pixel coordinates ``(u, v)`` in row-major order (read-only, shared)."""
+    grid = np.stack(np.meshgrid(np.arange(size), np.arange(size)), -1).reshape(-1, 2)
+    grid.setflags(write=False)
+    return grid
+
+
 def preprocess(depth_m: np.ndarray, mask: np.ndarray | None, camera: Camera, diameter_m: float,
                size: int, margin: float = 1.3) -> Crop | None:
     """Preprocess one object view; None when the mask holds no valid depth.
@@ -95,8 +104,7 @@ def preprocess(depth_m: np.ndarray, mask: np.ndarray | None, camera: Camera, dia
     centre = (size - 1) / 2
     virtual = Camera(size, size, focal, focal, centre, centre, camera.znear_m, camera.zfar_m)
     # For every virtual pixel: its ray in the real camera, then the real pixel it hits.
-    grid = np.stack(np.meshgrid(np.arange(size), np.arange(size)), -1).reshape(-1, 2)
-    rays = virtual.pixel_rays(grid) @ R_ray.T
+    rays = virtual.pixel_rays(_pixel_grid(size)) @ R_ray.T
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = camera.project(rays)
     map_u = np.nan_to_num(uv[:, 0], nan=-1e6).reshape(size, size).astype(np.float32)

@@ -104,10 +104,7 @@ class MeshRenderer:
             R_obj2cam: (B, 3, 3) rotations.
             t_obj2cam_m: (B, 3) translations, or (3,) shared by all poses.
         """
-        R = as_rotation_matrices(R_obj2cam, "R_obj2cam").reshape(-1, 3, 3)
-        t = np.asarray(t_obj2cam_m, dtype=np.float64)
-        t = np.broadcast_to(t, (len(R), 3)) if t.shape == (3,) else t
-        R, t = _check_poses(R, t, len(R))
+        R, t = _check_poses(R_obj2cam, t_obj2cam_m)
         renderer = self._prepare(camera)
         out = np.empty((len(R), camera.height, camera.width), dtype=np.float32)
         for b in range(len(R)):
@@ -164,9 +161,14 @@ class MeshRenderer:
         return depth
 
 
-def _check_poses(R: np.ndarray, t: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+def _check_poses(R: np.ndarray, t: np.ndarray, count: int | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Validated (N, 3, 3) rotations and (N, 3) translations; N is ``count`` or, when None, the
+    number of rotations, a single (3,) translation then being shared by all."""
     R = as_rotation_matrices(R, "R_obj2cam").reshape(-1, 3, 3)
-    t = np.asarray(t, dtype=np.float64).reshape(-1, 3)
+    count = len(R) if count is None else count
+    t = np.asarray(t, dtype=np.float64)
+    t = np.broadcast_to(t, (count, 3)) if t.shape == (3,) else t.reshape(-1, 3)
     if len(R) != count or len(t) != count:
         raise ValueError(f"expected {count} poses, got {len(R)} rotations and {len(t)} translations")
     if not np.all(np.isfinite(t)):

@@ -78,8 +78,8 @@ class TripletSampler:
         self.size = int(input_size)
         self.config = config or TripletConfig()
         self.augment = augment or AugmentConfig()
-        self.diameters = np.array([o.diameter_m for o in objects])
-        self.views = ViewRenderer([o.mesh for o in objects], self.diameters, self.size,
+        self.views = ViewRenderer([o.mesh for o in objects], [o.diameter_m for o in objects],
+                                  self.size,
                                   self.config.crop_margin, self.config.canvas_scale)
 
     def render_crops(self, index: int, R: np.ndarray, distance_m: float,
@@ -98,7 +98,7 @@ class TripletSampler:
         for slot, index in enumerate(chosen):
             R = _anchor_rotations(rng, cfg.views_per_object, cfg.hard_fraction)
             theta = rng.uniform(-np.pi, np.pi, size=len(R))
-            distance = rng.uniform(*cfg.distance_factors) * self.diameters[index]
+            distance = rng.uniform(*cfg.distance_factors) * self.views.diameters[index]
             V, R_virtual = self.render_crops(index, R, distance)
             Q, _ = self.render_crops(index, inplane_rotation(theta) @ R, distance, rng)
             angles = self.objects[index].symmetry.viewpoint_angles(R_virtual, R_virtual)
