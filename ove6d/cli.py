@@ -29,8 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="ove6d", description="OVE6D pose estimation of unseen objects, with a MuJoCo world.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    demo = sub.add_parser("demo", help="render procedural objects on a table; write a montage",
-                          description="The main job on embedded defaults (no downloads).")
+    demo = sub.add_parser("demo", help="estimate poses of unseen objects on a rendered table",
+                          description="The main job on embedded defaults (shipped weights, "
+                          "procedural objects, no downloads); see ove6d/demo.py.")
     add_config_arguments(demo, DemoConfig)
     demo.set_defaults(handler=_demo)
 
@@ -84,6 +85,28 @@ def build_parser() -> argparse.ArgumentParser:
     remove.add_argument("--object-id", required=True, help="id to remove")
     remove.set_defaults(handler=_codebook_remove)
 
+    from ove6d.estimator import EstimatorConfig
+
+    estimate = sub.add_parser(
+        "estimate", help="pose of one object from a depth image, a mask and K (JSON out)",
+        description="Run the OVE6D cascade on files; prints the pose as JSON (metres, "
+        "object-to-camera, OpenCV axes). Timings go to stderr.")
+    estimate.add_argument("--db", required=True, help="codebook database folder")
+    estimate.add_argument("--object-id", required=True, help="object id in the database")
+    estimate.add_argument("--depth", required=True, help="depth image: uint16 PNG or .npy")
+    estimate.add_argument("--depth-scale", type=float, default=None,
+                          help="metres per depth unit (default: 0.001 for PNG, 1 for float .npy;"
+                          " a --K JSON's depth_scale, BOP-style in mm per unit, wins)")
+    estimate.add_argument("--mask", required=True, help="mask image (PNG or .npy), non-zero = object")
+    estimate.add_argument("--mask-label", type=int, default=None,
+                          help="use pixels equal to this value (instance label images)")
+    estimate.add_argument("--K", required=True, dest="intrinsics",
+                          help="'fx,fy,cx,cy' or a JSON file with K or fx, fy, cx, cy")
+    estimate.add_argument("--weights", default=None, help="network weights (default: shipped)")
+    estimate.add_argument("--out", default=None, help="also write the JSON to this file")
+    add_config_arguments(estimate, EstimatorConfig)
+    estimate.set_defaults(handler=_estimate)
+
     objects = sub.add_parser("objects", help="list or export procedural objects")
     objects_sub = objects.add_subparsers(dest="action", metavar="ACTION", required=True)
     listing = objects_sub.add_parser("list", help="families, splits and metadata")
@@ -104,12 +127,22 @@ def _demo(args: argparse.Namespace) -> int:
 
     config = config_from_args(DemoConfig, args)
     summary = run_demo(config)
-    print(f"{'object':18s} {'family':12s} {'diam mm':>8s} {'symmetry':>10s} {'visible px':>10s}")
+    print(f"{'object':18s} {'symmetry':>10s} {'visible':>7s} {'status':>8s} {'ADD(-S)/d':>9s} "
+          f"{'+ICP':>6s} {'rot °':>6s} {'trans mm':>8s} {'ms':>6s}")
     for o in summary["objects"]:
-        print(f"{o['name']:18s} {o['family']:12s} {1000 * o['diameter_m']:8.1f} "
-              f"{o['symmetry']:>10s} {o['visible_px']:10d}")
+        ok = o["status"] == "ok"
+        errors = (f"{o['add_cascade_m'] / o['diameter_m']:9.3f} {o['add_m'] / o['diameter_m']:6.3f} "
+                  f"{o['rotation_error_deg']:6.1f} {1000 * o['translation_error_m']:8.1f}"
+                  if ok else f"{'—':>9s} {'—':>6s} {'—':>6s} {'—':>8s}")
+        total = o["timings_ms"].get("total", 0.0)
+        print(f"{o['name']:18s} {o['symmetry']:>10s} {o['visible_px']:7d} {o['status']:>8s} "
+              f"{errors} {total:6.1f}")
+    hits = [o["add_m"] < 0.1 * o["diameter_m"] for o in summary["objects"] if "add_m" in o]
+    print(f"ADD(-S) < 0.1·d: {sum(hits)}/{len(summary['objects'])} objects "
+          f"(ICP: {summary['estimator']['icp']})")
     out = Path(config.out_dir)
-    print(f"wrote {out / 'montage.png'} and {out / 'scene.json'} in {summary['seconds']:.1f} s")
+    print(f"wrote {out / 'overlay.png'}, {out / 'montage.png'} and {out / 'results.json'} in "
+          f"{summary['seconds']:.1f} s")
     return 0
 
 
@@ -173,7 +206,8 @@ def _codebook_add(args: argparse.Namespace) -> int:
 
         obj = make_object(args.family, args.seed)
     network = load_network(weights_path(args.weights or DEFAULT_WEIGHTS))
-    codebook = CodebookDatabase(args.db).add(network, obj, args.views, args.overwrite)
+    codebook = CodebookDatabase(args.db).add(network, obj, args.views, args.overwrite,
+                                             progress=True)
     print(f"added {obj.name} ({args.views} views, diameter {1000 * obj.diameter_m:.1f} mm) in "
           f"{codebook.meta['build_seconds']:.1f} s to {args.db}")
     return 0
@@ -194,6 +228,34 @@ def _codebook_remove(args: argparse.Namespace) -> int:
     CodebookDatabase(args.db).remove(args.object_id)
     print(f"removed {args.object_id} from {args.db}")
     return 0
+
+
+def _estimate(args: argparse.Namespace) -> int:
+    from ove6d.camera import Camera
+    from ove6d.codebook import CodebookDatabase
+    from ove6d.estimator import EstimatorConfig, PoseEstimator
+    from ove6d.inout import load_depth, load_mask, parse_intrinsics
+    from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
+
+    K, camera_info = parse_intrinsics(args.intrinsics)
+    scale = args.depth_scale
+    if "depth_scale" in camera_info:  # BOP: millimetres per unit
+        scale = 0.001 * float(camera_info["depth_scale"])
+    depth = load_depth(args.depth, scale)
+    mask = load_mask(args.mask, args.mask_label)
+    camera = Camera.from_K(K, depth.shape[1], depth.shape[0])
+    network = load_network(weights_path(args.weights or DEFAULT_WEIGHTS))
+    config = config_from_args(EstimatorConfig, args)
+    with PoseEstimator(network, CodebookDatabase(args.db), config) as estimator:
+        result = estimator.estimate_one(depth, camera, args.object_id, mask)
+    text = json.dumps(result.to_json(), indent=2)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text)
+    stages = ", ".join(f"{k} {v:.1f}" for k, v in result.timings_ms.items())
+    print(f"{result.object_id}: {result.status}, score {result.score:.3f}; ms: {stages}",
+          file=sys.stderr)
+    return 0 if result.ok else 1
 
 
 def _objects_list(args: argparse.Namespace) -> int:

@@ -4,10 +4,11 @@ preprocessed exactly as queries are and encoded by the network; and a database f
 On disk, one folder per object (``DB/<object_id>/``): ``meta.json`` (object id, diameter,
 symmetry, mesh hash, weights id, settings), ``embeddings.npy`` (N, D) float32,
 ``rotations.npy`` (N, 3, 3) virtual-camera rotations, ``features.npy`` (N, C, h, w) float16
-(memory-mapped: a query reads only its top-K rows), ``histograms.npy`` (N, 40) non-learned
-descriptors, and ``mesh.ply`` (millimetres) for rendering hypotheses. Everything loads without
-pickle. A folder is written under a temporary name and renamed, so adding or removing an
-object never disturbs the others or leaves half a codebook.
+and ``images.npy`` (N, S, S) uint8 crops (both memory-mapped: a query reads only its top-K
+rows), ``histograms.npy`` (N, 40) non-learned descriptors, and ``mesh.ply`` (millimetres)
+for rendering hypotheses. Everything loads without pickle. A folder is written under a
+temporary name and renamed, so adding or removing an object never disturbs the others or leaves
+half a codebook.
 
 Convention: rotations are object-to-virtual-camera (see :mod:`ove6d.preprocess`).
 """
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from ove6d.descriptors import histogram_descriptor
 from ove6d.mesh import ObjectModel, export_mesh, load_mesh
@@ -30,8 +32,20 @@ from ove6d.symmetry import Symmetry
 from ove6d.transforms import fibonacci_sphere, viewpoint_rotations
 from ove6d.views import ViewRenderer
 
-FORMAT_VERSION = 1
-ARRAYS = ("embeddings", "rotations", "features", "histograms")
+FORMAT_VERSION = 2
+ARRAYS = ("embeddings", "rotations", "features", "images", "histograms")
+IMAGE_SCALE = 127.5  # uint8 crop = round(normalised depth × scale), 0 = background
+
+
+def quantize_crops(crops: np.ndarray) -> np.ndarray:
+    """(N, S, S) float crops -> uint8 (object pixels 1..255, background 0)."""
+    q = np.clip(np.rint(crops * IMAGE_SCALE), 1, 255).astype(np.uint8)
+    return np.where(crops > 0, q, 0).astype(np.uint8)
+
+
+def dequantize_crops(images: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`quantize_crops` (to within half a step), float32."""
+    return np.asarray(images, dtype=np.float32) / IMAGE_SCALE
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,7 +55,8 @@ class Codebook:
     Attributes:
         meta: the ``meta.json`` contents.
         embeddings: (N, D) float32 unit vectors. rotations: (N, 3, 3).
-        features: (N, C, h, w) float16. histograms: (N, 40) float32.
+        features: (N, C, h, w) float16. images: (N, S, S) uint8 quantised crops.
+        histograms: (N, 40) float32.
         model: the object (mesh in metres, symmetry).
     """
 
@@ -49,6 +64,7 @@ class Codebook:
     embeddings: np.ndarray
     rotations: np.ndarray
     features: np.ndarray
+    images: np.ndarray
     histograms: np.ndarray
     model: ObjectModel
 
@@ -63,21 +79,24 @@ class Codebook:
 
 def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
                    distance_factor: float = 5.0, crop_margin: float = 1.3,
-                   batch_size: int = 500) -> Codebook:
-    """Render, preprocess and encode ``views`` viewpoints of ``obj`` (in memory)."""
+                   batch_size: int = 500, progress: bool = False) -> Codebook:
+    """Render, preprocess and encode ``views`` viewpoints of ``obj`` (in memory); ``progress``
+    shows a bar on stderr."""
     if views < 1:
         raise ValueError(f"a codebook needs at least one view, got {views}")
     start = time.perf_counter()
     R = viewpoint_rotations(fibonacci_sphere(views))
     renderer = ViewRenderer([obj.mesh], [obj.diameter_m], network.config.input_size, crop_margin)
-    histograms, rotations, features, embeddings = [], [], [], []
+    histograms, rotations, features, images, embeddings = [], [], [], [], []
     try:
-        for s in range(0, views, batch_size):
+        for s in tqdm(range(0, views, batch_size), desc=f"codebook {obj.name}", unit="batch",
+                      disable=not progress, leave=False):
             c, r = renderer.render_crops(0, R[s : s + batch_size], distance_factor * obj.diameter_m)
             e, f = encode(network, c, keep_features=True)
             histograms.append(histogram_descriptor(c))
             rotations.append(r)
             features.append(f.astype(np.float16))
+            images.append(quantize_crops(c))
             embeddings.append(e)
     finally:
         renderer.close()
@@ -87,7 +106,8 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
             "distance_factor": distance_factor, "crop_margin": crop_margin,
             "input_size": network.config.input_size, "build_seconds": time.perf_counter() - start}
     return Codebook(meta, np.concatenate(embeddings), np.concatenate(rotations),
-                    np.concatenate(features), np.concatenate(histograms), obj)
+                    np.concatenate(features), np.concatenate(images), np.concatenate(histograms),
+                    obj)
 
 
 def save_codebook(codebook: Codebook, folder: str | Path) -> Path:
@@ -143,7 +163,7 @@ def load_codebook(folder: str | Path, weights_id: str | None = None) -> Codebook
     mesh = load_mesh(folder / "mesh.ply", units="mm", center=False)
     model = ObjectModel(meta["object_id"], mesh, symmetry)
     return Codebook(meta, np.asarray(arrays["embeddings"]), np.asarray(arrays["rotations"]),
-                    arrays["features"], np.asarray(arrays["histograms"]), model)
+                    arrays["features"], arrays["images"], np.asarray(arrays["histograms"]), model)
 
 
 class CodebookDatabase:
@@ -158,12 +178,12 @@ class CodebookDatabase:
         return self.root / object_id
 
     def add(self, network: OVE6DNet, obj: ObjectModel, views: int = 4000,
-            overwrite: bool = False) -> Codebook:
+            overwrite: bool = False, progress: bool = False) -> Codebook:
         """Build and store the codebook of ``obj`` under its name."""
         folder = self.folder(obj.name)
         if folder.exists() and not overwrite:
             raise ValueError(f"{obj.name!r} is already in {self.root}; remove it or overwrite")
-        codebook = build_codebook(network, obj, views)
+        codebook = build_codebook(network, obj, views, progress=progress)
         save_codebook(codebook, folder)
         return codebook
 

@@ -1,7 +1,9 @@
-"""The main job on embedded defaults: procedural test objects arranged on a table, rendered by
-MuJoCo through the LINEMOD camera, written as a depth / instance-mask montage.
+"""The main job on embedded defaults: procedural test objects (never trained on) arranged on a
+table, rendered by MuJoCo through the LINEMOD camera; codebooks built (or reused) with the
+shipped weights; every visible object's pose estimated from the depth image and its mask;
+errors against ground truth tabulated; an overlay of estimated and true 3D boxes written.
 
-(The pose-estimation demo grows from this once the estimator lands.)
+(Physical clutter replaces the arrangement once ``envs`` scenes land.)
 """
 
 from __future__ import annotations
@@ -14,18 +16,28 @@ from pathlib import Path
 import cv2
 import numpy as np
 import trimesh
+from tqdm import tqdm
 
 from ove6d.camera import Camera
+from ove6d.codebook import CodebookDatabase
+from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
+from ove6d.metrics import add_or_adds_error, rotation_error, translation_error
+from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 from ove6d.render import MeshRenderer
 from ove6d.transforms import axis_angle_matrix, look_at_rotation
-from ove6d.visualize import colorize_depth, colorize_labels, montage
+from ove6d.visualize import colorize_depth, colorize_labels, draw_outline, montage
 
 
 @dataclass(frozen=True)
 class DemoConfig:
     out_dir: str = field(default="outputs/demo", metadata={"help": "output folder"})
+    db_dir: str = field(default="outputs/codebooks", metadata={
+        "help": "codebook database (built on first use, reused after)"})
+    weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or .safetensors"})
+    views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
+    icp: str = field(default="after", metadata={"help": "ICP: off, before or after selection"})
     seed: int = field(default=0, metadata={"help": "seed of the arrangement"})
-    num_objects: int = field(default=8, metadata={"help": "objects on the table"})
+    num_objects: int = field(default=6, metadata={"help": "objects on the table"})
     split: str = field(default="test", metadata={"help": "object split: test or heldout"})
     distance_m: float = field(default=1.0, metadata={"help": "camera distance to table centre"})
     elevation_deg: float = field(default=55.0, metadata={"help": "camera elevation"})
@@ -51,7 +63,9 @@ def arrange_on_table(footprints_m: list[float], heights_m: list[float], rng: np.
 
 
 def run_demo(config: DemoConfig) -> dict:
-    """Render one arrangement, write ``montage.png`` and ``scene.json``; return the summary."""
+    """Render one arrangement, estimate every object's pose, write ``overlay.png`` (estimated
+    outlines magenta, true ones green), ``montage.png`` and ``results.json``; return the
+    summary."""
     from envs.objects.library import make_object, split_keys
 
     start = time.perf_counter()
@@ -59,6 +73,52 @@ def run_demo(config: DemoConfig) -> dict:
     keys = split_keys(config.split, per_family=3)
     chosen = [keys[i] for i in rng.choice(len(keys), size=config.num_objects, replace=False)]
     objects = [make_object(family, seed) for family, seed in chosen]
+    camera, R, t, meshes = _arrangement(objects, config, rng)
+    renderer = MeshRenderer(meshes, camera.width, camera.height)
+    frame = renderer.render(camera, R, t)
+    labels = np.where(frame.labels == len(objects) + 1, 0, frame.labels)  # table: not an object
+
+    network = load_network(weights_path(config.weights))
+    database = CodebookDatabase(config.db_dir)
+    built = {m["object_id"]: m for m in database.list()}
+    for obj in tqdm(objects, desc="codebooks", unit="object"):
+        meta = built.get(obj.name)
+        if meta is None or meta["weights_id"] != network.weights_id or \
+                meta["views"] != config.views or meta["mesh_hash"] != obj.mesh_hash:
+            database.add(network, obj, config.views, overwrite=True, progress=True)
+    estimator_config = EstimatorConfig(views=config.views, icp=config.icp)
+    with PoseEstimator(network, database, estimator_config) as estimator:
+        targets = [(o.name, labels == i + 1) for i, o in enumerate(objects)]
+        estimator.prepare([o.name for o in objects])
+        results = estimator.estimate(frame.depth_m, camera, targets)
+
+    rows = [_score(obj, result, R[i], t[i], int((labels == i + 1).sum()))
+            for i, (obj, result) in enumerate(zip(objects, results))]
+    out = Path(config.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    overlay = colorize_depth(frame.depth_m)
+    for i, result in enumerate(results):  # unoccluded silhouettes: true, then estimated
+        draw_outline(overlay, renderer.render(camera, R[i : i + 1], t[i : i + 1], [i]).mask(i),
+                     (80, 220, 80))
+        if result.ok:
+            estimated = renderer.render(camera, result.R_obj2cam[None], result.t_obj2cam_m[None],
+                                        [i])
+            draw_outline(overlay, estimated.mask(i), (255, 0, 255), thickness=1)
+    renderer.close()
+    cv2.imwrite(str(out / "overlay.png"), overlay)
+    cv2.imwrite(str(out / "montage.png"), montage(
+        [overlay, colorize_labels(labels, len(objects))],
+        ["estimated (magenta) vs true (green) outlines", "instance masks"]))
+    summary = {"config": asdict(config), "estimator": asdict(estimator_config),
+               "camera_K": camera.K.tolist(), "weights": network.weights_id, "objects": rows,
+               "seconds": time.perf_counter() - start}
+    (out / "results.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _arrangement(objects: list, config: DemoConfig, rng: np.random.Generator):
+    """Objects upright on a table seen from a random azimuth: camera, GT poses (R, t) in the
+    camera frame and meshes (the table last)."""
     poses = arrange_on_table([0.5 * float(np.linalg.norm(o.extents_m[:2])) for o in objects],
                              [float(o.extents_m[2]) for o in objects], rng)
     table = trimesh.creation.box(extents=[0.8, 0.8, 0.02])
@@ -73,20 +133,26 @@ def run_demo(config: DemoConfig) -> dict:
     all_poses = [*poses, (np.eye(3), np.zeros(3))]
     R = np.stack([R_world2cam @ Rw for Rw, _ in all_poses])
     t = np.stack([R_world2cam @ tw + t_world2cam for _, tw in all_poses])
-    with MeshRenderer([o.mesh for o in objects] + [table], camera.width, camera.height) as renderer:
-        frame = renderer.render(camera, R, t)
-    labels = np.where(frame.labels == len(objects) + 1, 0, frame.labels)  # table: not an object
-    image = montage([colorize_depth(frame.depth_m), colorize_labels(labels, len(objects))],
-                    ["depth (m)", "instance masks"])
-    out = Path(config.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(out / "montage.png"), image)
-    summary = {
-        "config": asdict(config), "camera_K": camera.K.tolist(),
-        "objects": [{**o.metadata(), "visible_px": int((labels == i + 1).sum()),
-                     "R_obj2cam": R[i].tolist(), "t_obj2cam_m": t[i].tolist()}
-                    for i, o in enumerate(objects)],
-        "seconds": time.perf_counter() - start,
-    }
-    (out / "scene.json").write_text(json.dumps(summary, indent=2))
-    return summary
+    return camera, R, t, [o.mesh for o in objects] + [table]
+
+
+def _score(obj, result: PoseEstimate, R_gt: np.ndarray, t_gt: np.ndarray, visible_px: int
+           ) -> dict:
+    """One table row: errors of the cascade (before ICP) and of the returned pose."""
+    row = {**obj.metadata(), "visible_px": visible_px, "status": result.status,
+           "score": result.score, "timings_ms": result.timings_ms,
+           "R_obj2cam_gt": R_gt.tolist(), "t_obj2cam_m_gt": t_gt.tolist()}
+    if not result.ok:
+        return row
+    points = obj.mesh.vertices
+    cascade = result.hypotheses[0]
+    row.update({
+        "R_obj2cam": result.R_obj2cam.tolist(), "t_obj2cam_m": result.t_obj2cam_m.tolist(),
+        "add_cascade_m": add_or_adds_error(cascade.R_obj2cam, cascade.t_obj2cam_m, R_gt, t_gt,
+                                           points, obj.symmetry),
+        "add_m": add_or_adds_error(result.R_obj2cam, result.t_obj2cam_m, R_gt, t_gt, points,
+                                   obj.symmetry),
+        "rotation_error_deg": float(np.rad2deg(rotation_error(result.R_obj2cam, R_gt,
+                                                              obj.symmetry))),
+        "translation_error_m": translation_error(result.t_obj2cam_m, t_gt)})
+    return row

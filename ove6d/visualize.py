@@ -53,3 +53,12 @@ def montage(panels: list[np.ndarray], titles: list[str], gap_px: int = 8) -> np.
         tiles.append(tile)
         tiles.append(np.full((height + bar, gap_px, 3), 32, dtype=np.uint8))
     return np.concatenate(tiles[:-1], axis=1)
+
+
+
+def draw_outline(image: np.ndarray, mask: np.ndarray, color: tuple[int, int, int],
+                 thickness: int = 2) -> None:
+    """Draw (in place) the outline of a (H, W) bool mask on a (H, W, 3) uint8 image."""
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(image, contours, -1, color, thickness, cv2.LINE_AA)

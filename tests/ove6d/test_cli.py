@@ -24,16 +24,58 @@ def test_console_script_runs():
     assert "usage: ove6d" in result.stdout
 
 
-def test_demo_writes_montage_and_is_deterministic(tmp_path):
+def test_demo_estimates_poses_reuses_codebooks_and_is_deterministic(tmp_path, capsys):
+    options = ["--db-dir", str(tmp_path / "db"), "--num-objects", "2", "--views", "300"]
     for run in ("a", "b"):
-        assert main(["demo", "--out-dir", str(tmp_path / run), "--num-objects", "4"]) == 0
+        assert main(["demo", "--out-dir", str(tmp_path / run), *options]) == 0
+    out = capsys.readouterr().out
+    assert "ADD(-S) < 0.1·d: 2/2 objects" in out
     image = cv2.imread(str(tmp_path / "a" / "montage.png"))
     assert image is not None and image.shape[1] > 1280
-    a = json.loads((tmp_path / "a" / "scene.json").read_text())
-    b = json.loads((tmp_path / "b" / "scene.json").read_text())
-    assert len(a["objects"]) == 4
-    assert all(o["visible_px"] > 100 for o in a["objects"])
-    assert [o["t_obj2cam_m"] for o in a["objects"]] == [o["t_obj2cam_m"] for o in b["objects"]]
+    assert cv2.imread(str(tmp_path / "a" / "overlay.png")).shape == (480, 640, 3)
+    a = json.loads((tmp_path / "a" / "results.json").read_text())
+    b = json.loads((tmp_path / "b" / "results.json").read_text())
+    assert len(a["objects"]) == 2 and all(o["status"] == "ok" for o in a["objects"])
+    assert all(o["add_m"] < 0.1 * o["diameter_m"] for o in a["objects"])
+    for key in ("t_obj2cam_m_gt", "t_obj2cam_m"):
+        np.testing.assert_allclose([o[key] for o in a["objects"]], [o[key] for o in b["objects"]],
+                                   atol=1e-9)
+    assert sorted(p.name for p in (tmp_path / "db").iterdir()) == sorted(
+        o["name"] for o in a["objects"])
+
+
+def test_codebook_add_then_estimate_from_files(tmp_path, capsys):
+    from envs.objects.library import make_object
+    from ove6d.camera import Camera
+    from ove6d.metrics import add_or_adds_error
+    from ove6d.render import MeshRenderer
+
+    db = str(tmp_path / "db")
+    assert main(["codebook", "add", "--db", db, "--family", "blob", "--seed", "9",
+                 "--views", "300"]) == 0
+    obj, camera = make_object("blob", 9), Camera.linemod()
+    R = np.array([[0.0, -1, 0], [0.6, 0, -0.8], [0.8, 0, 0.6]])
+    t = np.array([0.05, -0.02, 0.7])
+    with MeshRenderer([obj.mesh]) as renderer:
+        frame = renderer.render(camera, R[None], t[None])
+    cv2.imwrite(str(tmp_path / "depth.png"), np.rint(frame.depth_m * 1000).astype(np.uint16))
+    cv2.imwrite(str(tmp_path / "mask.png"), frame.mask(0).astype(np.uint8) * 255)
+    K = f"{camera.fx},{camera.fy},{camera.cx},{camera.cy}"
+    args = ["estimate", "--db", db, "--object-id", obj.name, "--depth", str(tmp_path / "depth.png"),
+            "--mask", str(tmp_path / "mask.png"), "--icp", "after"]
+    capsys.readouterr()
+    assert main([*args, "--K", K, "--out", str(tmp_path / "pose.json")]) == 0
+    pose = json.loads(capsys.readouterr().out)
+    assert pose == json.loads((tmp_path / "pose.json").read_text())
+    assert pose["status"] == "ok"
+    error = add_or_adds_error(np.array(pose["R_obj2cam"]), np.array(pose["t_obj2cam_m"]), R, t,
+                              obj.mesh.vertices, obj.symmetry)
+    assert error < 0.1 * obj.diameter_m
+    assert main([*args, "--K", "0,573.6,325.3,242.0"]) == 2
+    assert "singular" in capsys.readouterr().err
+    args[args.index(obj.name)] = "nope"
+    assert main([*args, "--K", K]) == 2
+    assert "unknown object id 'nope'" in capsys.readouterr().err
 
 
 def test_demo_bad_option_is_a_clear_error(tmp_path, capsys):

@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 
 from envs.objects.library import make_object
-from ove6d.codebook import CodebookDatabase, build_codebook, load_codebook, save_codebook
+from ove6d.codebook import (
+    CodebookDatabase,
+    build_codebook,
+    dequantize_crops,
+    load_codebook,
+    quantize_crops,
+    save_codebook,
+)
 from ove6d.network import build_network
 
 
@@ -26,6 +33,7 @@ def test_codebook_round_trips_through_disk(tmp_path, network):
     np.testing.assert_array_equal(back.embeddings, codebook.embeddings)
     np.testing.assert_array_equal(back.features[7], codebook.features[7])
     np.testing.assert_allclose(back.rotations, codebook.rotations)
+    np.testing.assert_array_equal(back.images[5], codebook.images[5])
     assert back.meta["mesh_hash"] == obj.mesh_hash and back.object_id == obj.name
     assert back.model.symmetry.kind == "continuous"
     assert abs(back.model.mesh.volume - obj.mesh.volume) < 1e-3 * obj.mesh.volume
@@ -69,3 +77,11 @@ def test_database_add_remove_leaves_others_intact(tmp_path, network):
     with pytest.raises(ValueError, match="unknown object id"):
         db.remove("can-00003")
     assert not list((tmp_path / "db").glob(".*"))  # no temporary folders left behind
+
+
+def test_crop_quantisation_keeps_background_and_depth_to_half_a_step():
+    crops = np.array([[[0.0, 0.45, 1.0], [1.37, 1.9, 0.0]]], dtype=np.float32)
+    images = quantize_crops(crops)
+    assert images.dtype == np.uint8
+    np.testing.assert_array_equal(images == 0, crops == 0)
+    np.testing.assert_allclose(dequantize_crops(images), crops, atol=0.5 / 127.5 + 1e-6)

@@ -1,0 +1,483 @@
+"""The OVE6D cascade: pose of known-mesh objects from one depth image and their masks.
+
+Per target (an object id and its mask): preprocess the masked depth (median depth, mask
+centroid, ``t_init``, zoomed crop) → encode → top-K viewpoint retrieval from the object's
+codebook → in-plane regression for all K in one batch → verification, keep top-P → location
+refinement by rendering each hypothesis at ``[R_p | t_init]`` (``t_p = 2·t_init − t_syn``) →
+selection by the depth outlier ratio at ``0.1·diameter`` → optional point-to-plane ICP
+(Open3D), on every hypothesis before selection or on the winner after it.
+
+Convention: poses are object-to-camera, OpenCV camera axes (x right, y down, z forward),
+metres. Depth is z-depth in metres; 0, NaN and inf mean "no reading". The outlier ratio is
+visibility-aware: a rendered pixel where the scene is nearer than the hypothesis and outside
+the mask is an occlusion, not evidence against it; a rendered pixel where the scene is *behind*
+the hypothesis, and a mask pixel the hypothesis does not cover, are outliers.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ove6d.camera import Camera, crop_image
+from ove6d.codebook import Codebook, CodebookDatabase, dequantize_crops
+from ove6d.descriptors import histogram_descriptor
+from ove6d.inplane import alignment_scores, search_inplane
+from ove6d.network import OVE6DNet, angle_to_cos_sin, cos_sin_to_angle, rotate_images
+from ove6d.preprocess import Crop, initial_location, preprocess
+from ove6d.registration import import_open3d, refine_pose_icp
+from ove6d.render import MeshRenderer
+from ove6d.transforms import inplane_rotation
+
+ICP_MODES = ("off", "before", "after")
+RETRIEVAL_MODES = ("learned", "histogram")
+VERIFICATION_MODES = ("depth", "network")
+STAGES = ("preprocess", "encode", "retrieve", "inplane", "verify", "refine", "select", "icp")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Cascade settings; the defaults are the paper's (N=4000, K=50, P=5, no ICP)."""
+
+    views: int = field(default=4000, metadata={"help": "codebook viewpoints N (when building)"})
+    topk: int = field(default=50, metadata={"help": "retrieved viewpoints K"})
+    top_p: int = field(default=5, metadata={"help": "verified hypotheses P kept for selection"})
+    outlier_factor: float = field(default=0.1, metadata={
+        "help": "depth outlier threshold as a fraction of the diameter"})
+    inplane_search_deg: float = field(default=10.0, metadata={
+        "help": "coarse step of the crop-space in-plane search after regression (0 = off)"})
+    verification: str = field(default="depth", metadata={
+        "help": "rank the K in-plane hypotheses by crop depth agreement (depth) or by the "
+                "network's verification head (network, the paper's)"})
+    icp: str = field(default="off", metadata={"help": "ICP: off, before or after selection"})
+    icp_iterations: int = field(default=30, metadata={"help": "ICP iterations per scale"})
+    icp_points: int = field(default=600, metadata={"help": "observed points used by ICP"})
+    retrieval: str = field(default="learned", metadata={
+        "help": "viewpoint retrieval: learned embeddings or non-learned depth histograms"})
+    min_mask_pixels: int = field(default=30, metadata={"help": "smaller masks are refused"})
+    render_size: int = field(default=96, metadata={"help": "side of hypothesis renders, px"})
+    render_margin: float = field(default=1.6, metadata={
+        "help": "hypothesis render window as a multiple of the diameter"})
+
+    def __post_init__(self) -> None:
+        for name in ("views", "topk", "top_p", "icp_iterations", "icp_points",
+                     "min_mask_pixels", "render_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"EstimatorConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.top_p > self.topk:
+            raise ValueError(f"top_p ({self.top_p}) cannot exceed topk ({self.topk})")
+        if not 0 < self.outlier_factor < 1:
+            raise ValueError(f"outlier_factor must lie in (0, 1), got {self.outlier_factor}")
+        if self.icp not in ICP_MODES:
+            raise ValueError(f"icp must be one of {ICP_MODES}, got {self.icp!r}")
+        if self.verification not in VERIFICATION_MODES:
+            raise ValueError(f"verification must be one of {VERIFICATION_MODES}, "
+                             f"got {self.verification!r}")
+        if self.inplane_search_deg < 0:
+            raise ValueError(f"inplane_search_deg must be >= 0, got {self.inplane_search_deg}")
+        if self.retrieval not in RETRIEVAL_MODES:
+            raise ValueError(f"retrieval must be one of {RETRIEVAL_MODES}, got {self.retrieval!r}")
+        if self.render_margin < 1:
+            raise ValueError(f"render_margin must be >= 1, got {self.render_margin}")
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """One pose hypothesis of the cascade.
+
+    Attributes:
+        R_obj2cam: (3, 3). t_obj2cam_m: (3,) after location refinement (and ICP in "before").
+        view_index: codebook row it came from. similarity: retrieval cosine similarity.
+        verification: verification score (higher = more consistent).
+        outlier_ratio: depth outlier ratio at selection (lower is better; 1 = nothing agrees).
+    """
+
+    R_obj2cam: np.ndarray
+    t_obj2cam_m: np.ndarray
+    view_index: int
+    similarity: float
+    verification: float
+    outlier_ratio: float
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """The estimator's answer for one target.
+
+    Attributes:
+        object_id: the codebook it was matched against.
+        status: "ok", or why there is no pose: "empty_mask", "mask_too_small", "no_valid_depth".
+        R_obj2cam, t_obj2cam_m: the selected pose (after ICP when enabled); None unless ok.
+        score: ``1 − outlier_ratio`` of the returned pose in [0, 1]; 0 unless ok.
+        hypotheses: the P hypotheses, ranked by outlier ratio (best first).
+        t_init_m: (3,) initial location from the mask and median depth, or None.
+        timings_ms: milliseconds per stage (see ``STAGES``) and "total".
+    """
+
+    object_id: str
+    status: str
+    R_obj2cam: np.ndarray | None = None
+    t_obj2cam_m: np.ndarray | None = None
+    score: float = 0.0
+    hypotheses: tuple[Hypothesis, ...] = ()
+    t_init_m: np.ndarray | None = None
+    timings_ms: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def to_json(self) -> dict:
+        """JSON-ready dict (lists, floats)."""
+        def arr(x):
+            return None if x is None else np.asarray(x).tolist()
+
+        return {"object_id": self.object_id, "status": self.status,
+                "R_obj2cam": arr(self.R_obj2cam), "t_obj2cam_m": arr(self.t_obj2cam_m),
+                "score": self.score, "t_init_m": arr(self.t_init_m),
+                "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()},
+                "hypotheses": [{"R_obj2cam": arr(h.R_obj2cam), "t_obj2cam_m": arr(h.t_obj2cam_m),
+                                "view_index": h.view_index, "similarity": h.similarity,
+                                "verification": h.verification,
+                                "outlier_ratio": h.outlier_ratio} for h in self.hypotheses]}
+
+
+@dataclass
+class _Window:
+    """A target's hypothesis-render window: crop camera with the observation resampled."""
+
+    camera: Camera
+    depth_m: np.ndarray  # (S, S) scene depth, 0 = none
+    mask: np.ndarray  # (S, S) bool target mask with valid depth
+
+
+class PoseEstimator:
+    """Estimate poses of objects whose codebooks are in a database (or given directly).
+
+    Args:
+        network: the network that made the codebooks (its ``weights_id`` is checked).
+        codebooks: a :class:`CodebookDatabase` (opened lazily, per object id) or a mapping
+            object id → :class:`Codebook`.
+        config: cascade settings.
+    """
+
+    def __init__(self, network: OVE6DNet, codebooks: CodebookDatabase | Mapping[str, Codebook],
+                 config: EstimatorConfig | None = None) -> None:
+        self.network = network.eval()
+        self.config = config or EstimatorConfig()
+        self.weights_id = getattr(network, "weights_id", "untrained")
+        self._database = codebooks if isinstance(codebooks, CodebookDatabase) else None
+        self._codebooks: dict[str, Codebook] = {}
+        if self._database is None:
+            for object_id, codebook in codebooks.items():
+                self._codebooks[object_id] = self._check_codebook(codebook)
+        self._renderer: MeshRenderer | None = None
+        self._renderer_ids: list[str] = []
+        self._surface_points: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+    # ---------------------------------------------------------------- public API
+    def estimate(self, depth_m: np.ndarray, camera: Camera,
+                 targets: Sequence[tuple[str, np.ndarray]]) -> list[PoseEstimate]:
+        """Poses of several targets in one frame, in the order given.
+
+        Args:
+            depth_m: (H, W) z-depth in metres (0 / NaN / inf = no reading).
+            camera: the camera that took it (its size must match the depth image).
+            targets: ``(object_id, mask)`` pairs; a mask is (H, W) bool or integer (non-zero =
+                object). The same object id may appear several times (several instances).
+
+        Raises:
+            ValueError: wrong shapes, negative depth, an unknown object id, a codebook of other
+                weights. TypeError: a non-numeric depth or a float mask.
+        """
+        depth = _check_depth(depth_m, camera)
+        masks = [_check_mask(mask, camera, object_id) for object_id, mask in targets]
+        codebooks = [self.codebook(object_id) for object_id, _ in targets]
+        results: list[PoseEstimate | None] = [None] * len(targets)
+        crops: list[tuple[int, Crop, float]] = []
+        for i, (codebook, mask) in enumerate(zip(codebooks, masks)):
+            start = time.perf_counter()
+            status, crop = self._preprocess(depth, mask, camera, codebook)
+            if crop is None:
+                results[i] = PoseEstimate(codebook.object_id, status,
+                                          timings_ms={"total": _ms_since(start)})
+            else:
+                crops.append((i, crop, _ms_since(start)))
+        if crops:
+            self._ensure_renderer({codebooks[i].object_id for i, _, _ in crops})
+            start = time.perf_counter()
+            features, embeddings = self._encode(np.stack([c.image for _, c, _ in crops]))
+            encode_ms = _ms_since(start) / len(crops)
+            for row, (i, crop, preprocess_ms) in enumerate(crops):
+                timings = {"preprocess": preprocess_ms, "encode": encode_ms}
+                results[i] = self._cascade(depth, camera, masks[i], codebooks[i], crop,
+                                           features[row : row + 1], embeddings[row], timings)
+        return results  # type: ignore[return-value]
+
+    def estimate_one(self, depth_m: np.ndarray, camera: Camera, object_id: str,
+                     mask: np.ndarray) -> PoseEstimate:
+        """Pose of one target (see :meth:`estimate`)."""
+        return self.estimate(depth_m, camera, [(object_id, mask)])[0]
+
+    def prepare(self, object_ids: Sequence[str]) -> None:
+        """Open these codebooks and set up the hypothesis renderer (GL context included) now,
+        so that the first :meth:`estimate` call is as fast as the next ones."""
+        for object_id in object_ids:
+            self.codebook(object_id)
+            if self.config.icp != "off":
+                self._model_surface(self.codebook(object_id))
+        if self.config.icp != "off":
+            import_open3d()
+        self._ensure_renderer(set(object_ids))
+
+    def codebook(self, object_id: str) -> Codebook:
+        """The codebook of ``object_id`` (opened from the database on first use)."""
+        if object_id not in self._codebooks:
+            if self._database is None:
+                raise ValueError(f"unknown object id {object_id!r}; known: {sorted(self._codebooks)}")
+            self._codebooks[object_id] = self._check_codebook(
+                self._database.open(object_id, self.weights_id))
+        return self._codebooks[object_id]
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __enter__(self) -> PoseEstimator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---------------------------------------------------------------- stages
+    def _check_codebook(self, codebook: Codebook) -> Codebook:
+        if codebook.meta["weights_id"] != self.weights_id:
+            raise ValueError(
+                f"codebook of {codebook.object_id!r} was made with weights "
+                f"{codebook.meta['weights_id']}, the estimator uses {self.weights_id}; rebuild it")
+        if codebook.meta["input_size"] != self.network.config.input_size:
+            raise ValueError(f"codebook of {codebook.object_id!r} has {codebook.meta['input_size']}"
+                             f" px crops, the network takes {self.network.config.input_size}")
+        return codebook
+
+    def _preprocess(self, depth: np.ndarray, mask: np.ndarray, camera: Camera,
+                    codebook: Codebook) -> tuple[str, Crop | None]:
+        pixels = int(mask.sum())
+        if pixels == 0:
+            return "empty_mask", None
+        if pixels < self.config.min_mask_pixels:
+            return "mask_too_small", None
+        crop = preprocess(depth, mask, camera, codebook.diameter_m,
+                          self.network.config.input_size, codebook.meta["crop_margin"])
+        return ("ok", crop) if crop is not None else ("no_valid_depth", None)
+
+    @torch.no_grad()
+    def _encode(self, images: np.ndarray) -> tuple[torch.Tensor, np.ndarray]:
+        features = self.network.features(torch.from_numpy(images)[:, None])
+        return features, self.network.embed(features).numpy()
+
+    @torch.no_grad()
+    def _cascade(self, depth: np.ndarray, camera: Camera, mask: np.ndarray, codebook: Codebook,
+                 crop: Crop, query_features: torch.Tensor, embedding: np.ndarray,
+                 timings: dict) -> PoseEstimate:
+        cfg = self.config
+        clock = _Clock(timings)
+        if cfg.retrieval == "learned":
+            similarity = codebook.embeddings @ embedding
+        else:
+            similarity = codebook.histograms @ histogram_descriptor(crop.image[None])[0]
+        k = min(cfg.topk, len(similarity))
+        top = np.argpartition(-similarity, k - 1)[:k] if k < len(similarity) else np.arange(k)
+        top = top[np.argsort(-similarity[top], kind="stable")]
+        clock.lap("retrieve")
+
+        view_features = torch.from_numpy(_read_rows(codebook.features, top, np.float32))
+        query = query_features.expand(k, -1, -1, -1)
+        cos_sin = self.network.inplane(query, view_features)
+        theta = cos_sin_to_angle(cos_sin).numpy()
+        if cfg.inplane_search_deg > 0 or cfg.verification == "depth":
+            views = dequantize_crops(_read_rows(codebook.images, top, np.uint8))
+            if cfg.inplane_search_deg > 0:
+                theta, alignment = search_inplane(crop.image, views, theta, cfg.outlier_factor,
+                                                  cfg.inplane_search_deg)
+                cos_sin = angle_to_cos_sin(torch.from_numpy(theta).float())
+            else:
+                alignment = alignment_scores(crop.image, views, theta[:, None],
+                                             cfg.outlier_factor)[:, 0]
+        R_virtual = inplane_rotation(theta) @ codebook.rotations[top]
+        clock.lap("inplane")
+
+        if cfg.verification == "network":
+            verification = self.network.verify(query, rotate_images(view_features, cos_sin))
+            verification = verification.numpy()
+        else:
+            verification = alignment
+        p = min(cfg.top_p, k)
+        kept = np.argsort(-verification, kind="stable")[:p]
+        R_p = crop.R_ray @ R_virtual[kept]
+        clock.lap("verify")
+
+        window = self._window(depth, camera, mask, crop.t_init_m, codebook.diameter_m)
+        index = self._renderer_ids.index(codebook.object_id)
+        t_p = self._refine_location(window, index, R_p, crop.t_init_m)
+        clock.lap("refine")
+
+        if cfg.icp == "before":  # refine every hypothesis; keep what the depth agrees with more
+            refined = [self._icp(window, codebook, R, t) for R, t in zip(R_p, t_p)]
+            R_p = np.concatenate([R_p, [R for R, _ in refined]])
+            t_p = np.concatenate([t_p, [t for _, t in refined]])
+            clock.lap("icp")
+        ratios = self._outlier_ratios(window, index, R_p, t_p, codebook.diameter_m)
+        if cfg.icp == "before":
+            use_icp = ratios[p:] <= ratios[:p]
+            pick = np.where(use_icp, np.arange(p, 2 * p), np.arange(p))
+            R_p, t_p, ratios = R_p[pick], t_p[pick], ratios[pick]
+        ranked = np.argsort(ratios, kind="stable")
+        clock.lap("select")
+
+        hypotheses = tuple(Hypothesis(R_p[j], t_p[j], int(top[kept[j]]),
+                                      float(similarity[top[kept[j]]]),
+                                      float(verification[kept[j]]), float(ratios[j]))
+                           for j in ranked)
+        best = hypotheses[0]
+        R, t, ratio = best.R_obj2cam, best.t_obj2cam_m, best.outlier_ratio
+        if cfg.icp == "after":
+            R_icp, t_icp = self._icp(window, codebook, R, t)
+            ratio_icp = float(self._outlier_ratios(window, index, R_icp[None], t_icp[None],
+                                                   codebook.diameter_m)[0])
+            if ratio_icp <= ratio:  # keep ICP unless it made the depth agree less
+                R, t, ratio = R_icp, t_icp, ratio_icp
+            clock.lap("icp")
+        timings["total"] = sum(timings.values())
+        return PoseEstimate(codebook.object_id, "ok", R, t, 1.0 - ratio, hypotheses,
+                            crop.t_init_m, timings)
+
+    def _window(self, depth: np.ndarray, camera: Camera, mask: np.ndarray, t_init: np.ndarray,
+                diameter_m: float) -> _Window:
+        size = self.config.render_size
+        crop_camera, center_uv, size_px = camera.object_crop(t_init, diameter_m, size,
+                                                             self.config.render_margin)
+        window_depth = crop_image(depth, center_uv, size_px, size)
+        window_mask = crop_image(mask, center_uv, size_px, size) & (window_depth > 0)
+        return _Window(crop_camera, window_depth, window_mask)
+
+    def _refine_location(self, window: _Window, index: int, R_p: np.ndarray,
+                         t_init: np.ndarray) -> np.ndarray:
+        """``t_p = 2·t_init − t_syn``: ``t_syn`` is what preprocessing makes of a render at
+        ``[R_p | t_init]``, so the bias of the mask-centroid-and-median estimate cancels."""
+        renders = self._renderer.render_depth_batch(window.camera, R_p, t_init, index)
+        t_p = np.repeat(t_init[None], len(R_p), axis=0)
+        for j, render in enumerate(renders):
+            located = initial_location(render, render > 0, window.camera)
+            if located is not None:
+                t_p[j] = 2.0 * t_init - located[0]
+        return t_p
+
+    def _outlier_ratios(self, window: _Window, index: int, R: np.ndarray, t: np.ndarray,
+                        diameter_m: float) -> np.ndarray:
+        """(M,) depth outlier ratios of poses (see the module docstring)."""
+        threshold = self.config.outlier_factor * diameter_m
+        renders = self._renderer.render_depth_batch(window.camera, R, t, index)
+        scene, mask = window.depth_m, window.mask
+        ratios = np.ones(len(R))
+        for j, render in enumerate(renders):
+            drawn = render > 0
+            inlier = drawn & mask & (np.abs(render - scene) <= threshold)
+            in_front = drawn & ~mask & (scene > 0) & (scene < render - threshold)  # occluded
+            considered = (drawn & ~in_front) | mask
+            count = int(considered.sum())
+            if count:
+                ratios[j] = 1.0 - inlier.sum() / count
+        return ratios
+
+    def _icp(self, window: _Window, codebook: Codebook, R: np.ndarray, t: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """Point-to-plane ICP of the observed points onto the camera-facing model surface at
+        ``(R, t)``; returns the corrected pose (unchanged when too few points)."""
+        observed = window.camera.backproject(window.depth_m, window.mask)
+        if len(observed) > self.config.icp_points:
+            step = len(observed) / self.config.icp_points
+            observed = observed[(np.arange(self.config.icp_points) * step).astype(int)]
+        points, normals = self._model_surface(codebook)
+        return refine_pose_icp(observed, points, normals, R, t,
+                               (0.2 * codebook.diameter_m, 0.05 * codebook.diameter_m),
+                               self.config.icp_iterations, max_shift_m=0.5 * codebook.diameter_m)
+
+    def _model_surface(self, codebook: Codebook, count: int = 3000
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """Surface samples and face normals (object frame) of a codebook's mesh, cached."""
+        if codebook.object_id not in self._surface_points:
+            import trimesh
+
+            mesh = codebook.model.mesh
+            points, faces = trimesh.sample.sample_surface_even(mesh, count, seed=0)
+            self._surface_points[codebook.object_id] = (np.asarray(points),
+                                                        np.asarray(mesh.face_normals[faces]))
+        return self._surface_points[codebook.object_id]
+
+    def _ensure_renderer(self, object_ids: set[str]) -> None:
+        """One renderer over every object seen so far (rebuilt when a new one appears), its GL
+        context created up front."""
+        if self._renderer is not None and object_ids <= set(self._renderer_ids):
+            return
+        self.close()
+        self._renderer_ids = sorted(set(self._renderer_ids) | object_ids)
+        size = self.config.render_size
+        self._renderer = MeshRenderer([self._codebooks[i].model.mesh for i in self._renderer_ids],
+                                      size, size)
+        warm_up = Camera(size, size, size, size, size / 2, size / 2)
+        self._renderer.render_depth_batch(warm_up, np.eye(3)[None], np.array([0.0, 0.0, 1.0]))
+
+
+class _Clock:
+    """Adds the milliseconds since the previous lap to ``timings[stage]``."""
+
+    def __init__(self, timings: dict) -> None:
+        self.timings = timings
+        self.last = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.timings[stage] = self.timings.get(stage, 0.0) + 1000.0 * (now - self.last)
+        self.last = now
+
+
+def _read_rows(array: np.ndarray, rows: np.ndarray, dtype: type) -> np.ndarray:
+    """``array[rows]`` as ``dtype``, reading a memory-mapped file in row order."""
+    order = np.argsort(rows)
+    out = np.empty((len(rows), *array.shape[1:]), dtype)
+    out[order] = array[rows[order]]
+    return out
+
+
+def _ms_since(start: float) -> float:
+    return 1000.0 * (time.perf_counter() - start)
+
+
+def _check_depth(depth_m: np.ndarray, camera: Camera) -> np.ndarray:
+    depth = np.asarray(depth_m)
+    if not np.issubdtype(depth.dtype, np.number) or np.issubdtype(depth.dtype, np.complexfloating):
+        raise TypeError(f"depth_m must be a real numeric array, got dtype {depth.dtype}")
+    if depth.ndim != 2 or depth.shape != camera.shape:
+        raise ValueError(f"depth_m has shape {depth.shape}, the camera expects {camera.shape}")
+    depth = depth.astype(np.float32)
+    finite = np.isfinite(depth)
+    if (depth[finite] < 0).any():
+        raise ValueError("depth_m has negative values; depth must be z-depth in metres "
+                         "(0, NaN or inf for missing readings)")
+    return np.where(finite, depth, 0.0).astype(np.float32)
+
+
+def _check_mask(mask: np.ndarray, camera: Camera, object_id: str) -> np.ndarray:
+    mask = np.asarray(mask)
+    if not (mask.dtype == bool or np.issubdtype(mask.dtype, np.integer)):
+        raise TypeError(f"mask of {object_id!r} must be bool or integer, got dtype {mask.dtype}")
+    if mask.shape != camera.shape:
+        raise ValueError(f"mask of {object_id!r} has shape {mask.shape}, the depth image and "
+                         f"camera have {camera.shape}")
+    return mask != 0

@@ -1,0 +1,66 @@
+"""Rigid registration of observed depth points to an object model, with Open3D.
+
+Convention: points are (N, 3) metres; model points and normals are in the object frame;
+poses are object-to-camera ``(R (3, 3), t (3,))``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from collections.abc import Sequence
+from types import ModuleType
+
+import numpy as np
+
+
+def import_open3d() -> ModuleType:
+    """``import open3d``, supplying the ``libusb-1.0.so.0`` its Linux wheels link against from
+    the ``libusb-package`` wheel when the system has none (headless servers, containers)."""
+    try:
+        import open3d
+    except ImportError as exc:
+        if "libusb" not in str(exc):
+            raise
+        import libusb_package
+
+        ctypes.CDLL(str(libusb_package.get_library_path()))  # satisfies the soname
+        import open3d
+    open3d.utility.set_verbosity_level(open3d.utility.VerbosityLevel.Error)
+    return open3d
+
+
+def refine_pose_icp(observed_points: np.ndarray, model_points: np.ndarray,
+                    model_normals: np.ndarray, R: np.ndarray, t: np.ndarray,
+                    max_distances_m: Sequence[float], iterations: int = 30,
+                    max_shift_m: float = np.inf, min_points: int = 10
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Point-to-plane ICP of camera-frame ``observed_points`` (N, 3) onto the model surface
+    posed at ``(R, t)``, one run per correspondence distance (coarse to fine).
+
+    Only model points whose normals face the camera take part (the back of an object is never
+    observed). Returns the corrected pose; the input pose when either side has fewer than
+    ``min_points`` points or when ICP moved the object's origin by more than ``max_shift_m``
+    (point-to-plane slides freely along flat or cylindrical surfaces seen from few sides).
+    """
+    o3d = import_open3d()
+    observed = np.asarray(observed_points, dtype=np.float64).reshape(-1, 3)
+    points_cam = np.asarray(model_points, dtype=np.float64) @ R.T + t
+    normals_cam = np.asarray(model_normals, dtype=np.float64) @ R.T
+    facing = np.einsum("ij,ij->i", points_cam, normals_cam) < 0
+    if len(observed) < min_points or facing.sum() < min_points:
+        return R, t
+    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(observed))
+    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points_cam[facing]))
+    target.normals = o3d.utility.Vector3dVector(normals_cam[facing])
+    method = o3d.pipelines.registration.TransformationEstimationPointToPlane()
+    criteria = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=iterations)
+    T = np.eye(4)
+    for distance in max_distances_m:
+        T = o3d.pipelines.registration.registration_icp(source, target, float(distance), T,
+                                                        method, criteria).transformation
+    # T maps observed points onto the posed model: the object sits at T⁻¹ · (R, t).
+    T_inv = np.linalg.inv(T)
+    t_new = T_inv[:3, :3] @ t + T_inv[:3, 3]
+    if not np.linalg.norm(t_new - t) <= max_shift_m:
+        return R, t
+    return T_inv[:3, :3] @ R, t_new

@@ -1,0 +1,150 @@
+import numpy as np
+import pytest
+
+from envs.objects.library import make_object
+from ove6d.camera import Camera
+from ove6d.codebook import CodebookDatabase, build_codebook
+from ove6d.estimator import EstimatorConfig, PoseEstimator
+from ove6d.metrics import add_or_adds_error, translation_error
+from ove6d.network import build_network
+from ove6d.pretrained import load_pretrained
+from ove6d.render import MeshRenderer
+from ove6d.transforms import random_rotations
+
+OBJECTS = [("blob", 9), ("tool", 19), ("mug", 9)]  # asymmetric, 2-fold, held-out family
+CAMERA = Camera.linemod()
+
+
+@pytest.fixture(scope="module")
+def scene():
+    network = load_pretrained()
+    objects = [make_object(f, s) for f, s in OBJECTS]
+    codebooks = {o.name: build_codebook(network, o, views=500) for o in objects}
+    renderer = MeshRenderer([o.mesh for o in objects])
+    yield network, objects, codebooks, renderer
+    renderer.close()
+
+
+def _queries(objects, renderer, seed, count=2):
+    """Single-object renders (depth, mask, R, t) at random poses 0.5-0.9 m away."""
+    rng = np.random.default_rng(seed)
+    for i, obj in enumerate(objects):
+        for R in random_rotations(rng, count):
+            t = np.array([rng.uniform(-0.08, 0.08), rng.uniform(-0.06, 0.06), rng.uniform(0.5, 0.9)])
+            frame = renderer.render(CAMERA, R[None], t[None], [i])
+            yield obj, frame.depth_m, frame.mask(i), R, t
+
+
+def _add(estimate_R, estimate_t, obj, R, t):
+    return add_or_adds_error(estimate_R, estimate_t, R, t, obj.mesh.vertices, obj.symmetry)
+
+
+def test_perfect_queries_are_recovered_within_a_tenth_of_the_diameter_with_icp(scene):
+    network, objects, codebooks, renderer = scene
+    with PoseEstimator(network, codebooks, EstimatorConfig(icp="after")) as estimator:
+        for obj, depth, mask, R, t in _queries(objects, renderer, seed=1):
+            result = estimator.estimate_one(depth, CAMERA, obj.name, mask)
+            assert result.ok and 0.9 < result.score <= 1.0
+            assert _add(result.R_obj2cam, result.t_obj2cam_m, obj, R, t) < 0.1 * obj.diameter_m
+            assert len(result.hypotheses) == 5
+            ratios = [h.outlier_ratio for h in result.hypotheses]
+            assert ratios == sorted(ratios)
+
+
+def test_location_refinement_beats_the_initial_location(scene):
+    network, objects, codebooks, renderer = scene
+    initial, refined = [], []
+    with PoseEstimator(network, codebooks, EstimatorConfig(icp="off")) as estimator:
+        for obj, depth, mask, _, t in _queries(objects, renderer, seed=2):
+            result = estimator.estimate_one(depth, CAMERA, obj.name, mask)
+            initial.append(translation_error(result.t_init_m, t) / obj.diameter_m)
+            refined.append(translation_error(result.t_obj2cam_m, t) / obj.diameter_m)
+    # The median depth sits on the visible surface, in front of the centre: t_init is biased.
+    assert np.median(initial) > 0.1
+    assert np.median(refined) < 0.3 * np.median(initial)
+
+
+def test_several_objects_in_one_call_keep_their_order(scene):
+    network, objects, codebooks, renderer = scene
+    R = random_rotations(np.random.default_rng(3), 3)
+    t = np.array([[-0.15, 0.0, 0.8], [0.0, 0.05, 0.8], [0.15, 0.0, 0.8]])
+    frame = renderer.render(CAMERA, R, t)
+    targets = [(o.name, frame.mask(i)) for i, o in enumerate(objects)][::-1]
+    with PoseEstimator(network, codebooks, EstimatorConfig(icp="after")) as estimator:
+        results = estimator.estimate(frame.depth_m, CAMERA, targets)
+        again = estimator.estimate(frame.depth_m, CAMERA, targets)
+    assert [r.object_id for r in results] == [o.name for o in objects][::-1]
+    for result, i in zip(results, [2, 1, 0]):
+        assert _add(result.R_obj2cam, result.t_obj2cam_m, objects[i], R[i], t[i]) < \
+            0.1 * objects[i].diameter_m
+        assert set(result.timings_ms) >= {"preprocess", "encode", "retrieve", "inplane",
+                                          "verify", "refine", "select", "icp", "total"}
+    for a, b in zip(results, again):  # deterministic
+        np.testing.assert_array_equal(a.hypotheses[0].R_obj2cam, b.hypotheses[0].R_obj2cam)
+        np.testing.assert_allclose(a.R_obj2cam, b.R_obj2cam, atol=1e-9)
+        np.testing.assert_allclose(a.t_obj2cam_m, b.t_obj2cam_m, atol=1e-9)
+
+
+def test_paper_cascade_without_search_and_with_icp_before_selection_runs(scene):
+    network, objects, codebooks, renderer = scene
+    config = EstimatorConfig(inplane_search_deg=0, verification="network", icp="before",
+                             topk=10, top_p=3)
+    obj, depth, mask, _, _ = next(_queries(objects, renderer, seed=4, count=1))
+    with PoseEstimator(network, codebooks, config) as estimator:
+        result = estimator.estimate_one(depth, CAMERA, obj.name, mask)
+    assert result.ok and len(result.hypotheses) == 3
+    assert np.allclose(result.R_obj2cam @ result.R_obj2cam.T, np.eye(3), atol=1e-6)
+
+
+def test_unusable_masks_give_a_status_not_a_pose(scene):
+    network, objects, codebooks, renderer = scene
+    obj, depth, mask, _, _ = next(_queries(objects, renderer, seed=5, count=1))
+    tiny = np.zeros_like(mask)
+    v, u = np.argwhere(mask)[0]
+    tiny[v, u] = True
+    holes = depth.copy()
+    holes[mask] = np.nan  # a sensor with no reading on the object
+    with PoseEstimator(network, codebooks) as estimator:
+        results = estimator.estimate(depth, CAMERA, [(obj.name, np.zeros_like(mask)),
+                                                      (obj.name, tiny)])
+        no_depth = estimator.estimate_one(holes, CAMERA, obj.name, mask)
+    assert [r.status for r in results] == ["empty_mask", "mask_too_small"]
+    assert no_depth.status == "no_valid_depth"
+    for r in [*results, no_depth]:
+        assert not r.ok and r.R_obj2cam is None and r.t_obj2cam_m is None and r.score == 0.0
+
+
+def test_bad_inputs_raise_clear_errors(scene):
+    network, objects, codebooks, renderer = scene
+    obj, depth, mask, _, _ = next(_queries(objects, renderer, seed=6, count=1))
+    with PoseEstimator(network, codebooks) as estimator:
+        with pytest.raises(ValueError, match="mask of .* has shape"):
+            estimator.estimate_one(depth, CAMERA, obj.name, mask[:-1])
+        with pytest.raises(ValueError, match="depth_m has shape"):
+            estimator.estimate_one(depth[:, :-1], CAMERA, obj.name, mask)
+        with pytest.raises(ValueError, match="negative"):
+            estimator.estimate_one(-depth, CAMERA, obj.name, mask)
+        with pytest.raises(TypeError, match="bool or integer"):
+            estimator.estimate_one(depth, CAMERA, obj.name, mask.astype(np.float32))
+        with pytest.raises(ValueError, match="unknown object id 'nope'"):
+            estimator.estimate_one(depth, CAMERA, "nope", mask)
+    with pytest.raises(ValueError, match="singular"):
+        Camera.from_K(np.array([[0.0, 0, 320], [0, 500, 240], [0, 0, 1]]), 640, 480)
+    with pytest.raises(ValueError, match="3x3"):
+        Camera.from_K(np.eye(4), 640, 480)
+    with pytest.raises(ValueError, match="top_p"):
+        EstimatorConfig(topk=3, top_p=5)
+    with pytest.raises(ValueError, match="icp must be"):
+        EstimatorConfig(icp="sometimes")
+
+
+def test_codebooks_of_other_weights_are_refused(scene, tmp_path):
+    network, objects, _, _ = scene
+    other = build_network(network.config)
+    other.weights_id = "someone-elses"
+    db = CodebookDatabase(tmp_path / "db")
+    db.add(other, objects[0], views=20)
+    with pytest.raises(ValueError, match="made with weights someone-elses"):
+        PoseEstimator(network, db).codebook(objects[0].name)
+    with pytest.raises(ValueError, match="made with weights someone-elses"):
+        PoseEstimator(network, {objects[0].name: db.open(objects[0].name)})

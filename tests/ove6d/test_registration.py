@@ -1,0 +1,37 @@
+import numpy as np
+import trimesh
+
+from ove6d.registration import import_open3d, refine_pose_icp
+from ove6d.transforms import axis_angle_matrix
+
+
+def _box_surface(count=3000):
+    mesh = trimesh.creation.box(extents=[0.12, 0.08, 0.05])
+    points, faces = trimesh.sample.sample_surface_even(mesh, count, seed=0)
+    return np.asarray(points), np.asarray(mesh.face_normals[faces])
+
+
+def test_open3d_imports():
+    o3d = import_open3d()
+    assert hasattr(o3d.pipelines.registration, "registration_icp")
+
+
+def test_icp_pulls_a_perturbed_pose_back_onto_the_observed_surface():
+    points, normals = _box_surface()
+    R_true = axis_angle_matrix(np.array([1.0, 2.0, 0.5]) / np.linalg.norm([1.0, 2.0, 0.5]), 0.7)
+    t_true = np.array([0.02, -0.01, 0.6])
+    observed = points @ R_true.T + t_true
+    facing = np.einsum("ij,ij->i", observed, normals @ R_true.T) < 0
+    observed = observed[facing]  # what a depth camera sees
+    R_start = axis_angle_matrix(np.array([0.0, 0.0, 1.0]), np.deg2rad(6.0)) @ R_true
+    t_start = t_true + np.array([0.006, -0.004, 0.008])
+    R, t = refine_pose_icp(observed, points, normals, R_start, t_start, (0.02, 0.005))
+    angle = np.arccos(np.clip((np.trace(R.T @ R_true) - 1) / 2, -1, 1))
+    assert np.rad2deg(angle) < 0.5 and np.linalg.norm(t - t_true) < 1e-3
+
+
+def test_icp_returns_the_input_when_there_is_too_little_to_register():
+    points, normals = _box_surface()
+    R, t = np.eye(3), np.array([0.0, 0.0, 0.5])
+    R_out, t_out = refine_pose_icp(np.zeros((3, 3)), points, normals, R, t, (0.02,))
+    assert R_out is R and t_out is t
