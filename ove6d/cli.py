@@ -200,7 +200,8 @@ def _codebook_add(args: argparse.Namespace) -> int:
     if bool(args.mesh) == bool(args.family):
         raise ValueError("give either --mesh or --family")
     if args.mesh:
-        obj = load_object_model(args.mesh, units=args.units, name=args.object_id)
+        # The file's own frame: estimated poses come back in it.
+        obj = load_object_model(args.mesh, units=args.units, name=args.object_id, center=False)
     else:
         from envs.objects.library import make_object
 

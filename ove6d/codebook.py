@@ -187,6 +187,21 @@ class CodebookDatabase:
         save_codebook(codebook, folder)
         return codebook
 
+    def ensure(self, network: OVE6DNet, obj: ObjectModel, views: int = 4000,
+               progress: bool = False) -> bool:
+        """Build the codebook of ``obj`` unless one made from the same mesh, weights and number
+        of views is stored; returns whether it was (re)built."""
+        meta_path = self.folder(obj.name) / "meta.json"
+        if meta_path.is_file():
+            meta = json.loads(meta_path.read_text())
+            if (meta.get("format"), meta.get("weights_id"), meta.get("views"),
+                    meta.get("mesh_hash")) == (FORMAT_VERSION, getattr(network, "weights_id",
+                                                                       "untrained"),
+                                               views, obj.mesh_hash):
+                return False
+        self.add(network, obj, views, overwrite=True, progress=progress)
+        return True
+
     def list(self) -> list[dict]:
         """``meta.json`` of every object, sorted by id."""
         if not self.root.is_dir():

@@ -73,19 +73,15 @@ def run_demo(config: DemoConfig) -> dict:
     keys = split_keys(config.split, per_family=3)
     chosen = [keys[i] for i in rng.choice(len(keys), size=config.num_objects, replace=False)]
     objects = [make_object(family, seed) for family, seed in chosen]
-    camera, R, t, meshes = _arrangement(objects, config, rng)
+    camera, R, t, meshes = table_scene(objects, rng, config.distance_m, config.elevation_deg)
     renderer = MeshRenderer(meshes, camera.width, camera.height)
     frame = renderer.render(camera, R, t)
     labels = np.where(frame.labels == len(objects) + 1, 0, frame.labels)  # table: not an object
 
     network = load_network(weights_path(config.weights))
     database = CodebookDatabase(config.db_dir)
-    built = {m["object_id"]: m for m in database.list()}
     for obj in tqdm(objects, desc="codebooks", unit="object"):
-        meta = built.get(obj.name)
-        if meta is None or meta["weights_id"] != network.weights_id or \
-                meta["views"] != config.views or meta["mesh_hash"] != obj.mesh_hash:
-            database.add(network, obj, config.views, overwrite=True, progress=True)
+        database.ensure(network, obj, config.views, progress=True)
     estimator_config = EstimatorConfig(views=config.views, icp=config.icp)
     with PoseEstimator(network, database, estimator_config) as estimator:
         targets = [(o.name, labels == i + 1) for i, o in enumerate(objects)]
@@ -116,17 +112,19 @@ def run_demo(config: DemoConfig) -> dict:
     return summary
 
 
-def _arrangement(objects: list, config: DemoConfig, rng: np.random.Generator):
-    """Objects upright on a table seen from a random azimuth: camera, GT poses (R, t) in the
-    camera frame and meshes (the table last)."""
+def table_scene(objects: list, rng: np.random.Generator, distance_m: float = 1.0,
+                elevation_deg: float = 55.0
+                ) -> tuple[Camera, np.ndarray, np.ndarray, list[trimesh.Trimesh]]:
+    """Objects upright on a table seen by the LINEMOD camera from a random azimuth: the camera,
+    GT poses R (M+1, 3, 3), t (M+1, 3) in the camera frame and the meshes (the table last)."""
     poses = arrange_on_table([0.5 * float(np.linalg.norm(o.extents_m[:2])) for o in objects],
                              [float(o.extents_m[2]) for o in objects], rng)
     table = trimesh.creation.box(extents=[0.8, 0.8, 0.02])
     table.apply_translation([0.0, 0.0, -0.01])
     camera = Camera.linemod()
-    elevation = np.deg2rad(config.elevation_deg)
+    elevation = np.deg2rad(elevation_deg)
     azimuth = rng.uniform(0, 2 * np.pi)
-    eye = config.distance_m * np.array([np.cos(elevation) * np.cos(azimuth),
+    eye = distance_m * np.array([np.cos(elevation) * np.cos(azimuth),
                                         np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
     R_cam2world = look_at_rotation(eye, np.zeros(3), up=np.array([0.0, 0.0, 1.0]))
     R_world2cam, t_world2cam = R_cam2world.T, -R_cam2world.T @ eye

@@ -2,7 +2,8 @@
 exactly as a query (:func:`ove6d.preprocess.preprocess`). Shared by training triplets,
 codebooks and evaluation, so all three see identical crops.
 
-Convention: the object sits on the canvas camera's optical axis at ``distance_m``; the canvas
+Convention: the object's bounding-box centre sits on the canvas camera's optical axis at
+``distance_m`` (wherever its mesh origin is, so poses stay in the mesh's own frame); the canvas
 focal makes ``crop_margin × diameter`` span the crop side S; the canvas is ``canvas_scale × S``
 wide so that the preprocessing can recentre on the mask. Returned rotations are those seen by
 each crop's virtual camera (``R_ray.T @ R``).
@@ -30,6 +31,8 @@ class ViewRenderer:
         self.crop_margin = crop_margin
         self.canvas = int(round(self.size * canvas_scale))
         self.diameters = np.asarray(diameters_m, dtype=np.float64)
+        self.centres = np.array([np.asarray(m.bounds, dtype=np.float64).mean(axis=0)
+                                 for m in meshes])
         self.renderer = MeshRenderer(list(meshes), self.canvas, self.canvas)
 
     def canvas_camera(self, diameter_m: float, distance_m: float) -> Camera:
@@ -46,8 +49,8 @@ class ViewRenderer:
         ``augment`` when both it and ``rng`` are given, and the virtual cameras' rotations."""
         diameter = float(self.diameters[index])
         camera = self.canvas_camera(diameter, distance_m)
-        depths = self.renderer.render_depth_batch(camera, R, np.array([0.0, 0.0, distance_m]),
-                                                  index=index)
+        t = np.array([0.0, 0.0, distance_m]) - R @ self.centres[index]  # box centre on the axis
+        depths = self.renderer.render_depth_batch(camera, R, t, index=index)
         crops = np.zeros((len(R), self.size, self.size), np.float32)
         R_virtual = np.array(R, dtype=np.float64, copy=True)
         for b, depth in enumerate(depths):

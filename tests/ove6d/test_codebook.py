@@ -85,3 +85,15 @@ def test_crop_quantisation_keeps_background_and_depth_to_half_a_step():
     assert images.dtype == np.uint8
     np.testing.assert_array_equal(images == 0, crops == 0)
     np.testing.assert_allclose(dequantize_crops(images), crops, atol=0.5 / 127.5 + 1e-6)
+
+
+def test_ensure_builds_once_and_rebuilds_for_other_weights(tmp_path, network):
+    db = CodebookDatabase(tmp_path / "db")
+    obj = make_object("jar", 3)
+    assert db.ensure(network, obj, views=12)
+    assert not db.ensure(network, obj, views=12)
+    assert db.ensure(network, obj, views=16)  # other N
+    other = build_network("tiny")
+    other.weights_id = "other-weights"
+    assert db.ensure(other, obj, views=16)
+    assert db.open(obj.name, "other-weights").meta["views"] == 16

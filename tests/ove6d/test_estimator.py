@@ -5,6 +5,7 @@ from envs.objects.library import make_object
 from ove6d.camera import Camera
 from ove6d.codebook import CodebookDatabase, build_codebook
 from ove6d.estimator import EstimatorConfig, PoseEstimator
+from ove6d.mesh import ObjectModel
 from ove6d.metrics import add_or_adds_error, translation_error
 from ove6d.network import build_network
 from ove6d.pretrained import load_pretrained
@@ -94,6 +95,34 @@ def test_paper_cascade_without_search_and_with_icp_before_selection_runs(scene):
         result = estimator.estimate_one(depth, CAMERA, obj.name, mask)
     assert result.ok and len(result.hypotheses) == 3
     assert np.allclose(result.R_obj2cam @ result.R_obj2cam.T, np.eye(3), atol=1e-6)
+
+
+def test_poses_come_back_in_the_mesh_frame_wherever_its_origin_is(scene):
+    network, objects, _, _ = scene
+    shifted = objects[0].mesh.copy()
+    shifted.apply_translation([0.04, -0.03, 0.02])  # origin off the object, as in CAD files
+    obj = ObjectModel("shifted", shifted, objects[0].symmetry)
+    R = random_rotations(np.random.default_rng(7), 1)[0]
+    t = np.array([0.03, 0.02, 0.7])
+    with MeshRenderer([shifted]) as renderer:
+        frame = renderer.render(CAMERA, R[None], t[None])
+    codebooks = {"shifted": build_codebook(network, obj, views=500)}
+    with PoseEstimator(network, codebooks, EstimatorConfig(icp="after")) as estimator:
+        result = estimator.estimate_one(frame.depth_m, CAMERA, "shifted", frame.mask(0))
+    assert _add(result.R_obj2cam, result.t_obj2cam_m, obj, R, t) < 0.1 * obj.diameter_m
+
+
+def test_inf_and_nan_depth_pixels_count_as_missing(scene):
+    network, objects, codebooks, renderer = scene
+    obj, depth, mask, R, t = next(_queries(objects, renderer, seed=8, count=1))
+    holes = depth.copy()
+    rows = np.argwhere(mask)
+    holes[tuple(rows[::7].T)] = np.inf
+    holes[tuple(rows[3::7].T)] = np.nan
+    with PoseEstimator(network, codebooks, EstimatorConfig(icp="after")) as estimator:
+        result = estimator.estimate_one(holes, CAMERA, obj.name, mask)
+    assert result.ok and np.all(np.isfinite(result.t_obj2cam_m))
+    assert _add(result.R_obj2cam, result.t_obj2cam_m, obj, R, t) < 0.1 * obj.diameter_m
 
 
 def test_unusable_masks_give_a_status_not_a_pose(scene):
