@@ -141,24 +141,37 @@ class MeshRenderer:
                 f"camera image {camera.width}x{camera.height} exceeds this renderer's buffer "
                 f"{self.max_width}x{self.max_height}; create MeshRenderer(max_width=..., "
                 "max_height=...) large enough")
-        attrs = mujoco_camera_intrinsics(camera)
-        self.model.cam_resolution[0] = attrs["resolution"]
-        self.model.cam_sensorsize[0] = attrs["sensorsize"]
-        self.model.cam_intrinsic[0] = (*attrs["focal"], *attrs["principal"])
-        self.model.vis.map.znear = camera.znear_m  # statistic.extent is 1: these are metres
-        self.model.vis.map.zfar = camera.zfar_m
+        configure_camera(self.model, 0, camera)
         key = (camera.height, camera.width)
         if key not in self._renderers:
             self._renderers[key] = mujoco.Renderer(self.model, camera.height, camera.width)
         return self._renderers[key]
 
     def _depth(self, renderer: mujoco.Renderer, camera: Camera) -> np.ndarray:
-        renderer.enable_depth_rendering()
-        renderer.update_scene(self.data, camera=0, scene_option=self._option)
-        depth = renderer.render().astype(np.float32, copy=True)
-        renderer.disable_depth_rendering()
-        depth[depth >= camera.zfar_m * (1 - 1e-4)] = 0.0  # the far plane is "no surface"
-        return depth
+        return render_depth(renderer, self.data, camera, 0, self._option)
+
+
+def configure_camera(model: mujoco.MjModel, camera_id: int, camera: Camera) -> None:
+    """Write ``camera``'s intrinsics and clipping range into MuJoCo camera ``camera_id``
+    (metres: the model's ``statistic.extent`` must be 1)."""
+    attrs = mujoco_camera_intrinsics(camera)
+    model.cam_resolution[camera_id] = attrs["resolution"]
+    model.cam_sensorsize[camera_id] = attrs["sensorsize"]
+    model.cam_intrinsic[camera_id] = (*attrs["focal"], *attrs["principal"])
+    model.vis.map.znear = camera.znear_m
+    model.vis.map.zfar = camera.zfar_m
+
+
+def render_depth(renderer: mujoco.Renderer, data: mujoco.MjData, camera: Camera, camera_id: int,
+                 option: mujoco.MjvOption) -> np.ndarray:
+    """z-depth (H, W) float32 in metres from MuJoCo camera ``camera_id`` (configured with
+    :func:`configure_camera`), 0 where nothing was hit (the far plane)."""
+    renderer.enable_depth_rendering()
+    renderer.update_scene(data, camera=camera_id, scene_option=option)
+    depth = renderer.render().astype(np.float32, copy=True)
+    renderer.disable_depth_rendering()
+    depth[depth >= camera.zfar_m * (1 - 1e-4)] = 0.0  # the far plane is "no surface"
+    return depth
 
 
 def _check_poses(R: np.ndarray, t: np.ndarray, count: int | None = None
@@ -202,11 +215,11 @@ def _build_model(meshes: Sequence[trimesh.Trimesh], max_width: int,
         asset.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL  # open meshes render too
         body = spec.worldbody.add_body(name=f"body{i}", mocap=True)
         body.add_geom(name=f"mesh{i}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"asset{i}",
-                      contype=0, conaffinity=0, rgba=_palette(i))
+                      contype=0, conaffinity=0, rgba=palette_rgba(i))
     return spec.compile()
 
 
-def _palette(i: int) -> list[float]:
+def palette_rgba(i: int) -> list[float]:
     hue = (i * 0.618034) % 1.0
     r, g, b = (0.5 + 0.4 * np.cos(2 * np.pi * (hue + k / 3)) for k in range(3))
     return [float(r), float(g), float(b), 1.0]

@@ -1,0 +1,382 @@
+"""Clutter scenes: a MuJoCo table, a parallel-jaw gripper and a pool of objects, some of which
+are dropped from random poses and settled by the physics each reset; a depth camera placed
+around the table renders depth, instance masks and ground truth.
+
+Convention: the table frame is the world frame (metres, z up, table top at z = 0, centred at
+the origin). Object poses are ``R_obj2table, t_obj2table_m`` or, in frames, ``R_obj2cam,
+t_obj2cam_m`` (OpenCV camera axes). An object's frame is its mesh's canonical frame (body
+origin = mesh origin; MuJoCo's internal mesh recentring is undone by the geom offset it adds).
+Objects of the pool that are not in the current scene are *parked*: hidden, collision-free,
+gravity-compensated, far from the table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+
+import mujoco
+import numpy as np
+
+from envs.objects.library import TabletopObject
+from ove6d.camera import Camera, mujoco_camera_rotation
+from ove6d.render import MeshRenderer, configure_camera, palette_rgba, render_depth
+from ove6d.transforms import look_at_rotation, quat_wxyz_from_matrix, random_rotations
+
+ASSET = "tabletop.xml"
+_HIDDEN_GROUP = 5
+_COLLISION_GROUP = 3  # convex pieces: simulated, never drawn
+_PARK_Z_M = 3.0
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Scene sampling and settling."""
+
+    objects_min: int = field(default=6, metadata={"help": "fewest objects in a scene"})
+    objects_max: int = field(default=10, metadata={"help": "most objects in a scene"})
+    drop_spread_m: float = field(default=0.15, metadata={
+        "help": "objects drop above a square of ± this half-width around the table centre"})
+    drop_height_m: float = field(default=0.2, metadata={
+        "help": "drop heights range over this much above the table"})
+    settle_max_steps: int = field(default=3000, metadata={"help": "physics steps to settle, at most"})
+    settle_speed_m_s: float = field(default=0.005, metadata={
+        "help": "settled when every object moves slower than this (and 10× in rad/s)"})
+    camera_distance_m: tuple[float, float] = field(default=(0.5, 1.2), metadata={
+        "help": "camera distance to the table centre"})
+    camera_elevation_deg: tuple[float, float] = field(default=(35.0, 80.0), metadata={
+        "help": "camera elevation above the table plane"})
+    workspace_half_m: float = field(default=0.6, metadata={
+        "help": "objects farther out (or below the table) have left the workspace"})
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.objects_min <= self.objects_max:
+            raise ValueError(f"need 1 <= objects_min <= objects_max, got {self.objects_min}, "
+                             f"{self.objects_max}")
+        if self.settle_max_steps < 0:
+            raise ValueError(f"settle_max_steps must be >= 0, got {self.settle_max_steps}")
+        lo, hi = self.camera_distance_m
+        if not 0 < lo <= hi:
+            raise ValueError(f"camera_distance_m must be 0 < lo <= hi, got {self.camera_distance_m}")
+        lo, hi = self.camera_elevation_deg
+        if not 0 < lo <= hi < 90:
+            raise ValueError(f"camera_elevation_deg must lie in (0, 90), got "
+                             f"{self.camera_elevation_deg}")
+
+
+@dataclass(frozen=True)
+class SceneFrame:
+    """One rendered view of the scene; object ``k`` is the ``k``-th object in the scene.
+
+    Attributes:
+        depth_m: (H, W) float32 z-depth, 0 = no surface.
+        labels: (H, W) int32 instance segmentation: ``k + 1`` for scene object k, 0 for
+            background, table and gripper.
+        masks_full: (N, H, W) bool unoccluded silhouettes.
+        visible_fraction: (N,) visible / unoccluded pixel counts (BOP's ``visib_fract``).
+        R_obj2cam: (N, 3, 3), t_obj2cam_m: (N, 3) ground-truth poses.
+        camera: intrinsics (``camera.K``). R_cam2table, t_cam2table_m: the camera's pose.
+        rgb: (H, W, 3) uint8 or None.
+    """
+
+    depth_m: np.ndarray
+    labels: np.ndarray
+    masks_full: np.ndarray
+    visible_fraction: np.ndarray
+    R_obj2cam: np.ndarray
+    t_obj2cam_m: np.ndarray
+    camera: Camera
+    R_cam2table: np.ndarray
+    t_cam2table_m: np.ndarray
+    rgb: np.ndarray | None = None
+
+    def mask_visible(self, k: int) -> np.ndarray:
+        """(H, W) bool visible mask of scene object ``k``."""
+        return self.labels == k + 1
+
+
+class ClutterScene:
+    """A tabletop with a gripper and a pool of objects (see the module docstring).
+
+    Args:
+        pool: the objects a scene is drawn from (all compiled into one model once).
+        config: sampling and settling settings.
+        camera: intrinsics and image size of the depth camera.
+    """
+
+    def __init__(self, pool: Sequence[TabletopObject], config: SceneConfig | None = None,
+                 camera: Camera | None = None) -> None:
+        self.config = config or SceneConfig()
+        if len(pool) < self.config.objects_max:
+            raise ValueError(f"the pool has {len(pool)} objects, scenes need up to "
+                             f"{self.config.objects_max}")
+        self.pool = list(pool)
+        self.camera = camera or Camera.linemod()
+        self.model = _build_model(self.pool, self.camera)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._bodies = np.array([m.body(f"object{i}").id for i in range(len(pool))])
+        self._qpos = np.array([m.jnt_qposadr[m.body_jntadr[b]] for b in self._bodies])
+        self._qvel = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in self._bodies])
+        self._visual = np.array([m.geom(f"object{i}_visual").id for i in range(len(pool))])
+        self._collision = [np.flatnonzero(m.geom_bodyid == b)[1:] for b in self._bodies]
+        self._geom_to_label = np.zeros(m.ngeom + 1, dtype=np.int32)
+        self._camera_id = m.camera("sensor").id
+        self._option = mujoco.MjvOption()
+        self._option.geomgroup[_HIDDEN_GROUP] = 0
+        self._option.geomgroup[_COLLISION_GROUP] = 0
+        self._renderer: mujoco.Renderer | None = None
+        self._mesh_renderer: MeshRenderer | None = None
+        self.active: list[int] = []
+        self.R_cam2table = np.eye(3)
+        self.t_cam2table_m = np.zeros(3)
+
+    # ------------------------------------------------------------------ scene
+    @property
+    def objects(self) -> list[TabletopObject]:
+        """The objects of the current scene, in scene order."""
+        return [self.pool[i] for i in self.active]
+
+    def reset(self, rng: np.random.Generator, count: int | None = None) -> int:
+        """Draw a new scene: ``count`` objects (default: uniform in the config's range) from
+        the pool, dropped from random non-overlapping poses and settled; the camera placed
+        anew. Returns the number of physics steps settling took."""
+        cfg = self.config
+        count = int(rng.integers(cfg.objects_min, cfg.objects_max + 1)) if count is None else count
+        if not 1 <= count <= len(self.pool):
+            raise ValueError(f"count must be in [1, {len(self.pool)}], got {count}")
+        mujoco.mj_resetData(self.model, self.data)
+        self.active = sorted(rng.choice(len(self.pool), size=count, replace=False).tolist())
+        for i in range(len(self.pool)):
+            self._set_active(i, i in self.active)
+        self._drop(rng, self.active)
+        self.park_gripper()
+        mujoco.mj_forward(self.model, self.data)
+        steps = self.settle()
+        for _ in range(3):  # whatever bounced off the table is dropped again, from above
+            fallen = [i for i, off in zip(self.active, self._off_table()) if off]
+            if not fallen:
+                break
+            self._drop(rng, fallen, above_all=True)
+            steps += self.settle()
+        for i in [i for i, off in zip(self.active, self._off_table()) if off]:
+            self.active.remove(i)  # still off the table: not part of this scene
+            self._set_active(i, False)
+        for i in self.active:
+            self._set_active(i, True)  # labels follow the final scene order
+        self.place_camera(*self.sample_camera(rng))
+        return steps
+
+    def settle(self, max_steps: int | None = None, check_every: int = 25) -> int:
+        """Step the physics until every scene object is at rest or ``max_steps`` passed."""
+        max_steps = self.config.settle_max_steps if max_steps is None else max_steps
+        steps = 0
+        while steps < max_steps:
+            mujoco.mj_step(self.model, self.data, nstep=check_every)
+            steps += check_every
+            if self.max_speeds()[0] < self.config.settle_speed_m_s and \
+                    self.max_speeds()[1] < 10 * self.config.settle_speed_m_s:
+                break
+        return steps
+
+    def max_speeds(self) -> tuple[float, float]:
+        """Largest linear (m/s) and angular (rad/s) speed among the scene objects."""
+        if not self.active:
+            return 0.0, 0.0
+        dofs = self._qvel[self.active][:, None] + np.arange(6)
+        qvel = self.data.qvel[dofs]
+        return (float(np.linalg.norm(qvel[:, :3], axis=1).max()),
+                float(np.linalg.norm(qvel[:, 3:], axis=1).max()))
+
+    def object_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Scene objects' poses in the table frame: R (N, 3, 3), t (N, 3)."""
+        bodies = self._bodies[self.active]
+        return (self.data.xmat[bodies].reshape(-1, 3, 3).copy(),
+                self.data.xpos[bodies].copy())
+
+    def diverged(self) -> str | None:
+        """Why the simulation can no longer be trusted, or None: non-finite state, a MuJoCo
+        instability warning, or a scene object outside the workspace."""
+        d = self.data
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+            return "non-finite state"
+        for warning in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+                        mujoco.mjtWarning.mjWARN_BADQVEL):
+            if d.warning[warning].number > 0:
+                return f"MuJoCo warning {warning.name}"
+        _, t = self.object_poses()
+        half = self.config.workspace_half_m
+        outside = (np.abs(t[:, :2]) > half).any(axis=1) | (t[:, 2] < -0.1) | (t[:, 2] > 2.0)
+        if outside.any():
+            return f"object {self.objects[int(np.argmax(outside))].name} left the workspace"
+        return None
+
+    def park_gripper(self, height_m: float = 0.6) -> None:
+        """Put the gripper, open, high above the table centre (out of the way)."""
+        pose = np.array([0.0, 0.0, height_m])
+        self.data.mocap_pos[0] = pose
+        self.data.mocap_quat[0] = [1.0, 0.0, 0.0, 0.0]
+        wrist = self.model.jnt_qposadr[self.model.joint("wrist").id]
+        self.data.qpos[wrist : wrist + 3] = pose
+        self.data.qpos[wrist + 3 : wrist + 7] = [1.0, 0.0, 0.0, 0.0]
+        self.data.ctrl[:] = 0.0
+
+    # ------------------------------------------------------------------ camera
+    def sample_camera(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """A camera pose ``(R_cam2table, eye_m)`` at a random distance, elevation and azimuth,
+        looking at the table centre."""
+        cfg = self.config
+        distance = rng.uniform(*cfg.camera_distance_m)
+        elevation = np.deg2rad(rng.uniform(*cfg.camera_elevation_deg))
+        azimuth = rng.uniform(0.0, 2 * np.pi)
+        eye = distance * np.array([np.cos(elevation) * np.cos(azimuth),
+                                   np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+        return look_at_rotation(eye, np.zeros(3), up=np.array([0.0, 0.0, 1.0])), eye
+
+    def place_camera(self, R_cam2table: np.ndarray, t_cam2table_m: np.ndarray) -> None:
+        """Move the depth camera (OpenCV axes) to this pose in the table frame."""
+        self.R_cam2table = np.asarray(R_cam2table, dtype=np.float64)
+        self.t_cam2table_m = np.asarray(t_cam2table_m, dtype=np.float64)
+        self.model.cam_pos[self._camera_id] = self.t_cam2table_m
+        self.model.cam_quat[self._camera_id] = quat_wxyz_from_matrix(
+            mujoco_camera_rotation(self.R_cam2table))
+
+    def render(self, rgb: bool = False, full_masks: bool = True) -> SceneFrame:
+        """Render depth, instance labels (and RGB) through the depth camera, with ground truth.
+
+        ``full_masks=False`` skips the unoccluded silhouettes (then ``masks_full`` is empty and
+        ``visible_fraction`` NaN): one render instead of one more per object.
+        """
+        mujoco.mj_forward(self.model, self.data)
+        renderer = self._scene_renderer()
+        configure_camera(self.model, self._camera_id, self.camera)
+        mujoco.mj_camlight(self.model, self.data)
+        depth = render_depth(renderer, self.data, self.camera, self._camera_id, self._option)
+        renderer.enable_segmentation_rendering()
+        renderer.update_scene(self.data, camera=self._camera_id, scene_option=self._option)
+        geoms = renderer.render()[..., 0]
+        renderer.disable_segmentation_rendering()
+        labels = self._geom_to_label[np.where(geoms < 0, self.model.ngeom, geoms)]
+        image = None
+        if rgb:
+            renderer.update_scene(self.data, camera=self._camera_id, scene_option=self._option)
+            image = renderer.render().copy()
+        R_world, t_world = self.object_poses()
+        R_t2c, t_t2c = self.R_cam2table.T, -self.R_cam2table.T @ self.t_cam2table_m
+        R = R_t2c @ R_world
+        t = t_world @ R_t2c.T + t_t2c
+        count = len(self.active)
+        if full_masks:
+            mesh_renderer = self._object_renderer()
+            masks = np.stack([mesh_renderer.render(self.camera, R[k : k + 1], t[k : k + 1],
+                                                   [self.active[k]]).labels > 0
+                              for k in range(count)])
+            visible = np.array([(labels == k + 1).sum() for k in range(count)])
+            fraction = visible / np.maximum(masks.reshape(count, -1).sum(axis=1), 1)
+        else:
+            masks = np.zeros((0, *self.camera.shape), dtype=bool)
+            fraction = np.full(count, np.nan)
+        return SceneFrame(depth, labels, masks, np.minimum(fraction, 1.0), R, t, self.camera,
+                          self.R_cam2table.copy(), self.t_cam2table_m.copy(), image)
+
+    def close(self) -> None:
+        """Free the GL contexts."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._mesh_renderer is not None:
+            self._mesh_renderer.close()
+            self._mesh_renderer = None
+
+    # ------------------------------------------------------------------ internals
+    def _set_active(self, i: int, active: bool) -> None:
+        m, body = self.model, self._bodies[i]
+        m.geom_group[self._visual[i]] = 0 if active else _HIDDEN_GROUP
+        flag = 1 if active else 0  # MuJoCo's broadphase also reads the per-body OR of its geoms
+        m.geom_contype[self._collision[i]] = m.body_contype[body] = flag
+        m.geom_conaffinity[self._collision[i]] = m.body_conaffinity[body] = flag
+        m.body_gravcomp[body] = 0.0 if active else 1.0
+        self._geom_to_label[self._visual[i]] = 0
+        if active:
+            self._geom_to_label[self._visual[i]] = self.active.index(i) + 1
+        else:
+            q = self._qpos[i]
+            self.data.qpos[q : q + 3] = [5.0 + 0.5 * i, 5.0, _PARK_Z_M]
+            self.data.qpos[q + 3 : q + 7] = [1.0, 0.0, 0.0, 0.0]
+
+    def _off_table(self) -> np.ndarray:
+        """(N,) bool: scene objects whose origin is below the table top or beyond its edge."""
+        _, t = self.object_poses()
+        half = self.model.geom("table_top").size[0]
+        return (t[:, 2] < -0.02) | (np.abs(t[:, :2]) > half).any(axis=1)
+
+    def _drop(self, rng: np.random.Generator, indices: list[int], above_all: bool = False
+              ) -> None:
+        """Random orientations; positions whose bounding spheres do not overlap (each other
+        and, with ``above_all``, the scene objects already resting)."""
+        cfg = self.config
+        placed: list[tuple[np.ndarray, float]] = []
+        if above_all:
+            _, t = self.object_poses()
+            placed = [(t[k], 0.5 * self.pool[i].diameter_m) for k, i in enumerate(self.active)
+                      if i not in indices]
+        rotations = random_rotations(rng, len(indices))
+        for k, i in enumerate(indices):
+            radius = 0.5 * self.pool[i].diameter_m
+            floor = max((c[2] + r for c, r in placed), default=0.0) if above_all else 0.0
+            for _ in range(1000):
+                centre = np.array([*rng.uniform(-cfg.drop_spread_m, cfg.drop_spread_m, 2),
+                                   floor + radius + 0.01 + rng.uniform(0.0, cfg.drop_height_m)])
+                if all(np.linalg.norm(centre - c) > radius + r for c, r in placed):
+                    break
+            else:  # crowded: stack it above everything
+                top = max(c[2] + r for c, r in placed)
+                centre = np.array([*rng.uniform(-cfg.drop_spread_m, cfg.drop_spread_m, 2),
+                                   top + radius + 0.01])
+            placed.append((centre, radius))
+            # The body origin is the mesh origin; put the bounding-box centre at ``centre``.
+            offset = rotations[k] @ np.asarray(self.pool[i].mesh.bounds).mean(axis=0)
+            q, v = self._qpos[i], self._qvel[i]
+            self.data.qpos[q : q + 3] = centre - offset
+            self.data.qpos[q + 3 : q + 7] = quat_wxyz_from_matrix(rotations[k])
+            self.data.qvel[v : v + 6] = 0.0
+
+    def _scene_renderer(self) -> mujoco.Renderer:
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.camera.height, self.camera.width)
+        return self._renderer
+
+    def _object_renderer(self) -> MeshRenderer:
+        if self._mesh_renderer is None:
+            self._mesh_renderer = MeshRenderer([o.mesh for o in self.pool], self.camera.width,
+                                               self.camera.height)
+        return self._mesh_renderer
+
+
+def _build_model(pool: Sequence[TabletopObject], camera: Camera) -> mujoco.MjModel:
+    """The tabletop asset plus one free body per pool object (visual mesh + convex pieces)."""
+    with resources.as_file(resources.files("envs") / "assets" / ASSET) as path:
+        spec = mujoco.MjSpec.from_file(str(path))
+    spec.visual.global_.offwidth = max(camera.width, 640)
+    spec.visual.global_.offheight = max(camera.height, 480)
+    for i, obj in enumerate(pool):
+        if not obj.collision_parts:
+            raise ValueError(f"object {obj.name!r} has no collision pieces")
+        body = spec.worldbody.add_body(name=f"object{i}", pos=[5.0 + 0.5 * i, 5.0, _PARK_Z_M])
+        body.add_freejoint()
+        visual = spec.add_mesh(name=f"object{i}_visual")
+        visual.uservert = np.asarray(obj.mesh.vertices).ravel().tolist()
+        visual.userface = np.asarray(obj.mesh.faces).ravel().tolist()
+        visual.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+        body.add_geom(name=f"object{i}_visual", type=mujoco.mjtGeom.mjGEOM_MESH,
+                      meshname=f"object{i}_visual", contype=0, conaffinity=0, density=0.0,
+                      group=_HIDDEN_GROUP, rgba=palette_rgba(i))
+        for j, part in enumerate(obj.collision_parts):
+            piece = spec.add_mesh(name=f"object{i}_piece{j}")
+            piece.uservert = np.asarray(part.vertices).ravel().tolist()
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"object{i}_piece{j}",
+                          density=obj.density_kg_m3, group=_COLLISION_GROUP, contype=0,
+                          conaffinity=0, condim=6, friction=[0.9, 0.005, 0.002])
+    return spec.compile()
+

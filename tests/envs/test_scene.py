@@ -1,0 +1,81 @@
+import numpy as np
+import pytest
+
+from envs.objects.library import make_object, split_keys
+from envs.scene import ClutterScene, SceneConfig
+from ove6d.camera import Camera
+from ove6d.render import MeshRenderer
+
+CAMERA = Camera.from_K(Camera.linemod().K * [[0.5], [0.5], [1]], 320, 240)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    pool = [make_object(f, s) for f, s in split_keys("test", 1)[:6]]
+    scene = ClutterScene(pool, SceneConfig(objects_min=4, objects_max=5), CAMERA)
+    yield scene
+    scene.close()
+
+
+def test_reset_settles_objects_on_the_table(scene):
+    steps = scene.reset(np.random.default_rng(0))
+    assert 0 < steps <= 4 * scene.config.settle_max_steps
+    assert 4 <= len(scene.active) <= 5
+    linear, angular = scene.max_speeds()
+    assert linear < 0.02 and angular < 0.5
+    _, t = scene.object_poses()
+    assert (t[:, 2] > 0).all() and (np.abs(t[:, :2]) < 0.4).all()
+    assert scene.diverged() is None
+
+
+def test_frames_match_rendering_the_meshes_at_the_ground_truth_poses(scene):
+    scene.reset(np.random.default_rng(1))
+    frame = scene.render(rgb=True)
+    n = len(scene.active)
+    assert frame.R_obj2cam.shape == (n, 3, 3) and frame.masks_full.shape == (n, *CAMERA.shape)
+    with MeshRenderer([o.mesh for o in scene.objects], CAMERA.width, CAMERA.height) as renderer:
+        reference = renderer.render(CAMERA, frame.R_obj2cam, frame.t_obj2cam_m)
+    on_objects = frame.labels > 0
+    assert on_objects.sum() > 500
+    # Same pixels, same instance ids, same depth: the GT poses are what MuJoCo simulated.
+    agree = (frame.labels == reference.labels)[on_objects].mean()
+    assert agree > 0.99
+    np.testing.assert_allclose(frame.depth_m[on_objects], reference.depth_m[on_objects], atol=1e-5)
+    assert frame.rgb.shape == (*CAMERA.shape, 3) and frame.rgb.dtype == np.uint8
+    for k in range(n):
+        visible = frame.mask_visible(k)
+        assert not (visible & ~frame.masks_full[k]).any()  # visible ⊆ unoccluded
+        expected = visible.sum() / max(frame.masks_full[k].sum(), 1)
+        assert frame.visible_fraction[k] == pytest.approx(expected)
+    assert (frame.depth_m[~on_objects] > 0).any()  # the table is in the depth, not the labels
+
+
+def test_same_seed_same_scene_other_seed_other_scene(scene):
+    scene.reset(np.random.default_rng(7))
+    names, (R, t) = [o.name for o in scene.objects], scene.object_poses()
+    depth = scene.render(full_masks=False).depth_m
+    scene.reset(np.random.default_rng(8))
+    other = scene.object_poses()[1]
+    scene.reset(np.random.default_rng(7))
+    assert [o.name for o in scene.objects] == names
+    np.testing.assert_array_equal(scene.object_poses()[0], R)
+    np.testing.assert_array_equal(scene.object_poses()[1], t)
+    np.testing.assert_array_equal(scene.render(full_masks=False).depth_m, depth)
+    assert other.shape != t.shape or not np.allclose(other, t)
+
+
+def test_camera_samples_stay_in_range_and_look_at_the_table(scene):
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        R, eye = scene.sample_camera(rng)
+        assert 0.5 <= np.linalg.norm(eye) <= 1.2
+        elevation = np.rad2deg(np.arcsin(eye[2] / np.linalg.norm(eye)))
+        assert 35 <= elevation <= 80
+        np.testing.assert_allclose(R[:, 2], -eye / np.linalg.norm(eye), atol=1e-9)  # optical axis
+
+
+def test_bad_configs_raise():
+    with pytest.raises(ValueError, match="objects_min"):
+        SceneConfig(objects_min=5, objects_max=3)
+    with pytest.raises(ValueError, match="pool has"):
+        ClutterScene([make_object("box", 9)], SceneConfig(objects_min=1, objects_max=3))
