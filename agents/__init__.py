@@ -1,4 +1,1 @@
-"""Pick policies (scripted and stable-baselines3) that act on estimated object poses.
-
-Empty until the environment and estimator issues land.
-"""
+"""Pick policies (scripted and, next, stable-baselines3) for the tabletop environments."""

@@ -19,6 +19,7 @@ from importlib import resources
 import mujoco
 import numpy as np
 
+from envs.gripper import Gripper
 from envs.objects.library import TabletopObject
 from ove6d.camera import Camera, mujoco_camera_rotation
 from ove6d.render import MeshRenderer, configure_camera, palette_rgba, render_depth
@@ -123,6 +124,7 @@ class ClutterScene:
         self._collision = [np.flatnonzero(m.geom_bodyid == b)[1:] for b in self._bodies]
         self._geom_to_label = np.zeros(m.ngeom + 1, dtype=np.int32)
         self._camera_id = m.camera("sensor").id
+        self.gripper = Gripper(m, self.data)
         self._option = mujoco.MjvOption()
         self._option.geomgroup[_HIDDEN_GROUP] = 0
         self._option.geomgroup[_COLLISION_GROUP] = 0
@@ -189,6 +191,10 @@ class ClutterScene:
         return (float(np.linalg.norm(qvel[:, :3], axis=1).max()),
                 float(np.linalg.norm(qvel[:, 3:], axis=1).max()))
 
+    def object_geoms(self, k: int) -> set[int]:
+        """Collision geom ids of scene object ``k``."""
+        return set(self._collision[self.active[k]].tolist())
+
     def object_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Scene objects' poses in the table frame: R (N, 3, 3), t (N, 3)."""
         bodies = self._bodies[self.active]
@@ -214,13 +220,12 @@ class ClutterScene:
 
     def park_gripper(self, height_m: float = 0.6) -> None:
         """Put the gripper, open, high above the table centre (out of the way)."""
-        pose = np.array([0.0, 0.0, height_m])
-        self.data.mocap_pos[0] = pose
-        self.data.mocap_quat[0] = [1.0, 0.0, 0.0, 0.0]
+        position = np.array([0.0, 0.0, height_m])
+        self.gripper.set_target(position, 0.0)
+        self.gripper.set_fingers(0.0)
         wrist = self.model.jnt_qposadr[self.model.joint("wrist").id]
-        self.data.qpos[wrist : wrist + 3] = pose
+        self.data.qpos[wrist : wrist + 3] = position
         self.data.qpos[wrist + 3 : wrist + 7] = [1.0, 0.0, 0.0, 0.0]
-        self.data.ctrl[:] = 0.0
 
     # ------------------------------------------------------------------ camera
     def sample_camera(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -248,20 +253,14 @@ class ClutterScene:
         ``full_masks=False`` skips the unoccluded silhouettes (then ``masks_full`` is empty and
         ``visible_fraction`` NaN): one render instead of one more per object.
         """
-        mujoco.mj_forward(self.model, self.data)
-        renderer = self._scene_renderer()
-        configure_camera(self.model, self._camera_id, self.camera)
-        mujoco.mj_camlight(self.model, self.data)
+        renderer = self._prepare_renderer()
         depth = render_depth(renderer, self.data, self.camera, self._camera_id, self._option)
         renderer.enable_segmentation_rendering()
         renderer.update_scene(self.data, camera=self._camera_id, scene_option=self._option)
         geoms = renderer.render()[..., 0]
         renderer.disable_segmentation_rendering()
         labels = self._geom_to_label[np.where(geoms < 0, self.model.ngeom, geoms)]
-        image = None
-        if rgb:
-            renderer.update_scene(self.data, camera=self._camera_id, scene_option=self._option)
-            image = renderer.render().copy()
+        image = self._rgb(renderer) if rgb else None
         R_world, t_world = self.object_poses()
         R_t2c, t_t2c = self.R_cam2table.T, -self.R_cam2table.T @ self.t_cam2table_m
         R = R_t2c @ R_world
@@ -279,6 +278,10 @@ class ClutterScene:
             fraction = np.full(count, np.nan)
         return SceneFrame(depth, labels, masks, np.minimum(fraction, 1.0), R, t, self.camera,
                           self.R_cam2table.copy(), self.t_cam2table_m.copy(), image)
+
+    def render_rgb(self) -> np.ndarray:
+        """(H, W, 3) uint8 colour image through the depth camera."""
+        return self._rgb(self._prepare_renderer())
 
     def close(self) -> None:
         """Free the GL contexts."""
@@ -342,10 +345,18 @@ class ClutterScene:
             self.data.qpos[q + 3 : q + 7] = quat_wxyz_from_matrix(rotations[k])
             self.data.qvel[v : v + 6] = 0.0
 
-    def _scene_renderer(self) -> mujoco.Renderer:
+    def _prepare_renderer(self) -> mujoco.Renderer:
+        """The scene's renderer, with the camera and kinematics up to date."""
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.camera.height, self.camera.width)
+        mujoco.mj_forward(self.model, self.data)
+        configure_camera(self.model, self._camera_id, self.camera)
+        mujoco.mj_camlight(self.model, self.data)
         return self._renderer
+
+    def _rgb(self, renderer: mujoco.Renderer) -> np.ndarray:
+        renderer.update_scene(self.data, camera=self._camera_id, scene_option=self._option)
+        return renderer.render().copy()
 
     def _object_renderer(self) -> MeshRenderer:
         if self._mesh_renderer is None:

@@ -1,0 +1,198 @@
+"""What the two tabletop pick environments share: the clutter scene, target choice,
+observations, success, rewards and divergence handling.
+
+Convention: table frame (metres, z up, top at z = 0). ``target_pose`` is the target's object
+frame in the table frame: position (3) and quaternion (w, x, y, z). Success: the target is held
+by both pads with its lowest point at least ``LIFT_SUCCESS_M`` above the table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from envs.gripper import MAX_OPENING_M, narrowest_width
+from envs.objects.library import SPLITS, TabletopObject, make_object, split_keys
+from envs.scene import ClutterScene, SceneConfig
+from ove6d.camera import Camera
+from ove6d.transforms import quat_wxyz_from_matrix
+
+LIFT_SUCCESS_M = 0.10
+REWARD_TYPES = ("sparse", "dense")
+
+
+def default_camera() -> Camera:
+    """The LINEMOD intrinsics at half resolution (320×240): observation images stay cheap."""
+    K = Camera.linemod().K * np.array([[0.5], [0.5], [1.0]])
+    return Camera.from_K(K, 320, 240)
+
+
+def object_pool(objects: str | Sequence[TabletopObject], per_family: int) -> list[TabletopObject]:
+    """Procedural objects of a split (``per_family`` each) or the given objects."""
+    if isinstance(objects, str):
+        if objects not in SPLITS:
+            raise ValueError(f"objects must be a split {SPLITS} or a list of objects, "
+                             f"got {objects!r}")
+        return [make_object(f, s) for f, s in split_keys(objects, per_family)]
+    return list(objects)
+
+
+class ClutterEnv(gym.Env):
+    """Base class; subclasses define the action space and :meth:`step`.
+
+    Args:
+        render_mode: None or "rgb_array" (the depth camera's colour view).
+        objects: a split name ("train", "val", "test", "heldout") or a list of objects.
+        pool_per_family: objects per family in a split's pool.
+        scene_config: scene sampling; its object counts bound the clutter.
+        camera: the depth camera's intrinsics (default :func:`default_camera`).
+        reward_type: "sparse" (1 on success) or "dense" (shaped, see :meth:`_reward`).
+        image_observations: add depth, segmentation and the target's label to observations.
+        target_min_visible: the target is drawn among graspable objects at least this visible.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, render_mode: str | None = None,
+                 objects: str | Sequence[TabletopObject] = "test", pool_per_family: int = 2,
+                 scene_config: SceneConfig | None = None, camera: Camera | None = None,
+                 reward_type: str = "sparse", image_observations: bool = False,
+                 target_min_visible: float = 0.3) -> None:
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if reward_type not in REWARD_TYPES:
+            raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
+        self.render_mode = render_mode
+        self.reward_type = reward_type
+        self.image_observations = image_observations
+        self.target_min_visible = target_min_visible
+        self.scene = ClutterScene(object_pool(objects, pool_per_family), scene_config,
+                                  camera or default_camera())
+        self.gripper = self.scene.gripper
+        self.observation_space = self._observation_space()
+        self.target = 0
+        self._target_geoms: set[int] = set()
+        self._reset_info: dict = {}
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        for _ in range(20):
+            settle_steps = self.scene.reset(self.np_random)
+            frame = self.scene.render(full_masks=True)
+            candidates = [k for k in range(len(self.scene.active))
+                          if frame.visible_fraction[k] >= self.target_min_visible
+                          and self._graspable(k)]
+            if candidates:
+                break
+        else:
+            raise RuntimeError("no graspable, visible target in 20 scenes; check the object pool")
+        self.target = int(candidates[self.np_random.integers(len(candidates))])
+        self._target_geoms = self.scene.object_geoms(self.target)
+        self._reset_info = {"settle_steps": settle_steps,
+                            "visible_fraction": frame.visible_fraction.copy()}
+        return self._observation(frame), self._info(diverged=None)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode == "rgb_array":
+            return self.scene.render_rgb()
+        return None
+
+    def close(self) -> None:
+        self.scene.close()
+
+    # ------------------------------------------------------------------ helpers for subclasses
+    @property
+    def target_object(self) -> TabletopObject:
+        return self.scene.objects[self.target]
+
+    def _check_action(self, action: np.ndarray) -> np.ndarray:
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {action.shape}")
+        if not np.isfinite(action).all():
+            raise ValueError(f"action contains NaN or inf: {action}")
+        return np.clip(action, -1.0, 1.0)
+
+    def _simulate(self, run) -> str | None:
+        """Call ``run()`` (which steps the physics); on divergence restore the state from before
+        and return why, else None."""
+        d = self.scene.data
+        saved = [x.copy() for x in (d.qpos, d.qvel, d.act, d.ctrl, d.mocap_pos, d.mocap_quat)]
+        run()
+        reason = self.scene.diverged()
+        if reason is not None:
+            d.qpos[:], d.qvel[:], d.act[:], d.ctrl[:], d.mocap_pos[:], d.mocap_quat[:] = saved
+            mujoco.mj_forward(self.scene.model, d)
+        return reason
+
+    def _transition(self, diverged: str | None, terminated: bool):
+        frame = self.scene.render(full_masks=False) if self.image_observations else None
+        parts = self._reward_parts()
+        reward = 0.0 if diverged else (parts["success"] if self.reward_type == "sparse"
+                                       else sum(parts.values()))
+        info = self._info(diverged, parts)
+        return self._observation(frame), float(reward), terminated, diverged is not None, info
+
+    # ------------------------------------------------------------------ internals
+    def _observation_space(self) -> spaces.Dict:
+        box = spaces.Box(-np.inf, np.inf, shape=(8,), dtype=np.float32)
+        fields = {"gripper": box,
+                  "target_pose": spaces.Box(-np.inf, np.inf, shape=(7,), dtype=np.float32),
+                  "target_size": spaces.Box(0.0, np.inf, shape=(3,), dtype=np.float32)}
+        if self.image_observations:
+            shape = self.scene.camera.shape
+            top = self.scene.config.objects_max
+            fields.update(depth=spaces.Box(0.0, np.inf, shape=shape, dtype=np.float32),
+                          segmentation=spaces.Box(0, top, shape=shape, dtype=np.int32),
+                          target_label=spaces.Box(1, top, shape=(1,), dtype=np.int32))
+        return spaces.Dict(fields)
+
+    def _observation(self, frame) -> dict:
+        R, t = self.scene.object_poses()
+        k = self.target
+        obs = {"gripper": self.gripper.state(self._target_geoms),
+               "target_pose": np.concatenate([t[k], quat_wxyz_from_matrix(R[k])]).astype(
+                   np.float32),
+               "target_size": np.asarray(self.target_object.extents_m, dtype=np.float32)}
+        if self.image_observations:
+            frame = self.scene.render(full_masks=False) if frame is None else frame
+            obs.update(depth=frame.depth_m.astype(np.float32),
+                       segmentation=frame.labels.astype(np.int32),
+                       target_label=np.array([k + 1], dtype=np.int32))
+        return obs
+
+    def _graspable(self, k: int) -> bool:
+        width, _, _ = narrowest_width(self._hull_points(k)[:, :2])
+        return width <= MAX_OPENING_M - 0.01
+
+    def _hull_points(self, k: int) -> np.ndarray:
+        R, t = self.scene.object_poses()
+        hull = self.scene.objects[k].mesh.convex_hull.vertices
+        return np.asarray(hull) @ R[k].T + t[k]
+
+    def _reward_parts(self) -> dict:
+        """Dense terms: ``reach`` −distance from the pad centre to the target's centre,
+        ``grasp`` 1 when both pads touch it, ``lift`` its height gain up to the success
+        height (0-1, only while grasped), ``success`` 1 on success."""
+        points = self._hull_points(self.target)
+        centre = (points.min(axis=0) + points.max(axis=0)) / 2
+        grasp = float(all(self.gripper.touching(self._target_geoms)))
+        lift = float(np.clip(points[:, 2].min() / LIFT_SUCCESS_M, 0.0, 1.0)) * grasp
+        return {"reach": -float(np.linalg.norm(self.gripper.pad_centre() - centre)),
+                "grasp": grasp, "lift": lift, "success": float(lift >= 1.0)}
+
+    def _info(self, diverged: str | None, parts: dict | None = None) -> dict:
+        parts = parts or self._reward_parts()
+        R, t = self.scene.object_poses()
+        return {"is_success": bool(parts["success"]), "reward_parts": parts,
+                "diverged": diverged is not None, "divergence": diverged,
+                "target_index": self.target, "target_name": self.target_object.name,
+                "object_names": [o.name for o in self.scene.objects],
+                "R_obj2table": R, "t_obj2table_m": t,
+                "settle_steps": self._reset_info["settle_steps"],
+                "visible_fraction": self._reset_info["visible_fraction"].copy()}

@@ -1,0 +1,114 @@
+"""The parallel-jaw gripper of the tabletop asset: a free wrist welded to a mocap target and two
+position-controlled fingers with a bounded force (grasps hold by contact friction only).
+
+Convention: table frame (metres, z up). The wrist pose is its position and a yaw about z (the
+fingers close along the wrist's y axis, so yaw 0 grasps across the table's y axis); the
+gripper is symmetric under a half-turn of yaw. Finger command: 0 = fully open, 1 = fully closed.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+MAX_OPENING_M = 0.12  # gap between the pads, open
+PAD_OFFSET_M = 0.055  # pad centres below the wrist origin
+FINGER_TRAVEL_M = 0.064  # joint range; pads meet at 0.06
+
+
+class Gripper:
+    """Commands and state of the gripper in a model built from ``assets/tabletop.xml``."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        self.model, self.data = model, data
+        self._mocap = model.body("wrist_target").mocapid[0]
+        self._wrist = model.body("wrist").id
+        self._fingers = [model.joint(n).qposadr[0] for n in ("finger_left", "finger_right")]
+        self._actuators = [model.actuator(n).id for n in ("finger_left", "finger_right")]
+        self.pads = (model.geom("pad_left").id, model.geom("pad_right").id)
+        self.geoms = set(np.flatnonzero(np.isin(model.geom_bodyid, [
+            self._wrist, model.body("finger_left").id, model.body("finger_right").id])).tolist())
+
+    # ------------------------------------------------------------------ commands
+    @property
+    def target(self) -> tuple[np.ndarray, float]:
+        """The mocap target: position (3,) and yaw (rad)."""
+        q = self.data.mocap_quat[self._mocap]
+        return self.data.mocap_pos[self._mocap].copy(), float(2 * np.arctan2(q[3], q[0]))
+
+    def set_target(self, position_m: np.ndarray, yaw_rad: float) -> None:
+        self.data.mocap_pos[self._mocap] = position_m
+        self.data.mocap_quat[self._mocap] = [np.cos(yaw_rad / 2), 0.0, 0.0, np.sin(yaw_rad / 2)]
+
+    def set_fingers(self, closing: float) -> None:
+        """Finger command in [0, 1] (0 open, 1 closed; the force limit decides the grip)."""
+        self.data.ctrl[self._actuators] = float(np.clip(closing, 0.0, 1.0)) * FINGER_TRAVEL_M
+
+    def move(self, position_m: np.ndarray, yaw_rad: float, speed_m_s: float = 0.4,
+             yaw_speed_rad_s: float = 3.0, settle_steps: int = 0, steps: int | None = None
+             ) -> int:
+        """Drive the target to a pose along a straight line, stepping the physics: at bounded
+        speed, or in exactly ``steps`` steps; then ``settle_steps`` more. Returns the number of
+        physics steps taken."""
+        start, start_yaw = self.target
+        goal = np.asarray(position_m, dtype=np.float64)
+        turn = np.angle(np.exp(1j * (yaw_rad - start_yaw)))
+        if steps is None:
+            steps = int(np.ceil(max(np.linalg.norm(goal - start) / speed_m_s,
+                                    abs(turn) / yaw_speed_rad_s) / self.model.opt.timestep))
+        for k in range(1, steps + 1):
+            self.set_target(start + (goal - start) * k / steps, start_yaw + turn * k / steps)
+            mujoco.mj_step(self.model, self.data)
+        if settle_steps:
+            mujoco.mj_step(self.model, self.data, nstep=settle_steps)
+        return steps + settle_steps
+
+    # ------------------------------------------------------------------ state
+    def wrist_pose(self) -> tuple[np.ndarray, float]:
+        """Simulated wrist position (3,) and yaw."""
+        R = self.data.xmat[self._wrist].reshape(3, 3)
+        return self.data.xpos[self._wrist].copy(), float(np.arctan2(R[1, 0], R[0, 0]))
+
+    def opening_m(self) -> float:
+        """Gap between the pads."""
+        q = self.data.qpos[self._fingers]
+        return float(max(MAX_OPENING_M - q.sum(), 0.0))
+
+    def pad_centre(self) -> np.ndarray:
+        """Midpoint between the pads (3,), where a grasped object sits."""
+        return self.data.geom_xpos[list(self.pads)].mean(axis=0)
+
+    def touching(self, geoms: set[int]) -> tuple[bool, bool]:
+        """Whether the left and the right pad are in contact with any of ``geoms``."""
+        left = right = False
+        for c in self.data.contact[: self.data.ncon]:
+            pair = {int(c.geom1), int(c.geom2)}
+            if pair & geoms:
+                left |= self.pads[0] in pair
+                right |= self.pads[1] in pair
+        return left, right
+
+    def state(self, held: set[int]) -> np.ndarray:
+        """(8,) float32: wrist position, cos and sin of yaw, opening, pad contacts with
+        ``held`` (left, right)."""
+        position, yaw = self.wrist_pose()
+        left, right = self.touching(held)
+        return np.array([*position, np.cos(yaw), np.sin(yaw), self.opening_m(), left, right],
+                        dtype=np.float32)
+
+
+def narrowest_width(points_xy: np.ndarray, angles: int = 90
+                    ) -> tuple[float, float, np.ndarray]:
+    """Narrowest extent of a horizontal footprint: ``(width_m, direction_rad, centre_xy)``,
+    the direction being the one the fingers would close along (in [0, π))."""
+    phi = np.linspace(0.0, np.pi, angles, endpoint=False)
+    directions = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    projections = np.asarray(points_xy) @ directions.T  # (V, A)
+    widths = projections.max(axis=0) - projections.min(axis=0)
+    best = int(np.argmin(widths))
+    d = directions[best]
+    n = np.array([-d[1], d[0]])
+    along = np.asarray(points_xy) @ n
+    centre = d * (projections[:, best].max() + projections[:, best].min()) / 2 + \
+        n * (along.max() + along.min()) / 2
+    return float(widths[best]), float(phi[best]), centre
