@@ -57,7 +57,7 @@ def obstacle_points(meshes: Sequence[trimesh.Trimesh], R_obj2table: np.ndarray,
 def plan_top_down_grasp(mesh: trimesh.Trimesh, R_obj2table: np.ndarray,
                         t_obj2table_m: np.ndarray, obstacles: np.ndarray | None = None,
                         opening_m: float = MAX_OPENING_M, depth_m: float = 0.03,
-                        angles: int = 90) -> TopDownGrasp | None:
+                        angles: int = 180) -> TopDownGrasp | None:
     """The best top-down grasp of the posed object, or None when it fits no direction.
 
     Args:
