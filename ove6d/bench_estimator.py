@@ -6,9 +6,10 @@
 - resident memory of a process with a 20-object database open for queries, before and after
   querying one object (memory-mapped codebooks must not cost memory until queried);
 - estimation time per object by stage, and ADD(-S) recall at 0.1·d, for the cascade variants
-  on the same rendered table scenes (GT masks, no noise): the paper's cascade (network in-plane
-  angle and verification) and ours (crop-space in-plane search, depth verification), each
-  without ICP and with ICP after selection (and before selection for ours).
+  on the same physical clutter scenes (``envs.scene``, LINEMOD camera, GT visible masks, no
+  noise, objects at least 10 % visible): the paper's cascade (network in-plane angle and
+  verification) and ours (crop-space in-plane search, depth verification), each without ICP
+  and with ICP after selection (and before selection for ours).
 
 Codebooks are stored in ``--db-dir`` and reused by later runs (build times are then read from
 their ``meta.json``). Machines are shared: compare the variants' ratios within one run.
@@ -26,12 +27,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from ove6d.camera import Camera
 from ove6d.codebook import CodebookDatabase
-from ove6d.demo import table_scene
 from ove6d.estimator import STAGES, EstimatorConfig, PoseEstimator
 from ove6d.metrics import add_or_adds_error
 from ove6d.pretrained import load_pretrained
-from ove6d.render import MeshRenderer
 
 VARIANTS = {
     "paper": EstimatorConfig(inplane_search_deg=0.0, verification="network"),
@@ -92,18 +92,23 @@ def bench_memory(db: CodebookDatabase) -> dict:
 
 
 def bench_estimation(db: CodebookDatabase, objects: list, scenes: int, per_scene: int,
-                     seed: int) -> dict:
+                     seed: int, min_visible: float = 0.1) -> dict:
+    from envs.scene import ClutterScene, SceneConfig
+
     network = load_pretrained()
     by_name = {o.name: o for o in objects}
     frames = []
+    scene = ClutterScene(objects, SceneConfig(objects_min=per_scene, objects_max=per_scene),
+                         Camera.linemod())
     for s in range(scenes):
-        rng = np.random.default_rng([seed, s])
-        chosen = [objects[i] for i in rng.choice(len(objects), per_scene, replace=False)]
-        camera, R, t, meshes = table_scene(chosen, rng)
-        with MeshRenderer(meshes, camera.width, camera.height) as renderer:
-            frame = renderer.render(camera, R, t)
-        targets = [(o.name, frame.labels == i + 1) for i, o in enumerate(chosen)]
-        frames.append((camera, frame.depth_m, targets, R, t))
+        scene.reset(np.random.default_rng([seed, s]))
+        frame = scene.render()
+        targets = [(o.name, frame.mask_visible(k)) for k, o in enumerate(scene.objects)
+                   if frame.visible_fraction[k] >= min_visible]
+        keep = [k for k in range(len(scene.objects)) if frame.visible_fraction[k] >= min_visible]
+        frames.append((frame.depth_m, targets, frame.R_obj2cam[keep], frame.t_obj2cam_m[keep]))
+    scene.close()
+    camera = Camera.linemod()
     results = {}
     for name, config in VARIANTS.items():
         config = replace(config, views=db.open(objects[0].name).meta["views"])
@@ -111,7 +116,7 @@ def bench_estimation(db: CodebookDatabase, objects: list, scenes: int, per_scene
         hits = []
         with PoseEstimator(network, db, config) as estimator:
             estimator.prepare([o.name for o in objects])
-            for camera, depth, targets, R, t in tqdm(frames, desc=name, unit="scene"):
+            for depth, targets, R, t in tqdm(frames, desc=name, unit="scene"):
                 for i, estimate in enumerate(estimator.estimate(depth, camera, targets)):
                     obj = by_name[estimate.object_id]
                     for stage in timings:
@@ -149,8 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--views", type=int, default=4000, help="codebook viewpoints N")
     parser.add_argument("--per-family", type=int, default=2,
                         help="test-split objects per family in the database (10 families)")
-    parser.add_argument("--scenes", type=int, default=5, help="table scenes to estimate")
-    parser.add_argument("--objects-per-scene", type=int, default=6)
+    parser.add_argument("--scenes", type=int, default=5, help="clutter scenes to estimate")
+    parser.add_argument("--objects-per-scene", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     from envs.objects.library import make_object, split_keys

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from ove6d.config import add_config_arguments, config_from_args
 from ove6d.demo import DemoConfig
 
@@ -127,19 +129,20 @@ def _demo(args: argparse.Namespace) -> int:
 
     config = config_from_args(DemoConfig, args)
     summary = run_demo(config)
-    print(f"{'object':18s} {'symmetry':>10s} {'visible':>7s} {'status':>8s} {'ADD(-S)/d':>9s} "
+    print(f"{'object':18s} {'symmetry':>10s} {'visible':>7s} {'status':>11s} {'ADD(-S)/d':>9s} "
           f"{'+ICP':>6s} {'rot °':>6s} {'trans mm':>8s} {'ms':>6s}")
     for o in summary["objects"]:
-        ok = o["status"] == "ok"
         errors = (f"{o['add_cascade_m'] / o['diameter_m']:9.3f} {o['add_m'] / o['diameter_m']:6.3f} "
                   f"{o['rotation_error_deg']:6.1f} {1000 * o['translation_error_m']:8.1f}"
-                  if ok else f"{'—':>9s} {'—':>6s} {'—':>6s} {'—':>8s}")
-        total = o["timings_ms"].get("total", 0.0)
-        print(f"{o['name']:18s} {o['symmetry']:>10s} {o['visible_px']:7d} {o['status']:>8s} "
-              f"{errors} {total:6.1f}")
-    hits = [o["add_m"] < 0.1 * o["diameter_m"] for o in summary["objects"] if "add_m" in o]
-    print(f"ADD(-S) < 0.1·d: {sum(hits)}/{len(summary['objects'])} objects "
-          f"(ICP: {summary['estimator']['icp']})")
+                  if "add_m" in o else f"{'—':>9s} {'—':>6s} {'—':>6s} {'—':>8s}")
+        total = o.get("timings_ms", {}).get("total", 0.0)
+        print(f"{o['name']:18s} {o['symmetry']:>10s} {o['visible_fraction']:7.2f} "
+              f"{o['status']:>11s} {errors} {total:6.1f}")
+    estimated = [o for o in summary["objects"] if o["status"] != "not visible"]
+    hits = [o.get("add_m", np.inf) < 0.1 * o["diameter_m"] for o in estimated]
+    print(f"ADD(-S) < 0.1·d: {sum(hits)}/{len(estimated)} objects at least "
+          f"{config.min_visible:.0%} visible (ICP: {summary['estimator']['icp']}); scene settled "
+          f"in {summary['settle_steps']} physics steps")
     out = Path(config.out_dir)
     print(f"wrote {out / 'overlay.png'}, {out / 'montage.png'} and {out / 'results.json'} in "
           f"{summary['seconds']:.1f} s")
