@@ -67,11 +67,12 @@ class ScriptedPickPolicy:
     LIFT_M = 0.25
     CLOSE_STEPS = 12
     PRESHAPE_MARGIN_M = 0.03
+    MAX_DESCENT_STEPS = 30  # blocked on the way down (clutter): close where the fingers are
 
     def reset(self, mesh: trimesh.Trimesh, obstacles: np.ndarray | None = None) -> None:
         self.mesh, self.obstacles = mesh, obstacles
         self.grasp: TopDownGrasp | None = None
-        self.phase, self.closing, self.open_command = "above", 0, -1.0
+        self.phase, self.closing, self.open_command, self.descent = "above", 0, -1.0, 0
 
     def _plan(self, observation: dict) -> None:
         wide = grasp_from_observation(observation, self.mesh, self.obstacles)
@@ -99,7 +100,8 @@ class ScriptedPickPolicy:
                 self.phase = "down"
         if self.phase == "down":
             goal = wrist
-            if np.linalg.norm(goal - position) < 0.006:
+            self.descent += 1
+            if np.linalg.norm(goal - position) < 0.006 or self.descent >= self.MAX_DESCENT_STEPS:
                 self.phase = "close"
         if self.phase == "close":
             goal, fingers = wrist, 1.0
@@ -118,7 +120,7 @@ def evaluate(env_id: str, episodes: int, seed: int = 0, **env_kwargs) -> dict:
     """Success rate of the scripted policy for ``env_id`` over seeded episodes."""
     env = gym.make(env_id, **env_kwargs)
     policy = ScriptedGraspPolicy() if "Grasp" in env_id else ScriptedPickPolicy()
-    successes, diverged, start = [], 0, time.perf_counter()
+    episodes_log, start = [], time.perf_counter()
     for episode in tqdm(range(episodes), desc=env_id, unit="episode"):
         observation, info = env.reset(seed=seed + episode)
         policy.reset(env.unwrapped.target_object.mesh, ground_truth_obstacles(env, info))
@@ -126,11 +128,14 @@ def evaluate(env_id: str, episodes: int, seed: int = 0, **env_kwargs) -> dict:
         while not done:
             observation, _, terminated, truncated, info = env.step(policy(observation))
             done = terminated or truncated
-        successes.append(bool(info["is_success"]))
-        diverged += bool(info["diverged"])
+        episodes_log.append({"seed": seed + episode, "target": info["target_name"],
+                             "success": bool(info["is_success"]),
+                             "divergence": info["divergence"]})
     env.close()
-    return {"env": env_id, "episodes": episodes, "success_rate": float(np.mean(successes)),
-            "diverged": diverged, "seconds": time.perf_counter() - start}
+    return {"env": env_id, "episodes": episodes,
+            "success_rate": float(np.mean([e["success"] for e in episodes_log])),
+            "diverged": sum(e["divergence"] is not None for e in episodes_log),
+            "seconds": time.perf_counter() - start, "per_episode": episodes_log}
 
 
 def main(argv: list[str] | None = None) -> int:

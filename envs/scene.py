@@ -48,8 +48,9 @@ class SceneConfig:
         "help": "camera distance to the table centre"})
     camera_elevation_deg: tuple[float, float] = field(default=(35.0, 80.0), metadata={
         "help": "camera elevation above the table plane"})
-    workspace_half_m: float = field(default=0.6, metadata={
-        "help": "objects farther out (or below the table) have left the workspace"})
+    workspace_half_m: float = field(default=1.5, metadata={
+        "help": "objects farther out (or below the floor) have left the workspace: the "
+                "simulation flung them (falling off the table onto the floor is physics)"})
 
     def __post_init__(self) -> None:
         if not 1 <= self.objects_min <= self.objects_max:
@@ -213,7 +214,8 @@ class ClutterScene:
                 return f"MuJoCo warning {warning.name}"
         _, t = self.object_poses()
         half = self.config.workspace_half_m
-        outside = (np.abs(t[:, :2]) > half).any(axis=1) | (t[:, 2] < -0.1) | (t[:, 2] > 2.0)
+        floor = self.model.geom("floor").pos[2]
+        outside = (np.abs(t[:, :2]) > half).any(axis=1) | (t[:, 2] < floor - 0.1) | (t[:, 2] > 2.0)
         if outside.any():
             return f"object {self.objects[int(np.argmax(outside))].name} left the workspace"
         return None

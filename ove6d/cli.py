@@ -87,6 +87,14 @@ def build_parser() -> argparse.ArgumentParser:
     remove.add_argument("--object-id", required=True, help="id to remove")
     remove.set_defaults(handler=_codebook_remove)
 
+    from ove6d.bench import BenchConfig
+
+    bench = sub.add_parser("bench", help="the clutter stress benchmark, methods side by side",
+                           description="Seeded clutter scenes, OVE6D and peers on the same "
+                           "frames, BOP metrics per visible-fraction bin; see ove6d/bench.py.")
+    add_config_arguments(bench, BenchConfig)
+    bench.set_defaults(handler=_bench)
+
     from ove6d.estimator import EstimatorConfig
 
     estimate = sub.add_parser(
@@ -231,6 +239,17 @@ def _codebook_remove(args: argparse.Namespace) -> int:
 
     CodebookDatabase(args.db).remove(args.object_id)
     print(f"removed {args.object_id} from {args.db}")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from ove6d.bench import BenchConfig, format_summary, run_bench
+
+    config = config_from_args(BenchConfig, args)
+    results = run_bench(config)
+    print(format_summary(results))
+    print(f"{results['targets']} targets in {results['seconds']:.0f} s; wrote results.json, "
+          f"targets.csv and plots to {config.out_dir}")
     return 0
 
 

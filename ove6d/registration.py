@@ -64,3 +64,35 @@ def refine_pose_icp(observed_points: np.ndarray, model_points: np.ndarray,
     if not np.linalg.norm(t_new - t) <= max_shift_m:
         return R, t
     return T_inv[:3, :3] @ R, t_new
+
+
+def _cloud(o3d: ModuleType, points: np.ndarray, normals: np.ndarray | None = None):
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
+    if normals is not None:
+        cloud.normals = o3d.utility.Vector3dVector(np.asarray(normals, np.float64))
+    return cloud
+
+
+def fpfh_ransac_pose(observed_points: np.ndarray, model_points: np.ndarray,
+                     model_normals: np.ndarray, voxel_m: float, seed: int = 0,
+                     max_iterations: int = 100_000) -> tuple[np.ndarray, np.ndarray]:
+    """The classic depth-only global registration: FPFH features on voxel-downsampled model and
+    observed clouds, matched by RANSAC (edge-length and distance checks), giving the model's
+    pose in the camera frame ``(R, t)``. Seeded through Open3D's random generator."""
+    o3d = import_open3d()
+    o3d.utility.random.seed(seed)
+    reg = o3d.pipelines.registration
+    observed = _cloud(o3d, observed_points).voxel_down_sample(voxel_m)
+    observed.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel_m, max_nn=30))
+    observed.orient_normals_towards_camera_location(np.zeros(3))
+    model = _cloud(o3d, model_points, model_normals).voxel_down_sample(voxel_m)
+    search = o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel_m, max_nn=100)
+    result = reg.registration_ransac_based_on_feature_matching(
+        model, observed, reg.compute_fpfh_feature(model, search),
+        reg.compute_fpfh_feature(observed, search), True, 1.5 * voxel_m,
+        reg.TransformationEstimationPointToPoint(False), 3,
+        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+         reg.CorrespondenceCheckerBasedOnDistance(1.5 * voxel_m)],
+        reg.RANSACConvergenceCriteria(max_iterations, 0.999))
+    T = np.asarray(result.transformation)
+    return T[:3, :3].copy(), T[:3, 3].copy()

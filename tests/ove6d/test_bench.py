@@ -1,0 +1,35 @@
+import csv
+import json
+
+import pytest
+
+from ove6d.bench import METHODS, BenchConfig, format_summary, run_bench
+
+
+def test_quick_bench_on_two_scenes_writes_every_output(tmp_path):
+    config = BenchConfig(out_dir=str(tmp_path / "out"), db_dir=str(tmp_path / "db"), quick=True,
+                         scenes=2, per_family=1, overlays=1)
+    results = run_bench(config)
+    out = tmp_path / "out"
+    assert json.loads((out / "results.json").read_text())["targets"] == results["targets"]
+    assert results["targets"] >= 4
+    for name in ("recall_vs_visibility.png", "error_cdf.png", "overlay_0.png"):
+        assert (out / name).stat().st_size > 1000
+    rows = list(csv.DictReader(open(out / "targets.csv")))
+    assert len(rows) == results["targets"] * len(METHODS)
+    assert set(results["methods"]) == set(METHODS)
+    ours = results["methods"]["ove6d+icp"]["all"]
+    assert 0.0 <= ours["add_recall"] <= 1.0 and ours["ms_median"] > 0
+    assert set(results["methods"]["ove6d"]["bins"]) == {"0.1-0.3", "0.3-0.5", "0.5-0.7",
+                                                        "0.7-0.9", "0.9-1.0"}
+    assert "inplane" in results["methods"]["ove6d"]["stage_ms_median"]
+    assert "| ove6d+icp |" in format_summary(results)
+
+
+def test_bad_bench_options_raise():
+    with pytest.raises(ValueError, match="unknown methods"):
+        BenchConfig(methods=("ove6d", "magic"))
+    with pytest.raises(ValueError, match="must be a split"):
+        run_bench(BenchConfig(objects="/no/such/folder"))
+    with pytest.raises(ValueError, match="unknown depth noise level"):
+        run_bench(BenchConfig(depth_noise="awful"))
