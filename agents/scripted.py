@@ -58,12 +58,14 @@ class ScriptedGraspPolicy:
 
 
 class ScriptedPickPolicy:
-    """For ``OVE6D/ClutterPick-v0``: a waypoint follower — above the grasp, down, close, up.
+    """For ``OVE6D/ClutterPick-v0``: a waypoint follower — over the grasp at a safe height,
+    above it, down, close, up.
 
     The grasp is planned once, at the first step of an episode, for fingers pre-opened to the
     object's width plus ``PRESHAPE_MARGIN_M`` (a narrower path through the clutter)."""
 
     APPROACH_M = 0.12
+    SAFE_Z_M = 0.45
     LIFT_M = 0.25
     CLOSE_STEPS = 12
     PRESHAPE_MARGIN_M = 0.03
@@ -72,7 +74,7 @@ class ScriptedPickPolicy:
     def reset(self, mesh: trimesh.Trimesh, obstacles: np.ndarray | None = None) -> None:
         self.mesh, self.obstacles = mesh, obstacles
         self.grasp: TopDownGrasp | None = None
-        self.phase, self.closing, self.open_command, self.descent = "above", 0, -1.0, 0
+        self.phase, self.closing, self.open_command, self.descent = "over", 0, -1.0, 0
 
     def _plan(self, observation: dict) -> None:
         wide = grasp_from_observation(observation, self.mesh, self.obstacles)
@@ -94,6 +96,12 @@ class ScriptedPickPolicy:
         position, yaw = g[:3].astype(np.float64), float(np.arctan2(g[4], g[3]))
         wrist = self.grasp.position_m + np.array([0.0, 0.0, PAD_OFFSET_M])
         fingers = self.open_command
+        if self.phase == "over":
+            goal = np.array([wrist[0], wrist[1], max(self.SAFE_Z_M, wrist[2] + self.APPROACH_M)])
+            if position[2] < goal[2] - 0.01:  # first straight up, then across
+                goal = np.array([position[0], position[1], goal[2]])
+            elif np.linalg.norm(goal - position) < 0.01:
+                self.phase = "above"
         if self.phase == "above":
             goal = wrist + np.array([0.0, 0.0, self.APPROACH_M])
             if np.linalg.norm(goal - position) < 0.01:

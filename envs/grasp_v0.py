@@ -3,8 +3,9 @@
 Action (4,) in [-1, 1]: the grasp pose in the table frame, scaled to the reachable box — pad
 centre x, y in ±``REACH_XY_M``, z in [0, ``REACH_Z_M``], wrist yaw in ±π/2 (the gripper is
 symmetric under a half-turn); :func:`grasp_action` converts a physical grasp. The env then
-executes the whole primitive in simulation — open, approach above the grasp, descend, close,
-lift by ``LIFT_M`` and hold — and returns one transition; the episode ends there.
+executes the whole primitive in simulation — open, travel at ``SAFE_Z_M`` to above the grasp,
+descend to ``APPROACH_M`` above it, then to it, close, lift by ``LIFT_M`` and hold — and returns
+one transition; the episode ends there.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ REACH_XY_M = 0.3
 REACH_Z_M = 0.3
 APPROACH_M = 0.15
 LIFT_M = 0.25
+SAFE_Z_M = 0.6  # travel height, above any pile
 
 
 def grasp_action(position_m: np.ndarray, yaw_rad: float) -> np.ndarray:
@@ -53,6 +55,7 @@ class ClutterGraspEnv(ClutterEnv):
         def primitive() -> None:
             g = self.gripper
             g.set_fingers(0.0)
+            g.move(np.array([above[0], above[1], max(SAFE_Z_M, above[2])]), yaw, speed_m_s=1.0)
             g.move(above, yaw, speed_m_s=1.0, settle_steps=50)
             g.move(wrist, yaw, speed_m_s=0.25, settle_steps=50)
             g.set_fingers(1.0)

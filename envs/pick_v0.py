@@ -19,6 +19,7 @@ MAX_YAW_STEP_RAD = 0.15
 FRAME_SKIP = 20
 WORKSPACE_LOW = np.array([-0.4, -0.4, 0.03])
 WORKSPACE_HIGH = np.array([0.4, 0.4, 0.6])
+START_M = np.array([0.0, 0.0, 0.45])  # where the wrist starts, above the pile
 
 
 class ClutterPickEnv(ClutterEnv):
@@ -30,9 +31,7 @@ class ClutterPickEnv(ClutterEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = super().reset(seed=seed, options=options)
-        self.gripper.set_target(np.array([0.0, 0.0, 0.35]), 0.0)
-        self._simulate(lambda: self.gripper.move(np.array([0.0, 0.0, 0.35]), 0.0, steps=1,
-                                                 settle_steps=100))
+        self._simulate(lambda: self.gripper.move(START_M, 0.0, speed_m_s=1.0, settle_steps=50))
         return self._observation(None), info
 
     def step(self, action: np.ndarray):

@@ -29,6 +29,7 @@ ASSET = "tabletop.xml"
 _HIDDEN_GROUP = 5
 _COLLISION_GROUP = 3  # convex pieces: simulated, never drawn
 _PARK_Z_M = 3.0
+GRIPPER_PARK_M = (0.0, 0.6, 0.5)
 
 
 @dataclass(frozen=True)
@@ -220,9 +221,10 @@ class ClutterScene:
             return f"object {self.objects[int(np.argmax(outside))].name} left the workspace"
         return None
 
-    def park_gripper(self, height_m: float = 0.6) -> None:
-        """Put the gripper, open, high above the table centre (out of the way)."""
-        position = np.array([0.0, 0.0, height_m])
+    def park_gripper(self) -> None:
+        """Put the gripper, open, beside the table above its far edge (out of the way of
+        falling objects)."""
+        position = np.array(GRIPPER_PARK_M)
         self.gripper.set_target(position, 0.0)
         self.gripper.set_fingers(0.0)
         wrist = self.model.jnt_qposadr[self.model.joint("wrist").id]

@@ -39,11 +39,13 @@
       <freejoint name="wrist"/>
       <geom name="palm" class="gripper" type="box" size="0.025 0.08 0.015" mass="0.4"/>
       <body name="finger_left" pos="0 0.066 -0.055" gravcomp="1">
-        <joint name="finger_left" type="slide" axis="0 -1 0" range="0 0.064" damping="5"/>
+        <joint name="finger_left" type="slide" axis="0 -1 0" range="0 0.064" damping="5"
+               solreflimit="0.002 1"/>
         <geom name="pad_left" class="pad" type="box" size="0.012 0.006 0.04" mass="0.05"/>
       </body>
       <body name="finger_right" pos="0 -0.066 -0.055" gravcomp="1">
-        <joint name="finger_right" type="slide" axis="0 1 0" range="0 0.064" damping="5"/>
+        <joint name="finger_right" type="slide" axis="0 1 0" range="0 0.064" damping="5"
+               solreflimit="0.002 1"/>
         <geom name="pad_right" class="pad" type="box" size="0.012 0.006 0.04" mass="0.05"/>
       </body>
     </body>

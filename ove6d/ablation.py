@@ -1,0 +1,72 @@
+"""Ablation of the cascade's sizes on the clutter benchmark: codebook viewpoints N, retrieved
+viewpoints K and verified hypotheses P, one varied at a time around the paper's (4000, 50, 5),
+on the same seeded scenes (``ove6d.bench``), OVE6D without ICP — the shape of the paper's
+supplementary tables.
+
+``python -m ove6d.ablation`` writes ``docs/ablation.md`` (and ``results.json`` per run under
+``--out-dir``). Codebooks for each N go to their own database under ``--db-root``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from ove6d.bench import BenchConfig, run_bench
+
+GRID = {"views": (1000, 2000, 4000, 8000, 16000), "topk": (1, 10, 30, 50, 100),
+        "top_p": (1, 3, 5, 10, 20)}
+LABELS = {"views": "N (codebook viewpoints)", "topk": "K (retrieved)", "top_p": "P (verified)"}
+
+
+def run_ablation(base: BenchConfig, db_root: str, parameters: tuple[str, ...]) -> str:
+    """Run every grid value of ``parameters``; return the markdown tables."""
+    sections = []
+    for parameter in parameters:
+        lines = [f"### {LABELS[parameter]}", "",
+                 "| value | targets | ADD(-S) recall | ≥30 % visible | MSSD AR | rotation median ° "
+                 "| ms per object |", "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        for value in GRID[parameter]:
+            overrides = {parameter: value}
+            if parameter == "topk":
+                overrides["top_p"] = min(base.top_p, value)  # P ≤ K
+            views = overrides.get("views", base.views)
+            config = replace(base, **overrides, db_dir=str(Path(db_root) / f"n{views}"),
+                             out_dir=str(Path(base.out_dir) / f"{parameter}-{value}"))
+            a = run_bench(config)["methods"]["ove6d"]
+            s, v = a["all"], a["visible_0.3"]
+            lines.append(f"| {value} | {s['targets']} | {100 * s['add_recall']:.1f} | "
+                         f"{100 * v['add_recall']:.1f} | {100 * s['mssd_ar']:.1f} | "
+                         f"{s['rotation_median_deg']:.1f} | {s['ms_median']:.0f} |")
+        sections.append("\n".join(lines))
+    return "\n\n".join(sections) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m ove6d.ablation", description=__doc__)
+    parser.add_argument("--parameters", nargs="+", choices=list(GRID), default=list(GRID))
+    parser.add_argument("--scenes", type=int, default=10)
+    parser.add_argument("--per-family", type=int, default=1, help="test objects per family")
+    parser.add_argument("--db-root", default="outputs/ablation/codebooks")
+    parser.add_argument("--out-dir", default="outputs/ablation")
+    parser.add_argument("--doc", default="docs/ablation.md")
+    args = parser.parse_args(argv)
+    base = BenchConfig(out_dir=args.out_dir, scenes=args.scenes, per_family=args.per_family,
+                       methods=("ove6d",), overlays=0)
+    tables = run_ablation(base, args.db_root, tuple(args.parameters))
+    command = "python -m ove6d.ablation" + ("" if argv is None else " " + " ".join(argv))
+    text = (f"# Ablation of N, K and P on the clutter benchmark\n\n"
+            f"{args.scenes} seeded clutter scenes of 6-10 test-split objects ({args.per_family} "
+            f"per family), GT visible masks, no depth noise, targets at least 10 % visible, "
+            f"OVE6D without ICP; one size varied at a time around N=4000, K=50, P=5 (P is "
+            f"capped at K). Made by:\n\n```text\n{command}\n```\n\n{tables}")
+    Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.doc).write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
