@@ -149,7 +149,8 @@ def format_report(report: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ove6d.bench_estimator",
                                      description=__doc__.split("\n\n")[0])
-    parser.add_argument("--db-dir", default="outputs/bench-estimator/codebooks")
+    parser.add_argument("--db-dir", default="outputs/codebooks",
+                        help="codebook database (shared with the demo and the benchmark)")
     parser.add_argument("--out-dir", default="outputs/bench-estimator")
     parser.add_argument("--views", type=int, default=4000, help="codebook viewpoints N")
     parser.add_argument("--per-family", type=int, default=2,

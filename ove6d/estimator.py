@@ -227,9 +227,9 @@ class PoseEstimator:
         """Open these codebooks and set up the hypothesis renderer (GL context included) now,
         so that the first :meth:`estimate` call is as fast as the next ones."""
         for object_id in object_ids:
-            self.codebook(object_id)
+            codebook = self.codebook(object_id)
             if self.config.icp != "off":
-                self._model_surface(self.codebook(object_id))
+                self._model_surface(codebook)
         if self.config.icp != "off":
             import_open3d()
         self._ensure_renderer(set(object_ids))
