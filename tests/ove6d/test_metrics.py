@@ -83,3 +83,14 @@ def test_recall_averages_over_thresholds_and_counts_nan_as_miss():
     errors = np.array([0.01, 0.04, 0.2, np.nan])
     assert recall(errors, 0.05) == pytest.approx(0.5)
     assert recall(errors, np.array([0.02, 0.05, 0.3])) == pytest.approx((1 + 2 + 3) / 12)
+
+
+def test_an_error_exactly_at_the_threshold_is_a_miss_as_in_bop():
+    from ove6d.metrics import recall
+
+    R, t = np.eye(3), np.zeros(3)
+    diameter = 0.1
+    error = add_error(R, t + [0.1 * diameter, 0.0, 0.0], R, t, SQUARE)
+    assert error == pytest.approx(0.1 * diameter)
+    assert recall([error], 0.1 * diameter) == 0.0  # BOP counts e < θ
+    assert recall([error * 0.999], 0.1 * diameter) == 1.0
