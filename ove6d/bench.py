@@ -66,6 +66,8 @@ class BenchConfig:
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
     topk: int = field(default=50, metadata={"help": "retrieved viewpoints K"})
     top_p: int = field(default=5, metadata={"help": "verified hypotheses P"})
+    inplane_search_deg: float = field(default=10.0, metadata={
+        "help": "coarse step of OVE6D's in-plane search (0 = the network's angle only)"})
     methods: tuple[str, ...] = field(default=METHODS, metadata={"help": "methods to run"})
     overlays: int = field(default=3, metadata={"help": "frames drawn with poses"})
     seed: int = field(default=0, metadata={"help": "seed of scenes, noise and masks"})
@@ -159,6 +161,7 @@ def run_bench(config: BenchConfig) -> dict:
 # ---------------------------------------------------------------------- methods
 def _estimator_config(method: str, config: BenchConfig) -> EstimatorConfig:
     return EstimatorConfig(views=config.views, topk=config.topk, top_p=config.top_p,
+                           inplane_search_deg=config.inplane_search_deg,
                            icp="after" if method.endswith("+icp") else "off",
                            retrieval="histogram" if method.startswith("histogram") else "learned")
 
