@@ -26,10 +26,10 @@ def test_quick_bench_on_two_scenes_writes_every_output(tmp_path):
     assert "| ove6d+icp |" in format_summary(results)
 
 
-def test_bad_bench_options_raise():
+def test_bad_bench_options_raise(tmp_path):
     with pytest.raises(ValueError, match="unknown methods"):
         BenchConfig(methods=("ove6d", "magic"))
     with pytest.raises(ValueError, match="must be a split"):
-        run_bench(BenchConfig(objects="/no/such/folder"))
+        run_bench(BenchConfig(objects=str(tmp_path / "no-such-folder")))
     with pytest.raises(ValueError, match="unknown depth noise level"):
         run_bench(BenchConfig(depth_noise="awful"))
