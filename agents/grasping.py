@@ -19,6 +19,7 @@ import numpy as np
 import trimesh
 
 from envs.gripper import MAX_OPENING_M, PAD_OFFSET_M
+from envs.scene import posed_hull_points
 
 PAD_HALF_SIZE_M = np.array([0.012, 0.006, 0.04])  # along the wrist's x, y (closing), z
 PALM_HALF_SIZE_M = np.array([0.025, 0.08, 0.015])
@@ -35,13 +36,6 @@ class TopDownGrasp:
     yaw_rad: float
     width_m: float
     collisions: int = 0
-
-
-def posed_points(mesh: trimesh.Trimesh, R_obj2table: np.ndarray, t_obj2table_m: np.ndarray,
-                 hull: bool = True) -> np.ndarray:
-    """Convex-hull vertices (or all vertices) (V, 3) of ``mesh`` at a pose, table frame."""
-    vertices = mesh.convex_hull.vertices if hull else mesh.vertices
-    return np.asarray(vertices) @ np.asarray(R_obj2table).T + t_obj2table_m
 
 
 def obstacle_points(meshes: Sequence[trimesh.Trimesh], R_obj2table: np.ndarray,
@@ -66,7 +60,7 @@ def plan_top_down_grasp(mesh: trimesh.Trimesh, R_obj2table: np.ndarray,
         depth_m: how far below the object's top the pad centres go (less for flat objects:
             the pads stay ``TABLE_CLEARANCE_M`` above the table).
     """
-    points = posed_points(mesh, R_obj2table, t_obj2table_m)
+    points = posed_hull_points(mesh, R_obj2table, t_obj2table_m)
     top = float(points[:, 2].max())
     z = max(top - depth_m, PAD_HALF_SIZE_M[2] + TABLE_CLEARANCE_M)
     band = points[points[:, 2] >= z - PAD_HALF_SIZE_M[2]][:, :2]  # what the pads can touch

@@ -17,7 +17,7 @@ from gymnasium import spaces
 
 from envs.gripper import MAX_OPENING_M, narrowest_width
 from envs.objects.library import SPLITS, TabletopObject, make_object, split_keys
-from envs.scene import ClutterScene, SceneConfig
+from envs.scene import ClutterScene, SceneConfig, posed_hull_points
 from ove6d.camera import Camera
 from ove6d.transforms import quat_wxyz_from_matrix
 
@@ -95,7 +95,8 @@ class ClutterEnv(gym.Env):
         self._target_geoms = self.scene.object_geoms(self.target)
         self._reset_info = {"settle_steps": settle_steps,
                             "visible_fraction": frame.visible_fraction.copy()}
-        return self._observation(frame), self._info(diverged=None)
+        moved = self._start_episode()
+        return self._observation(None if moved else frame), self._info(diverged=None)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode == "rgb_array":
@@ -109,6 +110,11 @@ class ClutterEnv(gym.Env):
     @property
     def target_object(self) -> TabletopObject:
         return self.scene.objects[self.target]
+
+    def _start_episode(self) -> bool:
+        """Per-mode set-up once the scene and target are drawn; True when it stepped the
+        physics (the reset frame is then stale). The default does nothing."""
+        return False
 
     def _check_action(self, action: np.ndarray) -> np.ndarray:
         action = np.asarray(action, dtype=np.float64)
@@ -172,8 +178,7 @@ class ClutterEnv(gym.Env):
 
     def _hull_points(self, k: int) -> np.ndarray:
         R, t = self.scene.object_poses()
-        hull = self.scene.objects[k].mesh.convex_hull.vertices
-        return np.asarray(hull) @ R[k].T + t[k]
+        return posed_hull_points(self.scene.objects[k].mesh, R[k], t[k])
 
     def _reward_parts(self) -> dict:
         """Dense terms: ``reach`` −distance from the pad centre to the target's centre,

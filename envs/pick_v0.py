@@ -29,10 +29,10 @@ class ClutterPickEnv(ClutterEnv):
         super().__init__(**kwargs)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        obs, info = super().reset(seed=seed, options=options)
+    def _start_episode(self) -> bool:
+        """Bring the wrist from its parking spot to ``START_M``, above the pile."""
         self._simulate(lambda: self.gripper.move(START_M, 0.0, speed_m_s=1.0, settle_steps=50))
-        return self._observation(None), info
+        return True
 
     def step(self, action: np.ndarray):
         action = self._check_action(action)

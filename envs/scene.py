@@ -179,8 +179,9 @@ class ClutterScene:
         while steps < max_steps:
             mujoco.mj_step(self.model, self.data, nstep=check_every)
             steps += check_every
-            if self.max_speeds()[0] < self.config.settle_speed_m_s and \
-                    self.max_speeds()[1] < 10 * self.config.settle_speed_m_s:
+            linear, angular = self.max_speeds()
+            if linear < self.config.settle_speed_m_s and \
+                    angular < 10 * self.config.settle_speed_m_s:
                 break
         return steps
 
@@ -367,6 +368,11 @@ class ClutterScene:
             self._mesh_renderer = MeshRenderer([o.mesh for o in self.pool], self.camera.width,
                                                self.camera.height)
         return self._mesh_renderer
+
+
+def posed_hull_points(mesh, R_obj2table: np.ndarray, t_obj2table_m: np.ndarray) -> np.ndarray:
+    """Convex-hull vertices (V, 3) of ``mesh`` at a pose, in the table frame."""
+    return np.asarray(mesh.convex_hull.vertices) @ np.asarray(R_obj2table).T + t_obj2table_m
 
 
 def _build_model(pool: Sequence[TabletopObject], camera: Camera) -> mujoco.MjModel:

@@ -20,12 +20,14 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 from tqdm import tqdm
 
 from ove6d.camera import Camera
 from ove6d.codebook import CodebookDatabase
 from ove6d.estimator import EstimatorConfig, PoseEstimator
+from ove6d.mesh import surface_samples
 from ove6d.metrics import (
     MSPD_THRESHOLDS_PX,
     MSSD_THRESHOLDS,
@@ -41,6 +43,7 @@ from ove6d.preprocess import initial_location
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 from ove6d.registration import fpfh_ransac_pose, refine_pose_icp
 from ove6d.render import MeshRenderer
+from ove6d.visualize import pose_overlay
 
 METHODS = ("ove6d", "ove6d+icp", "histogram", "histogram+icp", "fpfh+ransac+icp",
            "centroid+icp")
@@ -107,7 +110,7 @@ def run_bench(config: BenchConfig) -> dict:
     estimators = {m: PoseEstimator(network, database, _estimator_config(m, config))
                   for m in config.methods if m in METHODS[:4]}
     by_name = {o.name: o for o in pool}
-    surfaces = {o.name: _surface(o.mesh) for o in pool}
+    surfaces = {o.name: surface_samples(o.mesh) for o in pool}
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
@@ -139,10 +142,11 @@ def run_bench(config: BenchConfig) -> dict:
                                         status=status, depth=depth, gt_depth=gt_depth[j],
                                         renderer=renderer, index=index[name], camera=camera))
             if s < config.overlays:
-                _overlay(out / f"overlay_{s}.png", depth, camera, renderer, index,
-                         [(names[j], frame.R_obj2cam[k], frame.t_obj2cam_m[k], poses.get(
-                             "ove6d+icp", poses[config.methods[0]])[j]) for j, k in
-                          enumerate(keep)])
+                shown = poses.get("ove6d+icp", poses[config.methods[0]])
+                cv2.imwrite(str(out / f"overlay_{s}.png"), pose_overlay(
+                    depth, camera, renderer,
+                    [(index[n], frame.R_obj2cam[k], frame.t_obj2cam_m[k], *shown[j][:2])
+                     for j, (k, n) in enumerate(zip(keep, names))]))
     scene.close()
     for estimator in estimators.values():
         estimator.close()
@@ -190,13 +194,6 @@ def _run_method(method, estimator, depth, camera, names, masks, by_name, surface
                                max_shift_m=0.5 * obj.diameter_m)
         out.append((R, t, {"total": 1000 * (time.perf_counter() - start)}, "ok"))
     return out
-
-
-def _surface(mesh):
-    import trimesh
-
-    points, faces = trimesh.sample.sample_surface_even(mesh, 3000, seed=0)
-    return np.asarray(points), np.asarray(mesh.face_normals[faces])
 
 
 # ---------------------------------------------------------------------- scoring
@@ -288,22 +285,6 @@ def _plots(out: Path, rows: list[dict], results: dict) -> None:
     fig.tight_layout()
     fig.savefig(out / "error_cdf.png", dpi=120)
     plt.close(fig)
-
-
-def _overlay(path: Path, depth, camera, renderer, index, targets) -> None:
-    import cv2
-
-    from ove6d.visualize import colorize_depth, draw_outline
-
-    image = colorize_depth(depth)
-    for name, R_gt, t_gt, (R, t, _, _) in targets:
-        i = index[name]
-        draw_outline(image, renderer.render(camera, R_gt[None], t_gt[None], [i]).mask(i),
-                     (80, 220, 80))
-        if R is not None:
-            draw_outline(image, renderer.render(camera, R[None], t[None], [i]).mask(i),
-                         (255, 0, 255), thickness=1)
-    cv2.imwrite(str(path), image)
 
 
 def _object_pool(config: BenchConfig) -> list:

@@ -22,7 +22,7 @@ from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.metrics import add_or_adds_error, rotation_error, translation_error
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 from ove6d.render import MeshRenderer
-from ove6d.visualize import colorize_depth, colorize_labels, draw_outline, montage
+from ove6d.visualize import colorize_labels, montage, pose_overlay
 
 
 @dataclass(frozen=True)
@@ -71,14 +71,10 @@ def run_demo(config: DemoConfig) -> dict:
                                                               frame.mask_visible(k))
                                                              for k in targets])
     estimated = dict(zip(targets, results))
-    overlay = colorize_depth(frame.depth_m)
     with MeshRenderer([o.mesh for o in objects], camera.width, camera.height) as renderer:
-        for k, result in estimated.items():  # unoccluded silhouettes: true, then estimated
-            draw_outline(overlay, frame.masks_full[k], (80, 220, 80))
-            if result.ok:
-                pose = renderer.render(camera, result.R_obj2cam[None], result.t_obj2cam_m[None],
-                                       [k])
-                draw_outline(overlay, pose.mask(k), (255, 0, 255), thickness=1)
+        overlay = pose_overlay(frame.depth_m, camera, renderer, [
+            (k, frame.R_obj2cam[k], frame.t_obj2cam_m[k], r.R_obj2cam, r.t_obj2cam_m)
+            for k, r in estimated.items()])
 
     rows = [_score(objects[k], estimated.get(k), frame, k) for k in range(len(objects))]
     out = Path(config.out_dir)

@@ -27,6 +27,7 @@ from ove6d.camera import Camera, crop_image
 from ove6d.codebook import Codebook, CodebookDatabase, dequantize_crops
 from ove6d.descriptors import histogram_descriptor
 from ove6d.inplane import alignment_scores, search_inplane
+from ove6d.mesh import surface_samples
 from ove6d.network import OVE6DNet, angle_to_cos_sin, cos_sin_to_angle, rotate_images
 from ove6d.preprocess import Crop, initial_location, preprocess
 from ove6d.registration import import_open3d, refine_pose_icp
@@ -408,16 +409,10 @@ class PoseEstimator:
                                (0.2 * codebook.diameter_m, 0.05 * codebook.diameter_m),
                                self.config.icp_iterations, max_shift_m=0.5 * codebook.diameter_m)
 
-    def _model_surface(self, codebook: Codebook, count: int = 3000
-                       ) -> tuple[np.ndarray, np.ndarray]:
+    def _model_surface(self, codebook: Codebook) -> tuple[np.ndarray, np.ndarray]:
         """Surface samples and face normals (object frame) of a codebook's mesh, cached."""
         if codebook.object_id not in self._surface_points:
-            import trimesh
-
-            mesh = codebook.model.mesh
-            points, faces = trimesh.sample.sample_surface_even(mesh, count, seed=0)
-            self._surface_points[codebook.object_id] = (np.asarray(points),
-                                                        np.asarray(mesh.face_normals[faces]))
+            self._surface_points[codebook.object_id] = surface_samples(codebook.model.mesh)
         return self._surface_points[codebook.object_id]
 
     def _ensure_renderer(self, object_ids: set[str]) -> None:

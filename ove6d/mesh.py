@@ -172,3 +172,10 @@ def export_mesh(mesh: trimesh.Trimesh, path: str | Path, units: str = "mm") -> P
     else:
         scaled.export(path, file_type="obj", include_normals=False, include_texture=False)
     return path
+
+
+def surface_samples(mesh: trimesh.Trimesh, count: int = 3000, seed: int = 0
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Evenly spread surface points (N ≤ count, 3) and their face normals (N, 3), seeded."""
+    points, faces = trimesh.sample.sample_surface_even(mesh, count, seed=seed)
+    return np.asarray(points), np.asarray(mesh.face_normals[faces])

@@ -62,3 +62,20 @@ def draw_outline(image: np.ndarray, mask: np.ndarray, color: tuple[int, int, int
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL,
                                    cv2.CHAIN_APPROX_NONE)
     cv2.drawContours(image, contours, -1, color, thickness, cv2.LINE_AA)
+
+
+TRUE_COLOR, ESTIMATE_COLOR = (80, 220, 80), (255, 0, 255)
+
+
+def pose_overlay(depth_m: np.ndarray, camera, renderer, poses) -> np.ndarray:
+    """Coloured depth (H, W, 3) with each object's unoccluded outline at its true pose (green)
+    and at its estimate (magenta). ``poses``: ``(mesh index, R_gt, t_gt, R_est, t_est)`` for a
+    :class:`ove6d.render.MeshRenderer`; ``R_est`` None draws the true outline only."""
+    image = colorize_depth(depth_m)
+    for index, R_gt, t_gt, R, t in poses:
+        draw_outline(image, renderer.render(camera, R_gt[None], t_gt[None], [index]).mask(index),
+                     TRUE_COLOR)
+        if R is not None:
+            draw_outline(image, renderer.render(camera, R[None], t[None], [index]).mask(index),
+                         ESTIMATE_COLOR, thickness=1)
+    return image
