@@ -1,36 +1,29 @@
 """Scripted top-down pick policies that act on the target pose in the observation (ground truth
-in the plain environments, an estimate behind the pose-estimation wrapper) and the target's
-mesh, for both environment modes; and their success-rate evaluation.
-
-``python -m agents.scripted --episodes 100`` scores both modes over seeded episodes.
+in the plain environments, an estimate behind :class:`envs.wrappers.PoseEstimationWrapper`)
+and the target's mesh, for both environment modes. ``python -m agents.evaluate`` scores them.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
-import time
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import trimesh
-from tqdm import tqdm
 
 from agents.grasping import TopDownGrasp, obstacle_points, plan_top_down_grasp
 from envs.grasp_v0 import grasp_action
 from envs.gripper import FINGER_TRAVEL_M, MAX_OPENING_M, PAD_OFFSET_M
 from envs.pick_v0 import MAX_STEP_M, MAX_YAW_STEP_RAD
+from envs.wrappers import observed_points_table
 from ove6d.transforms import matrix_from_quat_wxyz
-
-ENV_IDS = ("OVE6D/ClutterGrasp-v0", "OVE6D/ClutterPick-v0")
 
 
 def grasp_from_observation(observation: dict, mesh: trimesh.Trimesh,
                            obstacles: np.ndarray | None = None,
                            opening_m: float = MAX_OPENING_M) -> TopDownGrasp | None:
-    """Plan a top-down grasp for the target at the pose the observation reports."""
+    """Plan a top-down grasp for the target at the pose the observation reports; None when it
+    fits no direction or the observation flags the pose invalid (``pose_valid`` 0)."""
+    if float(np.asarray(observation.get("pose_valid", [1.0]))[0]) < 0.5:
+        return None
     pose = np.asarray(observation["target_pose"], dtype=np.float64)
     return plan_top_down_grasp(mesh, matrix_from_quat_wxyz(pose[3:]), pose[:3], obstacles,
                                opening_m)
@@ -42,6 +35,18 @@ def ground_truth_obstacles(env: gym.Env, info: dict) -> np.ndarray:
     others = [i for i in range(len(scene.objects)) if i != k]
     return obstacle_points([scene.objects[i].mesh for i in others], info["R_obj2table"][others],
                            info["t_obj2table_m"][others])
+
+
+def episode_inputs(env: gym.Env, info: dict) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """What a planner gets at the start of an episode: the target's mesh and the obstacles —
+    the depth points outside the target's mask behind a :class:`PoseEstimationWrapper`
+    (perception only), the other objects' true surfaces in a plain env."""
+    mesh = env.unwrapped.target_object.mesh
+    try:
+        frame = env.get_wrapper_attr("frame")
+    except AttributeError:
+        return mesh, ground_truth_obstacles(env, info)
+    return mesh, observed_points_table(frame, ~env.get_wrapper_attr("target_mask"))
 
 
 class ScriptedGraspPolicy:
@@ -122,50 +127,3 @@ class ScriptedPickPolicy:
         action = np.concatenate([np.clip((goal - position) / MAX_STEP_M, -1, 1),
                                  [np.clip(turn / MAX_YAW_STEP_RAD, -1, 1), fingers]])
         return action.astype(np.float32)
-
-
-def evaluate(env_id: str, episodes: int, seed: int = 0, **env_kwargs) -> dict:
-    """Success rate of the scripted policy for ``env_id`` over seeded episodes."""
-    env = gym.make(env_id, **env_kwargs)
-    policy = ScriptedGraspPolicy() if "Grasp" in env_id else ScriptedPickPolicy()
-    episodes_log, start = [], time.perf_counter()
-    for episode in tqdm(range(episodes), desc=env_id, unit="episode"):
-        observation, info = env.reset(seed=seed + episode)
-        policy.reset(env.unwrapped.target_object.mesh, ground_truth_obstacles(env, info))
-        done = False
-        while not done:
-            observation, _, terminated, truncated, info = env.step(policy(observation))
-            done = terminated or truncated
-        episodes_log.append({"seed": seed + episode, "target": info["target_name"],
-                             "success": bool(info["is_success"]),
-                             "divergence": info["divergence"]})
-    env.close()
-    return {"env": env_id, "episodes": episodes,
-            "success_rate": float(np.mean([e["success"] for e in episodes_log])),
-            "diverged": sum(e["divergence"] is not None for e in episodes_log),
-            "seconds": time.perf_counter() - start, "per_episode": episodes_log}
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m agents.scripted",
-                                     description="Success of the scripted top-down pick with "
-                                     "ground-truth poses, in both environment modes.")
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--seed", type=int, default=0, help="first episode seed")
-    parser.add_argument("--env", choices=ENV_IDS, action="append", help="default: both")
-    parser.add_argument("--out", default="outputs/scripted/results.json")
-    args = parser.parse_args(argv)
-    results = [evaluate(env_id, args.episodes, args.seed) for env_id in args.env or ENV_IDS]
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2))
-    print("| environment | episodes | success | diverged | seconds |")
-    print("| --- | ---: | ---: | ---: | ---: |")
-    for r in results:
-        print(f"| {r['env']} | {r['episodes']} | {100 * r['success_rate']:.0f} % | "
-              f"{r['diverged']} | {r['seconds']:.0f} |")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,47 @@
+"""What the agents' entry points share: the pose sources a policy can see and the wrapped
+environments that provide them.
+
+Convention: a pose source names what ``target_pose`` holds — ``gt`` the simulator's pose,
+``estimated`` OVE6D's estimate from clean depth and GT visible masks (ICP on),
+``estimated-masks`` the same from moderately degraded masks. All go through
+:class:`envs.wrappers.PoseEstimationWrapper`, so observations and obstacle points (depth outside
+the target's mask) are alike and only the pose differs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import gymnasium as gym
+
+import envs  # noqa: F401  (registers the environments)
+from envs.scene import SceneConfig
+from envs.wrappers import PoseEstimationConfig, PoseEstimationWrapper
+
+ENV_IDS = ("OVE6D/ClutterGrasp-v0", "OVE6D/ClutterPick-v0")
+POSE_SOURCES: dict[str, PoseEstimationConfig] = {
+    "gt": PoseEstimationConfig(pose_source="ground_truth"),
+    "estimated": PoseEstimationConfig(),
+    "estimated-masks": PoseEstimationConfig(masks="moderate"),
+}
+
+
+def pose_config(poses: str, views: int | None = None) -> PoseEstimationConfig:
+    """The wrapper configuration of a pose source (``views`` overrides the codebook size)."""
+    if poses not in POSE_SOURCES:
+        raise ValueError(f"poses must be one of {tuple(POSE_SOURCES)}, got {poses!r}")
+    config = POSE_SOURCES[poses]
+    return config if views is None else replace(config, views=views)
+
+
+def make_env(env_id: str, poses: str, views: int | None = None, max_objects: int = 10,
+             progress: bool = False, **env_kwargs) -> PoseEstimationWrapper:
+    """``gym.make(env_id, **env_kwargs)`` behind the pose-estimation wrapper for ``poses``;
+    scenes hold 6-10 objects (fewer when ``max_objects`` < 10: from half of it up)."""
+    if env_id not in ENV_IDS:
+        raise ValueError(f"env_id must be one of {ENV_IDS}, got {env_id!r}")
+    if max_objects < 1:
+        raise ValueError(f"max_objects must be >= 1, got {max_objects}")
+    scene = SceneConfig(objects_min=min(6, max(1, max_objects // 2)), objects_max=max_objects)
+    return PoseEstimationWrapper(gym.make(env_id, scene_config=scene, **env_kwargs),
+                                 pose_config(poses, views), progress=progress)

@@ -1,0 +1,183 @@
+"""Success rate of pick policies over seeded episodes, with ground-truth, estimated and
+estimated-from-degraded-mask poses, and the pose errors the policies saw.
+
+``python -m agents.evaluate --policy scripted --policy outputs/agents/sac-estimated`` scores the
+scripted policy in both env modes and a policy trained by ``agents.train`` in the grasp mode,
+each with every pose source, on the test objects (unseen in training). Writes
+``results.json`` and ``success.png`` (a bar per pose source) into ``--out`` and prints a
+Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+from agents.common import ENV_IDS, POSE_SOURCES, make_env
+from agents.grasp_frame import GraspFrameWrapper
+from agents.scripted import ScriptedGraspPolicy, ScriptedPickPolicy, episode_inputs
+from agents.train import GRASP_ENV, load_policy
+
+SCRIPTED = "scripted"
+
+
+@dataclass(frozen=True)
+class Agent:
+    """A policy to score: ``scripted`` or the folder of an ``agents.train`` run."""
+
+    name: str
+
+    @property
+    def learned(self) -> bool:
+        return self.name != SCRIPTED
+
+    def env_ids(self) -> tuple[str, ...]:
+        return (GRASP_ENV,) if self.learned else ENV_IDS
+
+
+def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int = 10_000,
+                 views: int | None = None, max_objects: int = 10, objects: str = "test",
+                 progress: bool = True) -> dict:
+    """Play ``episodes`` seeded episodes (seeds ``seed``, ``seed + 1``, …); success and the
+    pose estimate's statistics at the start of each episode."""
+    if agent.learned and env_id != GRASP_ENV:
+        raise ValueError(f"learned policies act in {GRASP_ENV}, not {env_id}")
+    if agent.learned:
+        policy = load_policy(agent.name)
+    else:
+        policy = ScriptedGraspPolicy() if env_id == GRASP_ENV else ScriptedPickPolicy()
+    env: gym.Env = make_env(env_id, poses, views=views, max_objects=max_objects,
+                            objects=objects, progress=progress)
+    if agent.learned:
+        env = GraspFrameWrapper(env)
+    log, start = [], time.perf_counter()
+    bar = tqdm(range(episodes), desc=f"{Path(agent.name).name} {env_id} {poses}",
+               unit="episode", disable=not progress)
+    for episode in bar:
+        observation, info = env.reset(seed=seed + episode)
+        estimate = info["pose_estimate"]
+        if not agent.learned:
+            policy.reset(*episode_inputs(env, info))
+        done = False
+        while not done:
+            action = (policy.predict(observation, deterministic=True)[0] if agent.learned
+                      else policy(observation))
+            observation, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        log.append({"seed": seed + episode, "target": info["target_name"],
+                    "success": bool(info["is_success"]), "divergence": info["divergence"],
+                    **{k: estimate.get(k) for k in ("status", "valid", "add_correct",
+                                                    "translation_error_m",
+                                                    "rotation_error_deg", "time_ms")}})
+    env.close()
+    return {"policy": agent.name, "env": env_id, "poses": poses, "episodes": episodes,
+            "success_rate": float(np.mean([e["success"] for e in log])),
+            "diverged": sum(e["divergence"] is not None for e in log),
+            "pose_errors": pose_statistics(log), "seconds": time.perf_counter() - start,
+            "per_episode": log}
+
+
+def pose_statistics(log: list[dict]) -> dict:
+    """Valid-pose rate, ADD(-S) recall and median errors over the episodes' first estimates."""
+    valid = [e for e in log if e["valid"]]
+    if not valid:
+        return {"valid_rate": 0.0}
+    return {"valid_rate": len(valid) / len(log),
+            "add_recall": float(np.mean([e["add_correct"] for e in valid])),
+            "median_translation_error_m": float(np.median([e["translation_error_m"]
+                                                           for e in valid])),
+            "median_rotation_error_deg": float(np.median([e["rotation_error_deg"]
+                                                          for e in valid])),
+            "median_time_ms": float(np.median([e["time_ms"] for e in valid]))}
+
+
+def plot_success(results: list[dict], path: Path) -> None:
+    """Grouped bars: one group per (policy, env), one bar per pose source."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = list(dict.fromkeys((Path(r["policy"]).name, r["env"].split("/")[-1])
+                                for r in results))
+    sources = list(dict.fromkeys(r["poses"] for r in results))
+    width = 0.8 / len(sources)
+    fig, ax = plt.subplots(figsize=(1.8 + 1.6 * len(groups), 3.6))
+    for j, source in enumerate(sources):
+        rates = [next((100 * r["success_rate"] for r in results
+                       if (Path(r["policy"]).name, r["env"].split("/")[-1]) == g
+                       and r["poses"] == source), 0.0) for g in groups]
+        bars = ax.bar(np.arange(len(groups)) + (j - (len(sources) - 1) / 2) * width, rates,
+                      width, label=source)
+        ax.bar_label(bars, fmt="%.0f", fontsize=7)
+    ax.set_xticks(np.arange(len(groups)), [f"{p}\n{e}" for p, e in groups], fontsize=8)
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(title="poses", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def format_table(results: list[dict]) -> str:
+    lines = ["| policy | environment | poses | episodes | success | ADD(-S) of poses | "
+             "median t / R error | diverged |", "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    for r in results:
+        p = r["pose_errors"]
+        errors = (f"{1000 * p['median_translation_error_m']:.1f} mm / "
+                  f"{p['median_rotation_error_deg']:.1f}°" if "add_recall" in p else "–")
+        recall = f"{100 * p['add_recall']:.0f} %" if "add_recall" in p else "–"
+        lines.append(f"| {Path(r['policy']).name} | {r['env']} | {r['poses']} | {r['episodes']} "
+                     f"| {100 * r['success_rate']:.0f} % | {recall} | {errors} | "
+                     f"{r['diverged']} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m agents.evaluate",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("--policy", action="append",
+                        help="'scripted' or an agents.train output folder (repeatable; "
+                             "default: scripted)")
+    parser.add_argument("--env", choices=ENV_IDS, action="append",
+                        help="environments (default: those the policy acts in)")
+    parser.add_argument("--poses", choices=tuple(POSE_SOURCES), nargs="+",
+                        default=list(POSE_SOURCES), help="pose sources")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=10_000, help="first episode seed")
+    parser.add_argument("--views", type=int, default=None, help="codebook viewpoints N")
+    parser.add_argument("--max-objects", type=int, default=10, help="objects per scene at most")
+    parser.add_argument("--out", default="outputs/evaluate")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    agents = [Agent(name) for name in args.policy or [SCRIPTED]]
+    results = []
+    try:
+        for agent in agents:
+            env_ids = [e for e in args.env or agent.env_ids() if e in agent.env_ids()]
+            for env_id in env_ids:
+                for poses in args.poses:
+                    results.append(run_episodes(agent, env_id, poses, args.episodes, args.seed,
+                                                args.views, args.max_objects))
+    except ValueError as error:
+        parser.error(str(error))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    plot_success(results, out / "success.png")
+    print(format_table(results))
+    print(f"results: {out / 'results.json'}, plot: {out / 'success.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,210 @@
+"""Train a stable-baselines3 grasp policy on (estimated) poses.
+
+``python -m agents.train --algo sac --poses estimated --minutes 30`` trains SAC (or PPO) in
+``OVE6D/ClutterGrasp-v0`` behind the pose-estimation wrapper and the residual grasp frame
+(:mod:`agents.grasp_frame`), in ``--n-envs`` parallel envs, until the step budget or the time
+budget runs out. Writes into ``--out``: ``policy.zip`` (and checkpoints every few minutes),
+``policy.safetensors`` (the policy's weights alone: loads without unpickling, which is how
+``agents.evaluate`` reads them), ``config.json``, SB3's ``progress.csv``, the per-episode
+``monitor.csv`` and TensorBoard events with ``--tensorboard``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
+from tqdm import tqdm
+
+from agents.common import POSE_SOURCES, make_env, pose_config
+from agents.grasp_frame import GraspFrameWrapper, frame_spaces
+from envs.clutter_env import object_pool
+from envs.wrappers import ensure_codebooks
+from ove6d.config import add_config_arguments, config_from_args
+
+ALGOS = {"sac": SAC, "ppo": PPO}
+GRASP_ENV = "OVE6D/ClutterGrasp-v0"
+POLICY_KWARGS = {"net_arch": [128, 128]}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    algo: str = field(default="sac", metadata={"help": f"one of {tuple(ALGOS)}"})
+    poses: str = field(default="estimated", metadata={"help": f"one of {tuple(POSE_SOURCES)}"})
+    steps: int = field(default=100_000, metadata={"help": "environment steps (= episodes) at most"})
+    minutes: float = field(default=30.0, metadata={"help": "wall-clock budget; 0 = none"})
+    n_envs: int = field(default=2, metadata={"help": "parallel envs (subprocesses when > 1)"})
+    seed: int = field(default=0, metadata={"help": "seed of the policy and the envs"})
+    objects: str = field(default="train", metadata={"help": "object split of the scenes"})
+    views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
+    max_objects: int = field(default=10, metadata={"help": "objects per scene at most (6-10)"})
+    reward_type: str = field(default="dense", metadata={"help": "sparse or dense"})
+    learning_starts: int = field(default=200, metadata={"help": "SAC: random steps first"})
+    batch_size: int = field(default=128, metadata={"help": "SAC/PPO minibatch"})
+    learning_rate: float = field(default=1e-3, metadata={"help": "Adam step size"})
+    checkpoint_minutes: float = field(default=5.0, metadata={"help": "checkpoint period"})
+    out: str = field(default="outputs/agents/sac-estimated", metadata={"help": "output folder"})
+    tensorboard: bool = field(default=False, metadata={
+        "help": "also log TensorBoard events (needs: pip install tensorboard)"})
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {tuple(ALGOS)}, got {self.algo!r}")
+        pose_config(self.poses)
+        for name in ("steps", "n_envs", "views", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.minutes < 0 or self.checkpoint_minutes <= 0:
+            raise ValueError("minutes must be >= 0 and checkpoint_minutes > 0")
+
+
+def make_policy_env(poses: str, views: int, objects: str = "test", max_objects: int = 10,
+                    reward_type: str = "sparse") -> GraspFrameWrapper:
+    """One grasp-primitive env as a learned policy sees it (pose source ``poses``)."""
+    return GraspFrameWrapper(make_env(GRASP_ENV, poses, views=views, max_objects=max_objects,
+                                      objects=objects, reward_type=reward_type))
+
+
+def _env_factory(config: TrainConfig):
+    def make() -> GraspFrameWrapper:
+        torch.set_num_threads(1)  # one core per env process
+        return make_policy_env(config.poses, config.views, config.objects, config.max_objects,
+                               config.reward_type)
+    return make
+
+
+def build_vec_env(config: TrainConfig, monitor_path: Path | None = None) -> VecEnv:
+    """``n_envs`` policy envs (codebooks built once, here, before they start)."""
+    if config.poses != "gt":
+        ensure_codebooks(object_pool(config.objects, 2), pose_config(config.poses, config.views),
+                         progress=True)
+    factories = [_env_factory(config) for _ in range(config.n_envs)]
+    vec = SubprocVecEnv(factories) if config.n_envs > 1 else DummyVecEnv(factories)
+    vec.seed(config.seed)
+    return VecMonitor(vec, str(monitor_path) if monitor_path else None,
+                      info_keywords=("is_success",))
+
+
+def build_model(config: TrainConfig, env: VecEnv) -> BaseAlgorithm:
+    """SAC or PPO with small MLPs; the episodes are one step long, so γ hardly matters."""
+    common = {"learning_rate": config.learning_rate, "seed": config.seed, "verbose": 0,
+              "policy_kwargs": dict(POLICY_KWARGS)}
+    if config.algo == "sac":
+        return SAC("MlpPolicy", env, batch_size=config.batch_size,
+                   learning_starts=config.learning_starts, train_freq=1, gradient_steps=1,
+                   gamma=0.9, **common)
+    return PPO("MlpPolicy", env, n_steps=max(config.batch_size // config.n_envs, 8),
+               batch_size=config.batch_size, n_epochs=10, gamma=0.9, **common)
+
+
+def load_policy(folder: str | Path) -> BasePolicy:
+    """The trained policy in ``folder`` from ``config.json`` and ``policy.safetensors`` (no
+    unpickling, unlike SB3's ``load`` of ``policy.zip``), in evaluation mode."""
+    folder = Path(folder)
+    config_path, weights = folder / "config.json", folder / "policy.safetensors"
+    for path in (config_path, weights):
+        if not path.is_file():
+            raise ValueError(f"{path} is missing: not a folder written by agents.train")
+    try:
+        config = TrainConfig(**json.loads(config_path.read_text())["config"])
+    except (json.JSONDecodeError, KeyError, TypeError) as error:
+        raise ValueError(f"{config_path} is not an agents.train config: {error}") from error
+    observation_space, action_space = frame_spaces()
+    policy_cls = ALGOS[config.algo].policy_aliases["MlpPolicy"]
+    policy = policy_cls(observation_space, action_space, lambda _: 0.0, **POLICY_KWARGS)
+    policy.load_state_dict(load_file(str(weights)))
+    policy.set_training_mode(False)
+    return policy
+
+
+class BudgetCallback(BaseCallback):
+    """Progress bar (over episodes, or over minutes when ``budget_s`` is set), a checkpoint
+    every ``checkpoint_s`` and a stop after ``budget_s``."""
+
+    def __init__(self, out: Path, total_steps: int, budget_s: float, checkpoint_s: float) -> None:
+        super().__init__()
+        self.out, self.budget_s, self.checkpoint_s = out, budget_s, checkpoint_s
+        self.bar = (tqdm(total=round(budget_s / 60, 1), desc="training", unit="min")
+                    if budget_s else tqdm(total=total_steps, desc="training", unit="episode"))
+        self.recent: deque[float] = deque(maxlen=100)  # success of the last episodes
+        self.start = self.last_checkpoint = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        now = time.perf_counter()
+        if self.budget_s:
+            self.bar.n = round(min(now - self.start, self.budget_s) / 60, 1)
+            self.bar.refresh()
+        else:
+            self.bar.update(self.training_env.num_envs)
+        ends = [i["episode"] for i in self.locals.get("infos", []) if "episode" in i]
+        self.recent.extend(float(e.get("is_success", 0.0)) for e in ends)
+        if ends:
+            self.bar.set_postfix(episodes=self.num_timesteps, success=f"{np.mean(self.recent):.2f}")
+        if now - self.last_checkpoint >= self.checkpoint_s:
+            self.model.save(self.out / "checkpoint.zip")
+            self.last_checkpoint = now
+        return not (self.budget_s and now - self.start >= self.budget_s)
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+
+
+def train(config: TrainConfig) -> dict:
+    """Train, save ``policy.zip`` + ``config.json``; return the summary."""
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(1)
+    env = build_vec_env(config, out / "monitor.csv")
+    model = build_model(config, env)
+    formats = ["csv"] + (["tensorboard"] if config.tensorboard else [])
+    if config.tensorboard:
+        try:
+            import tensorboard  # noqa: F401
+        except ImportError as error:
+            raise ValueError("--tensorboard needs the tensorboard package: "
+                             "pip install tensorboard") from error
+    model.set_logger(configure(str(out), formats))
+    start = time.perf_counter()
+    callback = BudgetCallback(out, config.steps, 60 * config.minutes, 60 * config.checkpoint_minutes)
+    model.learn(total_timesteps=config.steps, callback=CallbackList([callback]))
+    seconds = time.perf_counter() - start
+    model.save(out / "policy.zip")
+    save_file({k: v.contiguous() for k, v in model.policy.state_dict().items()},
+              str(out / "policy.safetensors"))
+    env.close()
+    summary = {"config": asdict(config), "env": GRASP_ENV, "episodes": int(model.num_timesteps),
+               "seconds": seconds, "policy": str(out / "policy.zip")}
+    (out / "config.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m agents.train",
+                                     description=__doc__.split("\n\n")[0])
+    add_config_arguments(parser, TrainConfig)
+    try:
+        config = config_from_args(TrainConfig, parser.parse_args(argv))
+    except ValueError as error:
+        parser.error(str(error))
+    summary = train(config)
+    print(f"trained {summary['episodes']} episodes in {summary['seconds'] / 60:.1f} min -> "
+          f"{summary['policy']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,240 @@
+"""Observation wrapper that puts perception between the simulator and the policy: the env's
+depth camera is rendered, the OVE6D estimator finds the target from the depth image and a mask,
+and the estimate replaces the ground-truth ``target_pose`` in the observation.
+
+Convention: poses in observations are the target's object frame in the table frame (metres,
+position + quaternion w, x, y, z), as in :mod:`envs.clutter_env`; the estimator works in the
+camera frame and the wrapper converts with the camera's (known) pose on the table.
+
+Added observation entries: ``pose_valid`` (1,) 1 when ``target_pose`` holds an estimate, 0 when
+estimation failed (then ``target_pose`` is zeros with the identity quaternion, never a stale or
+NaN pose); ``pose_age_steps`` (1,) env steps since the pose was estimated (poses go stale as the
+object moves). ``info["pose_estimate"]`` has the status, score and errors against the current
+ground truth of the pose in the observation, and ``time_ms`` in the reset or step that
+estimated it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from envs.masks import MASK_LEVELS, degrade_mask
+from envs.scene import SceneFrame
+from envs.sensor import DEPTH_NOISE_LEVELS, apply_depth_noise
+from ove6d.codebook import CodebookDatabase
+from ove6d.estimator import ICP_MODES, EstimatorConfig, PoseEstimate, PoseEstimator
+from ove6d.mesh import ObjectModel
+from ove6d.metrics import add_or_adds_error, rotation_error, translation_error
+from ove6d.network import OVE6DNet
+from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
+from ove6d.transforms import matrix_from_quat_wxyz, quat_wxyz_from_matrix
+
+POSE_SOURCES = ("estimate", "ground_truth")
+WHEN = ("reset", "every_k", "on_demand")
+INVALID_POSE = np.array([0, 0, 0, 1, 0, 0, 0], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class PoseEstimationConfig:
+    """What the wrapper perceives and when (defaults: GT visible masks, clean depth, estimate
+    once per episode, ICP after selection)."""
+
+    pose_source: str = field(default="estimate", metadata={
+        "help": "estimate (OVE6D) or ground_truth (same observation layout, for comparison)"})
+    masks: str = field(default="gt", metadata={"help": f"mask level {tuple(MASK_LEVELS)}"})
+    depth_noise: str = field(default="none", metadata={
+        "help": f"depth noise level {tuple(DEPTH_NOISE_LEVELS)}"})
+    when: str = field(default="reset", metadata={
+        "help": "estimate at reset only, every k steps, or on demand (request_estimate())"})
+    every_k_steps: int = field(default=10, metadata={"help": "period when when=every_k"})
+    icp: str = field(default="after", metadata={"help": f"ICP mode {ICP_MODES}"})
+    views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
+    weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or file"})
+    db_dir: str = field(default="outputs/codebooks", metadata={
+        "help": "codebook cache shared by every env (rebuilt when a mesh hash changes)"})
+    min_mask_pixels: int = field(default=30, metadata={
+        "help": "target masks with fewer pixels are refused (pose_valid 0)"})
+    estimate_all: bool = field(default=False, metadata={
+        "help": "also estimate every visible object (into info['all_pose_estimates'])"})
+
+    def __post_init__(self) -> None:
+        for name, value, allowed in (("pose_source", self.pose_source, POSE_SOURCES),
+                                     ("masks", self.masks, tuple(MASK_LEVELS)),
+                                     ("depth_noise", self.depth_noise, tuple(DEPTH_NOISE_LEVELS)),
+                                     ("when", self.when, WHEN), ("icp", self.icp, ICP_MODES)):
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+        if self.every_k_steps < 1:
+            raise ValueError(f"every_k_steps must be >= 1, got {self.every_k_steps}")
+        for name in ("views", "min_mask_pixels"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+
+class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Replace the target's ground-truth pose in a ``ClutterEnv`` observation by an estimate.
+
+    Codebooks of every object in the env's pool are built once (or found in the shared cache)
+    when the wrapper is created. The perceived frame (noisy depth, the mask used for the
+    target) stays available as ``frame`` / ``target_mask`` for planners that need the point
+    cloud (see :func:`observed_points_table`).
+    """
+
+    def __init__(self, env: gym.Env, config: PoseEstimationConfig | None = None,
+                 progress: bool = False) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, config=config, progress=progress)
+        gym.Wrapper.__init__(self, env)
+        self.config = config or PoseEstimationConfig()
+        base = env.unwrapped
+        if not hasattr(base, "scene") or "target_pose" not in base.observation_space.spaces:
+            raise TypeError("PoseEstimationWrapper needs an OVE6D clutter env "
+                            f"(OVE6D/ClutterGrasp-v0 or OVE6D/ClutterPick-v0), got {base!r}")
+        self.observation_space = spaces.Dict({
+            **env.observation_space.spaces,
+            "pose_valid": spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32),
+            "pose_age_steps": spaces.Box(0.0, np.inf, shape=(1,), dtype=np.float32)})
+        self._estimator: PoseEstimator | None = None
+        if self.config.pose_source == "estimate":
+            network, database = ensure_codebooks(base.scene.pool, self.config, progress)
+            self._estimator = PoseEstimator(network, database, EstimatorConfig(
+                views=self.config.views, icp=self.config.icp,
+                min_mask_pixels=self.config.min_mask_pixels))
+        self._rng = np.random.default_rng()
+        self._requested = False
+        self._pose = INVALID_POSE.copy()
+        self._age = 0
+        self._estimate_info: dict = {}
+        self.frame: SceneFrame | None = None
+        self.target_mask: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        observation, info = self.env.reset(seed=seed, options=options)
+        if seed is not None:  # perception noise: its own stream, seeded with the episode
+            self._rng = np.random.default_rng([seed, 0x6D])
+        self._perceive(info)
+        return self._observation(observation), self._info(info)
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        self._age += 1
+        due = (self.config.when == "every_k" and self._age >= self.config.every_k_steps) or (
+            self.config.when == "on_demand" and self._requested)
+        if due and not (terminated or truncated):
+            self._perceive(info)
+        return self._observation(observation), reward, terminated, truncated, self._info(info)
+
+    def request_estimate(self) -> None:
+        """Estimate again at the next step (``when="on_demand"``)."""
+        if self.config.when != "on_demand":
+            raise ValueError(f"request_estimate needs when='on_demand', the wrapper has "
+                             f"when={self.config.when!r}")
+        self._requested = True
+
+    def close(self) -> None:
+        if self._estimator is not None:
+            self._estimator.close()
+        super().close()
+
+    # ------------------------------------------------------------------ internals
+    def _perceive(self, info: dict) -> None:
+        """Render, corrupt as configured, estimate the target (and maybe all objects)."""
+        base = self.env.unwrapped
+        frame = base.scene.render(full_masks=False)
+        depth = apply_depth_noise(frame.depth_m, frame.camera, self.config.depth_noise, self._rng)
+        k = base.target
+        masks = {i: degrade_mask(frame.mask_visible(i), self.config.masks, self._rng)
+                 for i in (range(len(base.scene.active)) if self.config.estimate_all else [k])}
+        self.frame = SceneFrame(depth, frame.labels, frame.masks_full, frame.visible_fraction,
+                                frame.R_obj2cam, frame.t_obj2cam_m, frame.camera,
+                                frame.R_cam2table, frame.t_cam2table_m)
+        self.target_mask = masks[k]
+        self._requested, self._age = False, 0
+        if self._estimator is None:  # ground truth through the same layout
+            R, t = base.scene.object_poses()
+            self._pose = np.concatenate([t[k], quat_wxyz_from_matrix(R[k])]).astype(np.float32)
+            self._estimate_info = {"status": "ground_truth", "score": 1.0, "time_ms": 0.0}
+            return
+        ids = list(masks)
+        results = self._estimator.estimate(depth, frame.camera,
+                                           [(base.scene.objects[i].name, masks[i]) for i in ids])
+        estimates = dict(zip(ids, results))
+        target = estimates[k]
+        self._pose = self._to_table(target) if target.ok else INVALID_POSE.copy()
+        self._estimate_info = {"status": target.status, "score": float(target.score),
+                               "time_ms": float(target.timings_ms.get("total", 0.0))}
+        if self.config.estimate_all:
+            self._estimate_info["all"] = {
+                base.scene.objects[i].name: {"status": r.status, "score": float(r.score),
+                                             "pose": self._to_table(r).tolist() if r.ok else None}
+                for i, r in estimates.items()}
+
+    def _to_table(self, estimate: PoseEstimate) -> np.ndarray:
+        R_c2t, t_c2t = self.frame.R_cam2table, self.frame.t_cam2table_m
+        R = R_c2t @ estimate.R_obj2cam
+        t = R_c2t @ estimate.t_obj2cam_m + t_c2t
+        return np.concatenate([t, quat_wxyz_from_matrix(R)]).astype(np.float32)
+
+    def _valid(self) -> bool:
+        return self._estimate_info.get("status") in ("ok", "ground_truth")
+
+    def _observation(self, observation: dict) -> dict:
+        return {**observation, "target_pose": self._pose.copy(),
+                "pose_valid": np.array([float(self._valid())], dtype=np.float32),
+                "pose_age_steps": np.array([float(self._age)], dtype=np.float32)}
+
+    def _info(self, info: dict) -> dict:
+        """The estimate's status, score and time, and its errors against the current truth."""
+        hide = {"all"} if self._age == 0 else {"all", "time_ms"}  # time: where it was spent
+        estimate = {**{k: v for k, v in self._estimate_info.items() if k not in hide},
+                    "valid": self._valid(), "age_steps": self._age,
+                    "config": asdict(self.config)}
+        if estimate["valid"]:
+            base = self.env.unwrapped
+            obj, k = base.target_object, base.target
+            R_gt, t_gt = info["R_obj2table"][k], info["t_obj2table_m"][k]
+            R = matrix_from_quat_wxyz(self._pose[3:].astype(np.float64))
+            t = self._pose[:3].astype(np.float64)
+            add = add_or_adds_error(R, t, R_gt, t_gt, obj.mesh.vertices, obj.symmetry)
+            estimate.update(add_m=add, add_correct=bool(add <= 0.1 * obj.diameter_m),
+                            translation_error_m=translation_error(t, t_gt),
+                            rotation_error_deg=float(np.rad2deg(rotation_error(R, R_gt,
+                                                                               obj.symmetry))))
+        info = {**info, "pose_estimate": estimate}
+        if "all" in self._estimate_info:
+            info["all_pose_estimates"] = self._estimate_info["all"]
+        return info
+
+
+def ensure_codebooks(objects: Sequence[ObjectModel], config: PoseEstimationConfig,
+                     progress: bool = False) -> tuple[OVE6DNet, CodebookDatabase]:
+    """Build the missing codebooks of ``objects`` into ``config.db_dir`` (call it once before
+    starting several envs in parallel, so that they do not build the same codebook twice)."""
+    network = load_network(weights_path(config.weights))
+    database = CodebookDatabase(config.db_dir)
+    for obj in objects:
+        database.ensure(network, obj, config.views, progress=progress)
+    return network, database
+
+
+def observed_points_table(frame: SceneFrame, pixels: np.ndarray | None = None,
+                          min_height_m: float = 0.005, stride: int = 2) -> np.ndarray:
+    """Depth points (P, 3) above the table, table frame: the scene as the camera sees it.
+
+    Args:
+        pixels: (H, W) bool pixels to use (default all), e.g. a target mask or its complement.
+        min_height_m: points at most this high count as the table.
+        stride: take every ``stride``-th pixel in each direction.
+    """
+    keep = np.zeros(frame.camera.shape, dtype=bool)
+    keep[::stride, ::stride] = True
+    if pixels is not None:
+        keep &= np.asarray(pixels, dtype=bool)
+    points = frame.camera.backproject(frame.depth_m, keep) @ frame.R_cam2table.T
+    points += frame.t_cam2table_m
+    return points[points[:, 2] > min_height_m]

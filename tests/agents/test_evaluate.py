@@ -1,0 +1,40 @@
+import json
+
+import pytest
+
+from agents.evaluate import Agent, main, pose_statistics, run_episodes
+
+
+def test_scripted_episodes_report_success_and_pose_errors():
+    result = run_episodes(Agent("scripted"), "OVE6D/ClutterGrasp-v0", "gt", episodes=2,
+                          max_objects=3, progress=False)
+    assert result["episodes"] == 2 and len(result["per_episode"]) == 2
+    assert 0.0 <= result["success_rate"] <= 1.0
+    errors = result["pose_errors"]
+    assert errors["valid_rate"] == 1.0 and errors["add_recall"] == 1.0
+    assert errors["median_translation_error_m"] < 1e-6
+
+
+def test_pose_statistics_on_a_hand_made_log():
+    log = [{"valid": True, "add_correct": True, "translation_error_m": 0.002,
+            "rotation_error_deg": 1.0, "time_ms": 30.0},
+           {"valid": True, "add_correct": False, "translation_error_m": 0.004,
+            "rotation_error_deg": 3.0, "time_ms": 50.0},
+           {"valid": False}, {"valid": False}]
+    stats = pose_statistics(log)
+    assert stats == {"valid_rate": 0.5, "add_recall": 0.5, "median_translation_error_m": 0.003,
+                     "median_rotation_error_deg": 2.0, "median_time_ms": 40.0}
+    assert pose_statistics([{"valid": False}]) == {"valid_rate": 0.0}
+
+
+def test_cli_writes_results_and_plot(tmp_path):
+    assert main(["--episodes", "1", "--env", "OVE6D/ClutterGrasp-v0", "--poses", "gt",
+                 "--max-objects", "3", "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert [(r["policy"], r["poses"]) for r in results] == [("scripted", "gt")]
+    assert (tmp_path / "success.png").stat().st_size > 1000
+
+
+def test_learned_policies_only_in_the_grasp_mode(tmp_path):
+    with pytest.raises(ValueError, match="learned policies"):
+        run_episodes(Agent(str(tmp_path)), "OVE6D/ClutterPick-v0", "gt", episodes=1)

@@ -1,0 +1,46 @@
+import json
+
+import numpy as np
+import pytest
+from stable_baselines3 import PPO, SAC
+
+from agents.train import TrainConfig, load_policy, train
+
+
+def _config(tmp_path, **overrides):
+    values = {"poses": "gt", "steps": 6, "minutes": 0.0, "n_envs": 1, "objects": "test",
+              "max_objects": 3, "learning_starts": 2, "batch_size": 4,
+              "out": str(tmp_path / "run")}
+    return TrainConfig(**{**values, **overrides})
+
+
+def test_sac_run_writes_a_policy_that_loads_without_pickle(tmp_path):
+    summary = train(_config(tmp_path))
+    run = tmp_path / "run"
+    assert summary["episodes"] == 6
+    for name in ("policy.zip", "policy.safetensors", "config.json", "progress.csv",
+                 "monitor.csv"):
+        assert (run / name).is_file(), name
+    assert json.loads((run / "config.json").read_text())["config"]["algo"] == "sac"
+    assert len((run / "monitor.csv").read_text().splitlines()) == 2 + 6  # header lines + eps
+    policy, model = load_policy(run), SAC.load(run / "policy.zip")
+    observations = np.random.default_rng(0).normal(size=(5, 14)).astype(np.float32)
+    np.testing.assert_allclose(policy.predict(observations, deterministic=True)[0],
+                               model.predict(observations, deterministic=True)[0], atol=1e-6)
+
+
+def test_ppo_in_two_subprocess_envs(tmp_path):
+    summary = train(_config(tmp_path, algo="ppo", n_envs=2, steps=8, batch_size=8))
+    assert summary["episodes"] >= 8
+    model = PPO.load(tmp_path / "run" / "policy.zip")
+    assert model.n_envs == 2
+
+
+def test_bad_configs_and_folders_raise(tmp_path):
+    with pytest.raises(ValueError, match="algo"):
+        TrainConfig(algo="dqn")
+    with pytest.raises(ValueError, match="poses"):
+        TrainConfig(poses="oracle")
+    with pytest.raises(ValueError, match="policy.safetensors"):
+        (tmp_path / "config.json").write_text("{}")
+        load_policy(tmp_path)
