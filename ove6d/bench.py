@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import json
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -24,6 +25,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from ove6d.bop import BopDataset, write_results_csv
 from ove6d.camera import Camera
 from ove6d.codebook import CodebookDatabase
 from ove6d.estimator import EstimatorConfig, PoseEstimator
@@ -65,7 +67,9 @@ class BenchConfig:
     objects_max: int = field(default=10, metadata={"help": "most objects per scene"})
     min_visible: float = field(default=0.1, metadata={"help": "targets are at least this visible"})
     depth_noise: str = field(default="none", metadata={"help": "none, low, kinect or high"})
-    masks: str = field(default="gt", metadata={"help": "gt, mild, moderate or severe"})
+    masks: str = field(default="gt", metadata={
+        "help": "gt, mild, moderate or severe; with --bop-root also mask_visib (= gt) or a "
+                "folder of masks laid out like the split (SCENE/IM_GT.png)"})
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
     topk: int = field(default=50, metadata={"help": "retrieved viewpoints K"})
     top_p: int = field(default=5, metadata={"help": "verified hypotheses P"})
@@ -74,6 +78,12 @@ class BenchConfig:
     methods: tuple[str, ...] = field(default=METHODS, metadata={"help": "methods to run"})
     overlays: int = field(default=3, metadata={"help": "frames drawn with poses"})
     seed: int = field(default=0, metadata={"help": "seed of scenes, noise and masks"})
+    bop_root: str = field(default="", metadata={
+        "help": "evaluate on a BOP dataset in this folder instead of simulated scenes"})
+    split: str = field(default="test", metadata={"help": "BOP split folder"})
+    targets: str = field(default="", metadata={
+        "help": "BOP targets JSON (default: ROOT/test_targets_bop19.json, else all instances)"})
+    images: int = field(default=0, metadata={"help": "BOP: the first N images only (0 = all)"})
     quick: bool = field(default=False, metadata={
         "help": "smoke preset: 3 scenes of 4-6 objects, 500-view codebooks"})
 
@@ -90,67 +100,98 @@ class BenchConfig:
                        quick=False)
 
 
+@dataclass(frozen=True)
+class _Target:
+    name: str
+    obj_id: int
+    mask: np.ndarray
+    R_gt: np.ndarray
+    t_gt: np.ndarray
+    visible: float
+
+
+@dataclass(frozen=True)
+class _Frame:
+    scene_id: int
+    im_id: int
+    depth_m: np.ndarray
+    camera: Camera
+    targets: list[_Target]
+
+
 def run_bench(config: BenchConfig) -> dict:
-    """Run the benchmark; write the outputs; return ``results.json``'s contents."""
-    from envs.masks import degrade_mask, mask_degradation
-    from envs.scene import ClutterScene, SceneConfig
-    from envs.sensor import apply_depth_noise, depth_noise
+    """Run the benchmark; write the outputs (only once it has finished); return
+    ``results.json``'s contents."""
+    from envs.masks import MASK_LEVELS, mask_degradation
+    from envs.sensor import depth_noise
 
     config = config.resolved()
-    depth_noise(config.depth_noise), mask_degradation(config.masks)  # fail early on bad names
+    depth_noise(config.depth_noise)  # fail early on bad names
+    if not (config.bop_root and config.masks not in MASK_LEVELS):
+        mask_degradation(config.masks)
     start = time.perf_counter()
-    pool = _object_pool(config)
+    if config.bop_root:
+        dataset = BopDataset(config.bop_root, config.split, config.targets or None,
+                             "mask_visib" if config.masks in MASK_LEVELS else config.masks)
+        images = dataset.images[: config.images or None]
+        obj_ids = sorted({i.obj_id for im in images for i in dataset.instances(*im)})
+        pool = [dataset.object_model(i) for i in obj_ids]
+        ids = dict(zip((o.name for o in pool), obj_ids))
+        size = (int(dataset.camera_info["width"]), int(dataset.camera_info["height"]))
+        frames = _bop_frames(dataset, images, config, dict(zip(obj_ids, pool)))
+        count = len(images)
+    else:
+        pool = _object_pool(config)
+        ids = {o.name: i + 1 for i, o in enumerate(pool)}
+        size = (Camera.linemod().width, Camera.linemod().height)
+        frames = _sim_frames(config, pool)
+        count = config.scenes
     network = load_network(weights_path(config.weights))
     database = CodebookDatabase(config.db_dir)
     for obj in tqdm(pool, desc="codebooks", unit="object"):
         database.ensure(network, obj, config.views, progress=True)
-    camera = Camera.linemod()
-    scene = ClutterScene(pool, SceneConfig(objects_min=config.objects_min,
-                                           objects_max=min(config.objects_max, len(pool))), camera)
     estimators = {m: PoseEstimator(network, database, _estimator_config(m, config))
                   for m in config.methods if m in METHODS[:4]}
     by_name = {o.name: o for o in pool}
     surfaces = {o.name: surface_samples(o.mesh) for o in pool}
-    out = Path(config.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
     stages: dict[str, list[dict]] = {m: [] for m in config.methods}
-    with MeshRenderer([o.mesh for o in pool], camera.width, camera.height) as renderer:
+    estimates: dict[str, list[dict]] = {m: [] for m in config.methods}
+    overlays: list[np.ndarray] = []
+    with MeshRenderer([o.mesh for o in pool], *size) as renderer:
         index = {o.name: i for i, o in enumerate(pool)}
-        for s in tqdm(range(config.scenes), desc="bench", unit="scene"):
-            rng = np.random.default_rng([config.seed, s])
-            scene.reset(rng)
-            frame = scene.render()
-            depth = apply_depth_noise(frame.depth_m, camera, config.depth_noise, rng)
-            keep = [k for k in range(len(scene.objects))
-                    if frame.visible_fraction[k] >= config.min_visible]
-            names = [scene.objects[k].name for k in keep]
-            masks = [degrade_mask(frame.mask_visible(k), config.masks, rng) for k in keep]
-            gt_depth = [renderer.render(camera, frame.R_obj2cam[k][None],
-                                        frame.t_obj2cam_m[k][None], [index[n]]).depth_m
-                        for k, n in zip(keep, names)]
-            poses = {m: _run_method(m, estimators.get(m), depth, camera, names, masks,
+        for f in tqdm(frames, total=count, desc="bench", unit="image"):
+            names, masks = [t.name for t in f.targets], [t.mask for t in f.targets]
+            gt_depth = [renderer.render(f.camera, t.R_gt[None], t.t_gt[None],
+                                        [index[t.name]]).depth_m for t in f.targets]
+            poses = {m: _run_method(m, estimators.get(m), f.depth_m, f.camera, names, masks,
                                     by_name, surfaces) for m in config.methods}
-            for j, (k, name) in enumerate(zip(keep, names)):
-                obj, R_gt, t_gt = by_name[name], frame.R_obj2cam[k], frame.t_obj2cam_m[k]
+            for method, results in poses.items():
+                time_s = sum(r[2]["total"] for r in results) / 1000
+                estimates[method] += [{"scene_id": f.scene_id, "im_id": f.im_id,
+                                       "obj_id": t.obj_id, "score": r[4], "R": r[0], "t_m": r[1],
+                                       "time_s": time_s}
+                                      for t, r in zip(f.targets, results) if r[0] is not None]
+            for j, t in enumerate(f.targets):
+                obj = by_name[t.name]
                 for method, results in poses.items():
-                    R, t, ms, status = results[j]
+                    R, R_t, ms, status, _ = results[j]
                     stages[method].append(ms)
-                    rows.append(_errors(scene=s, obj=obj, visible=float(frame.visible_fraction[k]),
-                                        method=method, R=R, t=t, R_gt=R_gt, t_gt=t_gt,
-                                        ms=ms["total"],
-                                        status=status, depth=depth, gt_depth=gt_depth[j],
-                                        renderer=renderer, index=index[name], camera=camera))
-            if s < config.overlays:
+                    rows.append(_errors(scene=f.scene_id, im_id=f.im_id, obj=obj, visible=t.visible,
+                                        method=method, R=R, t=R_t, R_gt=t.R_gt, t_gt=t.t_gt,
+                                        ms=ms["total"], status=status, depth=f.depth_m,
+                                        gt_depth=gt_depth[j], renderer=renderer,
+                                        index=index[t.name], camera=f.camera))
+            if len(overlays) < config.overlays:
                 shown = poses.get("ove6d+icp", poses[config.methods[0]])
-                cv2.imwrite(str(out / f"overlay_{s}.png"), pose_overlay(
-                    depth, camera, renderer,
-                    [(index[n], frame.R_obj2cam[k], frame.t_obj2cam_m[k], *shown[j][:2])
-                     for j, (k, n) in enumerate(zip(keep, names))]))
-    scene.close()
+                overlays.append(pose_overlay(f.depth_m, f.camera, renderer, [
+                    (index[t.name], t.R_gt, t.t_gt, *shown[j][:2])
+                    for j, t in enumerate(f.targets)]))
     for estimator in estimators.values():
         estimator.close()
     results = {"config": asdict(config), "weights": network.weights_id,
+               "dataset": (dataset.name if config.bop_root else "simulated clutter"),
+               "object_ids": {name: i for name, i in ids.items()},
                "targets": len(rows) // max(len(config.methods), 1),
                "seconds": time.perf_counter() - start,
                "methods": {m: {**_aggregate([r for r in rows if r["method"] == m]),
@@ -158,8 +199,67 @@ def run_bench(config: BenchConfig) -> dict:
                                    k: float(np.median([t.get(k, 0.0) for t in stages[m]]))
                                    for k in sorted({k for t in stages[m] for k in t})}}
                            for m in config.methods}}
+    out = Path(config.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for n, image in enumerate(overlays):
+        cv2.imwrite(str(out / f"overlay_{n}.png"), image)
+    if config.bop_root:
+        for method, rows_m in estimates.items():
+            write_results_csv(out / f"{method.replace('+', '-')}_{dataset.name}-{config.split}.csv",
+                              rows_m)
     _write(out, rows, results)
     return results
+
+
+def _sim_frames(config: BenchConfig, pool: list) -> Iterator[_Frame]:
+    """Seeded clutter scenes (scene ``s`` from ``default_rng([seed, s])``), one image each."""
+    from envs.masks import degrade_mask
+    from envs.scene import ClutterScene, SceneConfig
+    from envs.sensor import apply_depth_noise
+
+    camera = Camera.linemod()
+    scene = ClutterScene(pool, SceneConfig(objects_min=config.objects_min,
+                                           objects_max=min(config.objects_max, len(pool))), camera)
+    ids = {o.name: i + 1 for i, o in enumerate(pool)}
+    try:
+        for s in range(config.scenes):
+            rng = np.random.default_rng([config.seed, s])
+            scene.reset(rng)
+            frame = scene.render()
+            depth = apply_depth_noise(frame.depth_m, camera, config.depth_noise, rng)
+            keep = [k for k in range(len(scene.objects))
+                    if frame.visible_fraction[k] >= config.min_visible]
+            yield _Frame(s, 0, depth, camera, [
+                _Target(scene.objects[k].name, ids[scene.objects[k].name],
+                        degrade_mask(frame.mask_visible(k), config.masks, rng),
+                        frame.R_obj2cam[k], frame.t_obj2cam_m[k], float(frame.visible_fraction[k]))
+                for k in keep])
+    finally:
+        scene.close()
+
+
+def _bop_frames(dataset: BopDataset, images: list[tuple[int, int]], config: BenchConfig,
+                models: dict) -> Iterator[_Frame]:
+    """The dataset's images with their targets; depth noise and mask degradation as
+    configured (seeded per image)."""
+    from envs.masks import MASK_LEVELS, degrade_mask
+    from envs.sensor import apply_depth_noise
+
+    level = config.masks if config.masks in MASK_LEVELS else "gt"
+    for scene_id, im_id in images:
+        rng = np.random.default_rng([config.seed, scene_id, im_id])
+        camera = dataset.camera(scene_id, im_id)
+        depth = dataset.depth_m(scene_id, im_id)
+        if depth.shape != camera.shape:
+            raise ValueError(f"{dataset.split_dir / f'{scene_id:06d}'}/depth/{im_id:06d}.png: "
+                             f"shape {depth.shape}, camera.json says {camera.shape}")
+        depth = apply_depth_noise(depth, camera, config.depth_noise, rng)
+        targets = [_Target(models[i.obj_id].name, i.obj_id,
+                           degrade_mask(dataset.mask(i), level, rng), i.R_m2c, i.t_m2c_m,
+                           i.visib_fract)
+                   for i in dataset.instances(scene_id, im_id)
+                   if i.visib_fract >= config.min_visible]
+        yield _Frame(scene_id, im_id, depth, camera, targets)
 
 
 # ---------------------------------------------------------------------- methods
@@ -171,9 +271,10 @@ def _estimator_config(method: str, config: BenchConfig) -> EstimatorConfig:
 
 
 def _run_method(method, estimator, depth, camera, names, masks, by_name, surfaces):
-    """Per target: (R, t, stage milliseconds with "total", status); R, t None without one."""
+    """Per target: (R, t, stage milliseconds with "total", status, score); R, t None without
+    one. The peers' score is 1 (they rank nothing)."""
     if estimator is not None:
-        return [(r.R_obj2cam, r.t_obj2cam_m, r.timings_ms, r.status)
+        return [(r.R_obj2cam, r.t_obj2cam_m, r.timings_ms, r.status, r.score)
                 for r in estimator.estimate(depth, camera, list(zip(names, masks)))]
     out = []
     for name, mask in zip(names, masks):
@@ -182,7 +283,7 @@ def _run_method(method, estimator, depth, camera, names, masks, by_name, surface
         observed = camera.backproject(depth, mask)
         if len(observed) < 30:
             out.append((None, None, {"total": 1000 * (time.perf_counter() - start)},
-                        "too_few_points"))
+                        "too_few_points", 0.0))
             continue
         points, normals = surfaces[name]
         if method == "fpfh+ransac+icp":
@@ -192,14 +293,14 @@ def _run_method(method, estimator, depth, camera, names, masks, by_name, surface
         R, t = refine_pose_icp(observed, points, normals, R, t,
                                (0.2 * obj.diameter_m, 0.05 * obj.diameter_m),
                                max_shift_m=0.5 * obj.diameter_m)
-        out.append((R, t, {"total": 1000 * (time.perf_counter() - start)}, "ok"))
+        out.append((R, t, {"total": 1000 * (time.perf_counter() - start)}, "ok", 1.0))
     return out
 
 
 # ---------------------------------------------------------------------- scoring
-def _errors(*, scene, obj, visible, method, R, t, R_gt, t_gt, ms, status, depth, gt_depth,
+def _errors(*, scene, im_id, obj, visible, method, R, t, R_gt, t_gt, ms, status, depth, gt_depth,
             renderer, index, camera) -> dict:
-    row = {"scene": scene, "object": obj.name, "family": getattr(obj, "family", "user"),
+    row = {"scene": scene, "im_id": im_id, "object": obj.name, "family": getattr(obj, "family", "user"),
            "visible_fraction": visible, "method": method, "status": status, "ms": ms}
     if R is None:
         return {**row, **{k: float("nan") for k in ("add_d", "mssd_d", "mspd_px", "vsd",

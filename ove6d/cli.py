@@ -95,6 +95,15 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_arguments(bench, BenchConfig)
     bench.set_defaults(handler=_bench)
 
+    from envs.bop_export import ExportConfig
+
+    export_bop = sub.add_parser("export-bop", help="write seeded clutter scenes as a BOP dataset",
+                                description="The scenes ove6d bench draws with the same seed, "
+                                "as a BOP dataset (models in mm, GT, masks, uint16 depth, "
+                                "targets); see envs/bop_export.py.")
+    add_config_arguments(export_bop, ExportConfig)
+    export_bop.set_defaults(handler=_export_bop)
+
     from ove6d.estimator import EstimatorConfig
 
     estimate = sub.add_parser(
@@ -248,8 +257,19 @@ def _bench(args: argparse.Namespace) -> int:
     config = config_from_args(BenchConfig, args)
     results = run_bench(config)
     print(format_summary(results))
+    csv_note = ", BOP results CSVs" if config.bop_root else ""
     print(f"{results['targets']} targets in {results['seconds']:.0f} s; wrote results.json, "
-          f"targets.csv and plots to {config.out_dir}")
+          f"targets.csv{csv_note} and plots to {config.out_dir}")
+    return 0
+
+
+def _export_bop(args: argparse.Namespace) -> int:
+    from envs.bop_export import ExportConfig, export_bop
+
+    config = config_from_args(ExportConfig, args)
+    summary = export_bop(config)
+    print(f"wrote {config.scenes} scenes, {summary['objects']} models and "
+          f"{summary['targets']} targets to {config.out}")
     return 0
 
 
