@@ -110,7 +110,7 @@ def plot_success(results: list[dict], path: Path) -> None:
                                 for r in results))
     sources = list(dict.fromkeys(r["poses"] for r in results))
     width = 0.8 / len(sources)
-    fig, ax = plt.subplots(figsize=(1.8 + 1.6 * len(groups), 3.6))
+    fig, ax = plt.subplots(figsize=(3.2 + 1.6 * len(groups), 3.6))
     for j, source in enumerate(sources):
         rates = [next((100 * r["success_rate"] for r in results
                        if (Path(r["policy"]).name, r["env"].split("/")[-1]) == g
@@ -121,7 +121,7 @@ def plot_success(results: list[dict], path: Path) -> None:
     ax.set_xticks(np.arange(len(groups)), [f"{p}\n{e}" for p, e in groups], fontsize=8)
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 105)
-    ax.legend(title="poses", fontsize=8)
+    ax.legend(title="poses", fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -44,6 +44,8 @@ class ExportConfig:
     depth_scale: float = field(default=0.1, metadata={
         "help": "millimetres per depth PNG unit (0.1: 0.1 mm steps up to 6.5 m)"})
     rgb: bool = field(default=False, metadata={"help": "also write rgb/ images"})
+    overwrite: bool = field(default=False, metadata={
+        "help": "replace an existing dataset folder (once the new one is complete)"})
 
     def __post_init__(self) -> None:
         if self.objects not in SPLITS:
@@ -57,14 +59,16 @@ class ExportConfig:
 def export_bop(config: ExportConfig) -> dict:
     """Write the dataset (see the module docstring); return a summary."""
     out = Path(config.out)
-    if out.exists() and any(out.iterdir()):
-        raise ValueError(f"{out} exists and is not empty; choose a new folder")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out} exists and is not a folder")
+    if out.exists() and any(out.iterdir()) and not config.overwrite:
+        raise ValueError(f"{out} exists and is not empty; choose a new folder or --overwrite")
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
     try:
         summary = _write_dataset(config, partial)
         if out.exists():
-            out.rmdir()
+            shutil.rmtree(out)
         partial.rename(out)
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)

@@ -104,6 +104,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._estimator = PoseEstimator(network, database, EstimatorConfig(
                 views=self.config.views, icp=self.config.icp,
                 min_mask_pixels=self.config.min_mask_pixels))
+            self._estimator.prepare([obj.name for obj in base.scene.pool])  # no cold first call
         self._rng = np.random.default_rng()
         self._requested = False
         self._pose = INVALID_POSE.copy()

@@ -81,6 +81,10 @@ class BenchConfig:
     bop_root: str = field(default="", metadata={
         "help": "evaluate on a BOP dataset in this folder instead of simulated scenes"})
     split: str = field(default="test", metadata={"help": "BOP split folder"})
+    bop_models: str = field(default="models", metadata={
+        "help": "BOP models folder under the root (T-LESS: models_cad)"})
+    bop_camera: str = field(default="camera.json", metadata={
+        "help": "BOP camera file under the root (T-LESS: camera_primesense.json)"})
     targets: str = field(default="", metadata={
         "help": "BOP targets JSON (default: ROOT/test_targets_bop19.json, else all instances)"})
     images: int = field(default=0, metadata={"help": "BOP: the first N images only (0 = all)"})
@@ -132,7 +136,8 @@ def run_bench(config: BenchConfig) -> dict:
     start = time.perf_counter()
     if config.bop_root:
         dataset = BopDataset(config.bop_root, config.split, config.targets or None,
-                             "mask_visib" if config.masks in MASK_LEVELS else config.masks)
+                             "mask_visib" if config.masks in MASK_LEVELS else config.masks,
+                             config.bop_models, config.bop_camera)
         images = dataset.images[: config.images or None]
         obj_ids = sorted({i.obj_id for im in images for i in dataset.instances(*im)})
         pool = [dataset.object_model(i) for i in obj_ids]
@@ -191,7 +196,7 @@ def run_bench(config: BenchConfig) -> dict:
         estimator.close()
     results = {"config": asdict(config), "weights": network.weights_id,
                "dataset": (dataset.name if config.bop_root else "simulated clutter"),
-               "object_ids": {name: i for name, i in ids.items()},
+               "object_ids": ids,
                "targets": len(rows) // max(len(config.methods), 1),
                "seconds": time.perf_counter() - start,
                "methods": {m: {**_aggregate([r for r in rows if r["method"] == m]),
@@ -205,7 +210,8 @@ def run_bench(config: BenchConfig) -> dict:
         cv2.imwrite(str(out / f"overlay_{n}.png"), image)
     if config.bop_root:
         for method, rows_m in estimates.items():
-            write_results_csv(out / f"{method.replace('+', '-')}_{dataset.name}-{config.split}.csv",
+            split = config.split.split("_")[0]  # BOP names test_primesense results "test"
+            write_results_csv(out / f"{method.replace('+', '-')}_{dataset.name}-{split}.csv",
                               rows_m)
     _write(out, rows, results)
     return results

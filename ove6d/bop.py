@@ -1,7 +1,8 @@
 """The BOP format: read and check a dataset on disk, the files a writer needs, and the results
 CSV (https://bop.felk.cvut.cz, "Format of the datasets" and "Format of results").
 
-Layout read: ``ROOT/camera.json``, ``ROOT/models/models_info.json`` and ``obj_XXXXXX.ply``,
+Layout read: ``ROOT/camera.json``, ``ROOT/models/models_info.json`` and ``obj_XXXXXX.ply``
+(other camera files and models folders by name, as T-LESS needs),
 ``ROOT/SPLIT/SCENE/{scene_camera,scene_gt,scene_gt_info}.json``, ``depth/IM.png``,
 ``mask_visib/IM_GT.png`` (or another masks folder of that layout), and optionally
 ``ROOT/test_targets_bop19.json``.
@@ -94,10 +95,13 @@ class BopDataset:
             every annotated instance).
         masks: ``mask_visib`` (the dataset's visible GT masks) or a folder laid out like
             ``ROOT/SPLIT`` with ``SCENE/IM_GT.png`` masks (e.g. from a segmenter).
+        models: the models folder under ``root`` (T-LESS: ``models_cad``).
+        camera: the camera file under ``root`` (T-LESS: ``camera_primesense.json``).
     """
 
     def __init__(self, root: str | Path, split: str = "test", targets: str | Path | None = None,
-                 masks: str = "mask_visib") -> None:
+                 masks: str = "mask_visib", models: str = "models",
+                 camera: str = "camera.json") -> None:
         self.root = Path(root)
         if not self.root.is_dir():
             raise ValueError(f"{self.root}: BOP root folder not found")
@@ -109,8 +113,9 @@ class BopDataset:
         self.masks = masks
         if masks != "mask_visib" and not Path(masks).is_dir():
             raise ValueError(f"masks must be 'mask_visib' or a folder, got {masks!r}")
-        self.camera_info = read_json(self.root / "camera.json", "camera intrinsics")
-        info_path = self.root / "models" / "models_info.json"
+        self.camera_info = read_json(self.root / camera, "camera intrinsics")
+        self.models_dir = self.root / models
+        info_path = self.models_dir / "models_info.json"
         raw = read_json(info_path, "object models")
         try:
             self.models_info = {int(k): v for k, v in raw.items()}
@@ -127,8 +132,8 @@ class BopDataset:
     def object_model(self, obj_id: int) -> ObjectModel:
         """The model of ``obj_id`` in metres, in its own frame (BOP poses refer to it)."""
         if obj_id not in self.models_info:
-            raise ValueError(f"{self.root / 'models' / 'models_info.json'}: no object {obj_id}")
-        path = self.root / "models" / f"{model_name(obj_id)}.ply"
+            raise ValueError(f"{self.models_dir / 'models_info.json'}: no object {obj_id}")
+        path = self.models_dir / f"{model_name(obj_id)}.ply"
         if not path.is_file():
             raise ValueError(f"{path}: missing (model of object {obj_id})")
         symmetry = symmetry_from_bop(self.models_info[obj_id], f"models_info.json, object {obj_id}")

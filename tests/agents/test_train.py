@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from stable_baselines3 import PPO, SAC
 
+from agents.curves import plot_curves, read_monitor, rolling_mean
 from agents.train import TrainConfig, load_policy, train
 
 
@@ -27,6 +28,14 @@ def test_sac_run_writes_a_policy_that_loads_without_pickle(tmp_path):
     observations = np.random.default_rng(0).normal(size=(5, 14)).astype(np.float32)
     np.testing.assert_allclose(policy.predict(observations, deterministic=True)[0],
                                model.predict(observations, deterministic=True)[0], atol=1e-6)
+    assert len(read_monitor(run)["is_success"]) == 6
+    plot_curves([str(run)], tmp_path / "curves.png", window=3)
+    assert (tmp_path / "curves.png").stat().st_size > 1000
+
+
+def test_rolling_mean_by_hand():
+    np.testing.assert_allclose(rolling_mean(np.array([1.0, 0, 1, 1]), 2), [1, 0.5, 0.5, 1])
+    np.testing.assert_allclose(rolling_mean(np.array([1.0, 0, 1, 1]), 10), [1, 0.5, 2 / 3, 0.75])
 
 
 def test_ppo_in_two_subprocess_envs(tmp_path):

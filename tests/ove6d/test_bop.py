@@ -134,6 +134,10 @@ def test_export_refuses_a_used_folder_and_leaves_nothing_when_it_fails(tmp_path)
     (used / "x").write_text("")
     with pytest.raises(ValueError, match="not empty"):
         export_bop(ExportConfig(out=str(used)))
+    with pytest.raises(ValueError, match="does not fit uint16"):  # a failed overwrite keeps it
+        export_bop(ExportConfig(out=str(used), overwrite=True, scenes=1, depth_scale=0.001,
+                                **SCENE))
+    assert (used / "x").is_file()
     with pytest.raises(ValueError, match="does not fit uint16"):  # 0.001 mm steps: 65 mm
         export_bop(ExportConfig(out=str(tmp_path / "new"), scenes=1, depth_scale=0.001, **SCENE))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["used"]

@@ -1,0 +1,81 @@
+"""Learning curves of ``agents.train`` runs from their ``monitor.csv``.
+
+``python -m agents.curves RUN_DIR [RUN_DIR ...] --out curves.png`` plots the success rate over
+the last ``--window`` training episodes (the exploring policy, not the deterministic one that
+``agents.evaluate`` scores) against episodes and minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def read_monitor(run_dir: str | Path) -> dict[str, np.ndarray]:
+    """Columns of a run's ``monitor.csv``: reward ``r``, time ``t`` (s), ``is_success``."""
+    path = Path(run_dir) / "monitor.csv"
+    if not path.is_file():
+        raise ValueError(f"{path} is missing: not a folder written by agents.train")
+    with open(path, newline="") as f:
+        lines = [line for line in f if not line.startswith("#")]
+    rows = list(csv.DictReader(lines))
+    if not rows or "is_success" not in rows[0]:
+        raise ValueError(f"{path}: no episodes with an is_success column")
+    return {"r": np.array([float(r["r"]) for r in rows]),
+            "t": np.array([float(r["t"]) for r in rows]),
+            "is_success": np.array([r["is_success"] == "True" for r in rows], dtype=float)}
+
+
+def rolling_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Mean over the last ``window`` values at each index (fewer at the start)."""
+    sums = np.cumsum(np.concatenate([[0.0], values]))
+    counts = np.minimum(np.arange(1, len(values) + 1), window)
+    return (sums[1:] - sums[np.arange(1, len(values) + 1) - counts]) / counts
+
+
+def plot_curves(run_dirs: list[str], path: str | Path, window: int = 100) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    for run in run_dirs:
+        m = read_monitor(run)
+        curve = 100 * rolling_mean(m["is_success"], window)
+        axes[0].plot(np.arange(1, len(curve) + 1), curve, label=Path(run).name)
+        axes[1].plot(m["t"] / 60, curve, label=Path(run).name)
+    axes[0].set(xlabel="training episodes", ylabel=f"success, last {window} episodes (%)")
+    axes[1].set(xlabel="minutes")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.set_ylim(0, 100)
+    axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m agents.curves",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", help="agents.train output folders")
+    parser.add_argument("--out", default="outputs/agents/curves.png")
+    parser.add_argument("--window", type=int, default=100)
+    args = parser.parse_args(argv)
+    if args.window < 1:
+        parser.error("--window must be >= 1")
+    try:
+        plot_curves(args.runs, args.out, args.window)
+    except ValueError as error:
+        parser.error(str(error))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
