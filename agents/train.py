@@ -24,7 +24,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
@@ -180,7 +180,7 @@ def train(config: TrainConfig) -> dict:
     model.set_logger(configure(str(out), formats))
     start = time.perf_counter()
     callback = BudgetCallback(out, config.steps, 60 * config.minutes, 60 * config.checkpoint_minutes)
-    model.learn(total_timesteps=config.steps, callback=CallbackList([callback]))
+    model.learn(total_timesteps=config.steps, callback=callback)
     seconds = time.perf_counter() - start
     model.save(out / "policy.zip")
     save_file({k: v.contiguous() for k, v in model.policy.state_dict().items()},

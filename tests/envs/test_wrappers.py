@@ -94,6 +94,16 @@ def test_pose_ages_between_estimates_and_on_demand_re_estimates(db_dir):
     env.close()
 
 
+def test_estimate_all_reports_every_object(db_dir):
+    env = _wrapped(db_dir, estimate_all=True, icp="off")
+    _, info = env.reset(seed=0)
+    names = set(info["object_names"])
+    assert set(info["all_pose_estimates"]) == names
+    target = info["all_pose_estimates"][info["target_name"]]
+    assert target["status"] == "ok" and len(target["pose"]) == 7
+    env.close()
+
+
 def test_degraded_masks_and_noise_are_seeded(db_dir):
     env = _wrapped(db_dir, masks="severe", depth_noise="kinect", icp="off")
     a = env.reset(seed=5)[0]["target_pose"]
