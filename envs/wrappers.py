@@ -17,7 +17,7 @@ estimated it.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import gymnasium as gym
 import numpy as np
@@ -118,7 +118,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         observation, info = self.env.reset(seed=seed, options=options)
         if seed is not None:  # perception noise: its own stream, seeded with the episode
             self._rng = np.random.default_rng([seed, 0x6D])
-        self._perceive(info)
+        self._perceive()
         return self._observation(observation), self._info(info)
 
     def step(self, action):
@@ -127,7 +127,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         due = (self.config.when == "every_k" and self._age >= self.config.every_k_steps) or (
             self.config.when == "on_demand" and self._requested)
         if due and not (terminated or truncated):
-            self._perceive(info)
+            self._perceive()
         return self._observation(observation), reward, terminated, truncated, self._info(info)
 
     def request_estimate(self) -> None:
@@ -143,7 +143,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         super().close()
 
     # ------------------------------------------------------------------ internals
-    def _perceive(self, info: dict) -> None:
+    def _perceive(self) -> None:
         """Render, corrupt as configured, estimate the target (and maybe all objects)."""
         base = self.env.unwrapped
         frame = base.scene.render(full_masks=False)
@@ -151,9 +151,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         k = base.target
         masks = {i: degrade_mask(frame.mask_visible(i), self.config.masks, self._rng)
                  for i in (range(len(base.scene.active)) if self.config.estimate_all else [k])}
-        self.frame = SceneFrame(depth, frame.labels, frame.masks_full, frame.visible_fraction,
-                                frame.R_obj2cam, frame.t_obj2cam_m, frame.camera,
-                                frame.R_cam2table, frame.t_cam2table_m)
+        self.frame = replace(frame, depth_m=depth)
         self.target_mask = masks[k]
         self._requested, self._age = False, 0
         if self._estimator is None:  # ground truth through the same layout
