@@ -1,11 +1,12 @@
 """What the agents' entry points share: the pose sources a policy can see and the wrapped
 environments that provide them.
 
-Convention: a pose source names what ``target_pose`` holds — ``gt`` the simulator's pose,
-``estimated`` OVE6D's estimate from clean depth and GT visible masks (ICP on),
-``estimated-masks`` the same from moderately degraded masks. All go through
-:class:`envs.wrappers.PoseEstimationWrapper`, so observations and obstacle points (depth outside
-the target's mask) are alike and only the pose differs.
+Convention: a pose source names what the agent knows of the poses — ``gt`` the simulator's,
+``estimated`` OVE6D's estimates from clean depth and GT visible masks (ICP on) for the target
+and every other visible object, ``estimated-masks`` the same from moderately degraded masks.
+All go through :class:`envs.wrappers.PoseEstimationWrapper`, so observations and obstacles
+(depth outside the target's mask plus the other objects' surfaces at the known poses, see
+:func:`agents.scripted.episode_inputs`) are built alike and only the poses differ.
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from envs.wrappers import PoseEstimationConfig, PoseEstimationWrapper
 ENV_IDS = ("OVE6D/ClutterGrasp-v0", "OVE6D/ClutterPick-v0")
 POSE_SOURCES: dict[str, PoseEstimationConfig] = {
     "gt": PoseEstimationConfig(pose_source="ground_truth"),
-    "estimated": PoseEstimationConfig(),
-    "estimated-masks": PoseEstimationConfig(masks="moderate"),
+    "estimated": PoseEstimationConfig(estimate_all=True),
+    "estimated-masks": PoseEstimationConfig(masks="moderate", estimate_all=True),
 }
 
 

@@ -38,15 +38,24 @@ def ground_truth_obstacles(env: gym.Env, info: dict) -> np.ndarray:
 
 
 def episode_inputs(env: gym.Env, info: dict) -> tuple[trimesh.Trimesh, np.ndarray]:
-    """What a planner gets at the start of an episode: the target's mesh and the obstacles —
-    the depth points outside the target's mask behind a :class:`PoseEstimationWrapper`
-    (perception only), the other objects' true surfaces in a plain env."""
+    """What a planner gets at the start of an episode: the target's mesh and the obstacles.
+
+    Behind a :class:`PoseEstimationWrapper`: the depth points outside the target's mask plus
+    the surfaces of the other objects at the poses the wrapper knows (ground truth, or
+    estimates with ``estimate_all``), which fill in the sides the camera does not see. In a
+    plain env: the other objects' true surfaces."""
     mesh = env.unwrapped.target_object.mesh
     try:
         frame = env.get_wrapper_attr("frame")
     except AttributeError:
         return mesh, ground_truth_obstacles(env, info)
-    return mesh, observed_points_table(frame, ~env.get_wrapper_attr("target_mask"))
+    scene, k = env.unwrapped.scene, info["target_index"]
+    known = {i: pose for i, pose in env.get_wrapper_attr("scene_poses").items() if i != k}
+    surfaces = obstacle_points([scene.objects[i].mesh for i in known],
+                               np.array([R for R, _ in known.values()]).reshape(-1, 3, 3),
+                               np.array([t for _, t in known.values()]).reshape(-1, 3))
+    seen = observed_points_table(frame, ~env.get_wrapper_attr("target_mask"))
+    return mesh, np.concatenate([seen, surfaces])
 
 
 class ScriptedGraspPolicy:

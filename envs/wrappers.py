@@ -82,7 +82,9 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     Codebooks of every object in the env's pool are built once (or found in the shared cache)
     when the wrapper is created. The perceived frame (noisy depth, the mask used for the
     target) stays available as ``frame`` / ``target_mask`` for planners that need the point
-    cloud (see :func:`observed_points_table`).
+    cloud (see :func:`observed_points_table`), and ``scene_poses`` maps scene object indices to
+    the (R_obj2table, t_obj2table_m) it knows: every object's with ground truth, the valid
+    estimates otherwise (the target's, and with ``estimate_all`` every visible object's).
     """
 
     def __init__(self, env: gym.Env, config: PoseEstimationConfig | None = None,
@@ -112,6 +114,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._estimate_info: dict = {}
         self.frame: SceneFrame | None = None
         self.target_mask: np.ndarray | None = None
+        self.scene_poses: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -158,6 +161,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             R, t = base.scene.object_poses()
             self._pose = np.concatenate([t[k], quat_wxyz_from_matrix(R[k])]).astype(np.float32)
             self._estimate_info = {"status": "ground_truth", "score": 1.0, "time_ms": 0.0}
+            self.scene_poses = {i: (R[i], t[i]) for i in range(len(t))}
             return
         ids = list(masks)
         results = self._estimator.estimate(depth, frame.camera,
@@ -167,16 +171,19 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._pose = self._to_table(target) if target.ok else INVALID_POSE.copy()
         self._estimate_info = {"status": target.status, "score": float(target.score),
                                "time_ms": float(target.timings_ms.get("total", 0.0))}
+        self.scene_poses = {i: self._to_table_Rt(r) for i, r in estimates.items() if r.ok}
         if self.config.estimate_all:
             self._estimate_info["all"] = {
                 base.scene.objects[i].name: {"status": r.status, "score": float(r.score),
                                              "pose": self._to_table(r).tolist() if r.ok else None}
                 for i, r in estimates.items()}
 
-    def _to_table(self, estimate: PoseEstimate) -> np.ndarray:
+    def _to_table_Rt(self, estimate: PoseEstimate) -> tuple[np.ndarray, np.ndarray]:
         R_c2t, t_c2t = self.frame.R_cam2table, self.frame.t_cam2table_m
-        R = R_c2t @ estimate.R_obj2cam
-        t = R_c2t @ estimate.t_obj2cam_m + t_c2t
+        return R_c2t @ estimate.R_obj2cam, R_c2t @ estimate.t_obj2cam_m + t_c2t
+
+    def _to_table(self, estimate: PoseEstimate) -> np.ndarray:
+        R, t = self._to_table_Rt(estimate)
         return np.concatenate([t, quat_wxyz_from_matrix(R)]).astype(np.float32)
 
     def _valid(self) -> bool:
