@@ -141,3 +141,24 @@ def test_export_refuses_a_used_folder_and_leaves_nothing_when_it_fails(tmp_path)
     with pytest.raises(ValueError, match="does not fit uint16"):  # 0.001 mm steps: 65 mm
         export_bop(ExportConfig(out=str(tmp_path / "new"), scenes=1, depth_scale=0.001, **SCENE))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["used"]
+
+
+def test_masks_folder_and_targets_file_are_honoured(exported, tmp_path):
+    masks = tmp_path / "segmenter" / "000000"
+    shutil.copytree(exported / "test" / "000000" / "mask_visib", masks)
+    first = BopDataset(exported).instances(0, 0)[0]
+    cv2.imwrite(str(masks / f"000000_{first.gt_index:06d}.png"),
+                np.zeros((480, 640), np.uint8))
+    dataset = BopDataset(exported, masks=str(tmp_path / "segmenter"))
+    assert not dataset.mask(first).any()
+    assert BopDataset(exported).mask(first).any()
+    targets = tmp_path / "targets.json"
+    targets.write_text(json.dumps([{"scene_id": 0, "im_id": 0, "obj_id": first.obj_id,
+                                    "inst_count": 1}]))
+    only = BopDataset(exported, targets=targets).instances(0, 0)
+    assert [(i.obj_id, i.gt_index) for i in only] == [(first.obj_id, first.gt_index)]
+    targets.write_text(json.dumps([{"scene_id": 0, "im_id": 0}]))
+    with pytest.raises(ValueError, match="entry 0 needs integer"):
+        BopDataset(exported, targets=targets).instances(0, 0)
+    with pytest.raises(ValueError, match="masks must be"):
+        BopDataset(exported, masks=str(tmp_path / "nowhere"))
