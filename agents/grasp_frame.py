@@ -25,6 +25,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from stable_baselines3.common.env_util import is_wrapped
 
 from agents.grasping import PAD_HALF_SIZE_M, TABLE_CLEARANCE_M, TopDownGrasp
 from agents.scripted import episode_inputs, grasp_from_observation
@@ -54,7 +55,7 @@ class GraspFrameWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         if not isinstance(env.unwrapped, ClutterGraspEnv):
             raise TypeError(f"GraspFrameWrapper needs OVE6D/ClutterGrasp-v0, got {env.unwrapped!r}")
-        if not _has_wrapper(env, PoseEstimationWrapper):
+        if not is_wrapped(env, PoseEstimationWrapper):
             raise TypeError("GraspFrameWrapper needs a PoseEstimationWrapper inside it (use "
                             "agents.common.make_env)")
         self.observation_space, self.action_space = frame_spaces()
@@ -107,10 +108,3 @@ class GraspFrameWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     *(R.T[:, 2] * valid)]
         return np.asarray(features, dtype=np.float32)
 
-
-def _has_wrapper(env: gym.Env, kind: type) -> bool:
-    while isinstance(env, gym.Wrapper):
-        if isinstance(env, kind):
-            return True
-        env = env.env
-    return False

@@ -31,6 +31,11 @@ def default_camera() -> Camera:
     return Camera.from_K(K, 320, 240)
 
 
+def pose_vector(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The (7,) float32 ``target_pose`` layout of a pose: position (3) and quaternion wxyz."""
+    return np.concatenate([t, quat_wxyz_from_matrix(R)]).astype(np.float32)
+
+
 def object_pool(objects: str | Sequence[TabletopObject], per_family: int) -> list[TabletopObject]:
     """Procedural objects of a split (``per_family`` each) or the given objects."""
     if isinstance(objects, str):
@@ -162,8 +167,7 @@ class ClutterEnv(gym.Env):
         R, t = self.scene.object_poses()
         k = self.target
         obs = {"gripper": self.gripper.state(self._target_geoms),
-               "target_pose": np.concatenate([t[k], quat_wxyz_from_matrix(R[k])]).astype(
-                   np.float32),
+               "target_pose": pose_vector(R[k], t[k]),
                "target_size": np.asarray(self.target_object.extents_m, dtype=np.float32)}
         if self.image_observations:
             frame = self.scene.render(full_masks=False) if frame is None else frame

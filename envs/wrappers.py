@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from envs.clutter_env import pose_vector
 from envs.masks import MASK_LEVELS, degrade_mask
 from envs.scene import SceneFrame
 from envs.sensor import DEPTH_NOISE_LEVELS, apply_depth_noise
@@ -32,7 +33,7 @@ from ove6d.mesh import ObjectModel
 from ove6d.metrics import add_or_adds_error, rotation_error, translation_error
 from ove6d.network import OVE6DNet
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
-from ove6d.transforms import matrix_from_quat_wxyz, quat_wxyz_from_matrix
+from ove6d.transforms import matrix_from_quat_wxyz
 
 POSE_SOURCES = ("estimate", "ground_truth")
 WHEN = ("reset", "every_k", "on_demand")
@@ -92,6 +93,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(self, config=config, progress=progress)
         gym.Wrapper.__init__(self, env)
         self.config = config or PoseEstimationConfig()
+        self._config_json = asdict(self.config)  # copied into every info, built once
         base = env.unwrapped
         if not hasattr(base, "scene") or "target_pose" not in base.observation_space.spaces:
             raise TypeError("PoseEstimationWrapper needs an OVE6D clutter env "
@@ -159,7 +161,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._requested, self._age = False, 0
         if self._estimator is None:  # ground truth through the same layout
             R, t = base.scene.object_poses()
-            self._pose = np.concatenate([t[k], quat_wxyz_from_matrix(R[k])]).astype(np.float32)
+            self._pose = pose_vector(R[k], t[k])
             self._estimate_info = {"status": "ground_truth", "score": 1.0, "time_ms": 0.0}
             self.scene_poses = {i: (R[i], t[i]) for i in range(len(t))}
             return
@@ -168,23 +170,21 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                                            [(base.scene.objects[i].name, masks[i]) for i in ids])
         estimates = dict(zip(ids, results))
         target = estimates[k]
-        self._pose = self._to_table(target) if target.ok else INVALID_POSE.copy()
+        self._pose = pose_vector(*self._to_table(target)) if target.ok else INVALID_POSE.copy()
         self._estimate_info = {"status": target.status, "score": float(target.score),
                                "time_ms": float(target.timings_ms.get("total", 0.0))}
-        self.scene_poses = {i: self._to_table_Rt(r) for i, r in estimates.items() if r.ok}
+        self.scene_poses = {i: self._to_table(r) for i, r in estimates.items() if r.ok}
         if self.config.estimate_all:
             self._estimate_info["all"] = {
                 base.scene.objects[i].name: {"status": r.status, "score": float(r.score),
-                                             "pose": self._to_table(r).tolist() if r.ok else None}
+                                             "pose": pose_vector(*self._to_table(r)).tolist() if r.ok
+                                             else None}
                 for i, r in estimates.items()}
 
-    def _to_table_Rt(self, estimate: PoseEstimate) -> tuple[np.ndarray, np.ndarray]:
+    def _to_table(self, estimate: PoseEstimate) -> tuple[np.ndarray, np.ndarray]:
+        """An estimate's (R_obj2table, t_obj2table_m)."""
         R_c2t, t_c2t = self.frame.R_cam2table, self.frame.t_cam2table_m
         return R_c2t @ estimate.R_obj2cam, R_c2t @ estimate.t_obj2cam_m + t_c2t
-
-    def _to_table(self, estimate: PoseEstimate) -> np.ndarray:
-        R, t = self._to_table_Rt(estimate)
-        return np.concatenate([t, quat_wxyz_from_matrix(R)]).astype(np.float32)
 
     def _valid(self) -> bool:
         return self._estimate_info.get("status") in ("ok", "ground_truth")
@@ -199,7 +199,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         hide = {"all"} if self._age == 0 else {"all", "time_ms"}  # time: where it was spent
         estimate = {**{k: v for k, v in self._estimate_info.items() if k not in hide},
                     "valid": self._valid(), "age_steps": self._age,
-                    "config": asdict(self.config)}
+                    "config": dict(self._config_json)}
         if estimate["valid"]:
             base = self.env.unwrapped
             obj, k = base.target_object, base.target

@@ -149,7 +149,7 @@ def run_bench(config: BenchConfig) -> dict:
         pool = _object_pool(config)
         ids = {o.name: i + 1 for i, o in enumerate(pool)}
         size = (Camera.linemod().width, Camera.linemod().height)
-        frames = _sim_frames(config, pool)
+        frames = _sim_frames(config, pool, ids)
         count = config.scenes
     network = load_network(weights_path(config.weights))
     database = CodebookDatabase(config.db_dir)
@@ -217,7 +217,7 @@ def run_bench(config: BenchConfig) -> dict:
     return results
 
 
-def _sim_frames(config: BenchConfig, pool: list) -> Iterator[_Frame]:
+def _sim_frames(config: BenchConfig, pool: list, ids: dict[str, int]) -> Iterator[_Frame]:
     """Seeded clutter scenes (scene ``s`` from ``default_rng([seed, s])``), one image each."""
     from envs.masks import degrade_mask
     from envs.scene import ClutterScene, SceneConfig
@@ -226,7 +226,6 @@ def _sim_frames(config: BenchConfig, pool: list) -> Iterator[_Frame]:
     camera = Camera.linemod()
     scene = ClutterScene(pool, SceneConfig(objects_min=config.objects_min,
                                            objects_max=min(config.objects_max, len(pool))), camera)
-    ids = {o.name: i + 1 for i, o in enumerate(pool)}
     try:
         for s in range(config.scenes):
             rng = np.random.default_rng([config.seed, s])
