@@ -24,15 +24,15 @@ from tqdm import tqdm
 
 from envs.objects.library import SPLITS, make_object, split_keys
 from envs.scene import ClutterScene, SceneConfig
-from ove6d.bop import TARGETS_FILE, image_name, model_name, models_info_entry
+from ove6d.bop import TARGETS_FILE, bbox_xywh, image_name, model_name, models_info_entry
 from ove6d.camera import Camera
 from ove6d.mesh import export_mesh
 
 
 @dataclass(frozen=True)
 class ExportConfig:
-    out: str = field(default="outputs/bop/ove6d-sim", metadata={
-        "help": "dataset folder to create (its name is the dataset name)"})
+    out: str = field(default="outputs/bop/ove6dsim", metadata={
+        "help": "dataset folder to create (its name is the dataset name: no '_' or '-')"})
     scenes: int = field(default=10, metadata={"help": "clutter scenes (one image each)"})
     seed: int = field(default=0, metadata={"help": "seed of the scenes (as ove6d bench)"})
     objects: str = field(default="test", metadata={"help": f"object split {SPLITS}"})
@@ -54,6 +54,11 @@ class ExportConfig:
             raise ValueError("scenes and per_family must be >= 1")
         if not self.depth_scale > 0:
             raise ValueError(f"depth_scale must be > 0, got {self.depth_scale}")
+        name = Path(self.out).name
+        if not name or "_" in name or "-" in name:
+            raise ValueError(f"the dataset folder's name is the BOP dataset name and must not "
+                             f"contain '_' or '-' (BOP splits result file names on them), "
+                             f"got {name!r}")
 
 
 def export_bop(config: ExportConfig) -> dict:
@@ -130,8 +135,9 @@ def _write_image(folder: Path, im_id: int, frame, obj_ids: list[int], depth_scal
                     255 * visible.astype(np.uint8))
         gt.append({"cam_R_m2c": frame.R_obj2cam[k].ravel().tolist(),
                    "cam_t_m2c": (frame.t_obj2cam_m[k] * 1000.0).tolist(), "obj_id": obj_id})
-        info.append({"bbox_obj": _bbox(full), "bbox_visib": _bbox(visible),
-                     "px_count_all": int(full.sum()),
+        info.append({"bbox_obj": [int(x) for x in frame.bbox_obj[k]],
+                     "bbox_visib": bbox_xywh(visible),
+                     "px_count_all": int(frame.px_count_all[k]),
                      "px_count_valid": int((visible & (frame.depth_m > 0)).sum()),
                      "px_count_visib": int(visible.sum()),
                      "visib_fract": float(frame.visible_fraction[k])})
@@ -140,15 +146,6 @@ def _write_image(folder: Path, im_id: int, frame, obj_ids: list[int], depth_scal
         table = json.loads(path.read_text()) if path.is_file() else {}
         table[str(im_id)] = entry
         _write_json(path, table)
-
-
-def _bbox(mask: np.ndarray) -> list[int]:
-    """BOP bbox [x, y, width, height] of a mask; [-1, -1, -1, -1] when empty."""
-    ys, xs = np.nonzero(mask)
-    if len(xs) == 0:
-        return [-1, -1, -1, -1]
-    return [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1),
-            int(ys.max() - ys.min() + 1)]
 
 
 def _write_json(path: Path, data) -> None:

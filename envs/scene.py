@@ -13,7 +13,7 @@ gravity-compensated, far from the table.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 
 import mujoco
@@ -21,6 +21,7 @@ import numpy as np
 
 from envs.gripper import Gripper
 from envs.objects.library import TabletopObject
+from ove6d.bop import bbox_xywh
 from ove6d.camera import Camera, mujoco_camera_rotation
 from ove6d.render import MeshRenderer, configure_camera, palette_rgba, render_depth
 from ove6d.transforms import look_at_rotation, quat_wxyz_from_matrix, random_rotations
@@ -76,8 +77,12 @@ class SceneFrame:
         depth_m: (H, W) float32 z-depth, 0 = no surface.
         labels: (H, W) int32 instance segmentation: ``k + 1`` for scene object k, 0 for
             background, table and gripper.
-        masks_full: (N, H, W) bool unoccluded silhouettes.
-        visible_fraction: (N,) visible / unoccluded pixel counts (BOP's ``visib_fract``).
+        masks_full: (N, H, W) bool unoccluded silhouettes (the part inside the image).
+        px_count_all: (N,) int pixels of each whole unoccluded silhouette, the part beyond the
+            image border included (BOP's ``px_count_all``, rendered on a larger canvas).
+        bbox_obj: (N, 4) int BOP boxes ``[x, y, width, height]`` of the whole silhouettes, the
+            part beyond the border included (x, y may be negative; -1s when not in view).
+        visible_fraction: (N,) visible pixels / ``px_count_all`` (BOP's ``visib_fract``).
         R_obj2cam: (N, 3, 3), t_obj2cam_m: (N, 3) ground-truth poses.
         camera: intrinsics (``camera.K``). R_cam2table, t_cam2table_m: the camera's pose.
         rgb: (H, W, 3) uint8 or None.
@@ -86,6 +91,8 @@ class SceneFrame:
     depth_m: np.ndarray
     labels: np.ndarray
     masks_full: np.ndarray
+    px_count_all: np.ndarray
+    bbox_obj: np.ndarray
     visible_fraction: np.ndarray
     R_obj2cam: np.ndarray
     t_obj2cam_m: np.ndarray
@@ -255,8 +262,9 @@ class ClutterScene:
     def render(self, rgb: bool = False, full_masks: bool = True) -> SceneFrame:
         """Render depth, instance labels (and RGB) through the depth camera, with ground truth.
 
-        ``full_masks=False`` skips the unoccluded silhouettes (then ``masks_full`` is empty and
-        ``visible_fraction`` NaN): one render instead of one more per object.
+        ``full_masks=False`` skips the unoccluded silhouettes (then ``masks_full`` is empty,
+        ``px_count_all`` zero, ``bbox_obj`` -1 and ``visible_fraction`` NaN): one render
+        instead of one more per object.
         """
         renderer = self._prepare_renderer()
         depth = render_depth(renderer, self.data, self.camera, self._camera_id, self._option)
@@ -272,17 +280,15 @@ class ClutterScene:
         t = t_world @ R_t2c.T + t_t2c
         count = len(self.active)
         if full_masks:
-            mesh_renderer = self._object_renderer()
-            masks = np.stack([mesh_renderer.render(self.camera, R[k : k + 1], t[k : k + 1],
-                                                   [self.active[k]]).labels > 0
-                              for k in range(count)])
+            masks, px_all, boxes = self._full_silhouettes(R, t)
             visible = np.array([(labels == k + 1).sum() for k in range(count)])
-            fraction = visible / np.maximum(masks.reshape(count, -1).sum(axis=1), 1)
+            fraction = visible / np.maximum(px_all, 1)
         else:
             masks = np.zeros((0, *self.camera.shape), dtype=bool)
+            px_all, boxes = np.zeros(count, dtype=np.int64), np.full((count, 4), -1)
             fraction = np.full(count, np.nan)
-        return SceneFrame(depth, labels, masks, np.minimum(fraction, 1.0), R, t, self.camera,
-                          self.R_cam2table.copy(), self.t_cam2table_m.copy(), image)
+        return SceneFrame(depth, labels, masks, px_all, boxes, np.minimum(fraction, 1.0), R, t,
+                          self.camera, self.R_cam2table.copy(), self.t_cam2table_m.copy(), image)
 
     def render_rgb(self) -> np.ndarray:
         """(H, W, 3) uint8 colour image through the depth camera."""
@@ -363,10 +369,32 @@ class ClutterScene:
         renderer.update_scene(self.data, camera=self._camera_id, scene_option=self._option)
         return renderer.render().copy()
 
+    def _full_silhouettes(self, R: np.ndarray, t: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unoccluded silhouettes (N, H, W) of the active objects at poses ``R``, ``t`` (camera
+        frame), their whole pixel counts (N,) and BOP boxes (N, 4). An object that touches the
+        image border is rendered again on a canvas three times as wide and tall, centred on the
+        image (as BOP's ``calc_gt_info`` does), so that its cut-off part counts too."""
+        renderer = self._object_renderer()
+        W, H = self.camera.width, self.camera.height
+        canvas = replace(self.camera, width=3 * W, height=3 * H, cx=self.camera.cx + W,
+                         cy=self.camera.cy + H)
+        masks, counts, boxes = [], [], []
+        for k, index in enumerate(self.active):
+            mask = renderer.render(self.camera, R[k : k + 1], t[k : k + 1], [index]).labels > 0
+            whole, offset = mask, (0, 0)
+            if mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any():
+                whole = renderer.render(canvas, R[k : k + 1], t[k : k + 1], [index]).labels > 0
+                offset = (W, H)
+            masks.append(mask)
+            counts.append(int(whole.sum()))
+            boxes.append(bbox_xywh(whole, offset))
+        return np.stack(masks), np.array(counts, dtype=np.int64), np.array(boxes)
+
     def _object_renderer(self) -> MeshRenderer:
         if self._mesh_renderer is None:
-            self._mesh_renderer = MeshRenderer([o.mesh for o in self.pool], self.camera.width,
-                                               self.camera.height)
+            self._mesh_renderer = MeshRenderer([o.mesh for o in self.pool], 3 * self.camera.width,
+                                               3 * self.camera.height)
         return self._mesh_renderer
 
 

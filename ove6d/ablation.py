@@ -26,7 +26,7 @@ def run_ablation(base: BenchConfig, db_root: str, parameters: tuple[str, ...]) -
     sections = []
     for parameter in parameters:
         lines = [f"### {LABELS[parameter]}", "",
-                 "| value | targets | ADD(-S) recall | ≥30 % visible | MSSD AR | rotation median ° "
+                 "| value | targets | ADD(-S) recall | ≥30 % visible | AR_MSSD | rotation median ° "
                  "| ms per object |", "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
         for value in GRID[parameter]:
             overrides = {parameter: value}
@@ -38,7 +38,7 @@ def run_ablation(base: BenchConfig, db_root: str, parameters: tuple[str, ...]) -
             a = run_bench(config)["methods"]["ove6d"]
             s, v = a["all"], a["visible_0.3"]
             lines.append(f"| {value} | {s['targets']} | {100 * s['add_recall']:.1f} | "
-                         f"{100 * v['add_recall']:.1f} | {100 * s['mssd_ar']:.1f} | "
+                         f"{100 * v['add_recall']:.1f} | {100 * s['ar_mssd']:.1f} | "
                          f"{s['rotation_median_deg']:.1f} | {s['ms_median']:.0f} |")
         sections.append("\n".join(lines))
     return "\n\n".join(sections) + "\n"

@@ -4,9 +4,10 @@ Seeded physical clutter scenes (``envs.scene``; 6-10 unseen objects, LINEMOD cam
 0.5-1.2 m), every object at least 10 % visible a target, optional depth noise and mask
 degradation. Methods: OVE6D with the shipped weights, without and with ICP; the same cascade
 with the non-learned histogram retrieval; Open3D FPFH + RANSAC + ICP; the centroid
-(``t_init``) with the identity rotation + ICP. Metrics as BOP defines them (ADD(-S) at
-0.1·d, MSSD and MSPD average recall over BOP's thresholds, VSD with τ = 20 mm, δ = 15 mm at
-0.3), overall and per visible-fraction bin, with times per target.
+(``t_init``) with the identity rotation + ICP. Metrics as BOP'19 defines them: ADD(-S)
+recall at 0.1·d; average recalls AR_MSSD, AR_MSPD and AR_VSD over BOP's threshold grids
+(VSD on distance images, δ = 15 mm, τ and θ 0.05 … 0.5) and AR, their mean; overall and per
+visible-fraction bin, with times per target.
 
 Writes ``results.json``, ``targets.csv``, ``recall_vs_visibility.png``, ``error_cdf.png``
 and ``overlay_*.png`` into the output folder and prints a summary table.
@@ -25,7 +26,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from ove6d.bop import BopDataset, write_results_csv
+from ove6d.bop import BopDataset, results_csv_name, write_results_csv
 from ove6d.camera import Camera
 from ove6d.codebook import CodebookDatabase
 from ove6d.estimator import EstimatorConfig, PoseEstimator
@@ -33,13 +34,14 @@ from ove6d.mesh import surface_samples
 from ove6d.metrics import (
     MSPD_THRESHOLDS_PX,
     MSSD_THRESHOLDS,
+    VSD_THRESHOLDS,
     add_or_adds_error,
     mspd_error,
     mssd_error,
     recall,
     rotation_error,
     translation_error,
-    vsd_error,
+    vsd_errors,
 )
 from ove6d.preprocess import initial_location
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
@@ -50,7 +52,6 @@ from ove6d.visualize import pose_overlay
 METHODS = ("ove6d", "ove6d+icp", "histogram", "histogram+icp", "fpfh+ransac+icp",
            "centroid+icp")
 VISIBILITY_BINS = ((0.1, 0.3), (0.3, 0.5), (0.5, 0.7), (0.7, 0.9), (0.9, 1.01))
-VSD_TAU_M, VSD_DELTA_M, VSD_THRESHOLD = 0.02, 0.015, 0.3
 
 
 @dataclass(frozen=True)
@@ -145,6 +146,9 @@ def run_bench(config: BenchConfig) -> dict:
         size = (int(dataset.camera_info["width"]), int(dataset.camera_info["height"]))
         frames = _bop_frames(dataset, images, config, dict(zip(obj_ids, pool)))
         count = len(images)
+        csv_names = {m: results_csv_name(m.replace("+", "-"), dataset.name,
+                                         config.split.split("_")[0])  # test_primesense: "test"
+                     for m in config.methods}
     else:
         pool = _object_pool(config)
         ids = {o.name: i + 1 for i, o in enumerate(pool)}
@@ -210,9 +214,7 @@ def run_bench(config: BenchConfig) -> dict:
         cv2.imwrite(str(out / f"overlay_{n}.png"), image)
     if config.bop_root:
         for method, rows_m in estimates.items():
-            split = config.split.split("_")[0]  # BOP names test_primesense results "test"
-            write_results_csv(out / f"{method.replace('+', '-')}_{dataset.name}-{split}.csv",
-                              rows_m)
+            write_results_csv(out / csv_names[method], rows_m)
     _write(out, rows, results)
     return results
 
@@ -308,7 +310,7 @@ def _errors(*, scene, im_id, obj, visible, method, R, t, R_gt, t_gt, ms, status,
     row = {"scene": scene, "im_id": im_id, "object": obj.name, "family": getattr(obj, "family", "user"),
            "visible_fraction": visible, "method": method, "status": status, "ms": ms}
     if R is None:
-        return {**row, **{k: float("nan") for k in ("add_d", "mssd_d", "mspd_px", "vsd",
+        return {**row, **{k: float("nan") for k in ("add_d", "mssd_d", "mspd_px", "vsd_ar",
                                                     "rotation_deg", "translation_mm")}}
     points, d = obj.mesh.vertices, obj.diameter_m
     est_depth = renderer.render(camera, R[None], t[None], [index]).depth_m
@@ -317,7 +319,9 @@ def _errors(*, scene, im_id, obj, visible, method, R, t, R_gt, t_gt, ms, status,
             "mssd_d": mssd_error(R, t, R_gt, t_gt, points, obj.symmetry) / d,
             "mspd_px": mspd_error(R, t, R_gt, t_gt, points, camera.K, obj.symmetry)
             * 640 / camera.width,
-            "vsd": vsd_error(depth, est_depth, gt_depth, VSD_DELTA_M, VSD_TAU_M),
+            # this target's share of AR_VSD: recall over the τ × θ grid
+            "vsd_ar": recall(vsd_errors(depth, est_depth, gt_depth, camera.K, d)[None],
+                             VSD_THRESHOLDS),
             "rotation_deg": float(np.rad2deg(rotation_error(R, R_gt, obj.symmetry))),
             "translation_mm": 1000 * translation_error(t, t_gt)}
 
@@ -326,12 +330,13 @@ def _summary(rows: list[dict]) -> dict:
     if not rows:
         return {"targets": 0}
     column = {k: np.array([r[k] for r in rows], dtype=np.float64)
-              for k in ("add_d", "mssd_d", "mspd_px", "vsd", "rotation_deg", "translation_mm",
+              for k in ("add_d", "mssd_d", "mspd_px", "vsd_ar", "rotation_deg", "translation_mm",
                         "ms")}
-    return {"targets": len(rows), "add_recall": recall(column["add_d"], 0.1),
-            "mssd_ar": recall(column["mssd_d"], MSSD_THRESHOLDS),
-            "mspd_ar": recall(column["mspd_px"], MSPD_THRESHOLDS_PX),
-            "vsd_recall": recall(column["vsd"], VSD_THRESHOLD),
+    ar = {"ar_vsd": float(np.nan_to_num(column["vsd_ar"], nan=0.0).mean()),
+          "ar_mssd": recall(column["mssd_d"], MSSD_THRESHOLDS),
+          "ar_mspd": recall(column["mspd_px"], MSPD_THRESHOLDS_PX)}
+    return {"targets": len(rows), "add_recall": recall(column["add_d"], 0.1), **ar,
+            "ar": float(np.mean(list(ar.values()))),
             "rotation_median_deg": float(np.nanmedian(column["rotation_deg"])),
             "translation_median_mm": float(np.nanmedian(column["translation_mm"])),
             "ms_median": float(np.median(column["ms"]))}
@@ -410,16 +415,17 @@ def _object_pool(config: BenchConfig) -> list:
 
 def format_summary(results: dict) -> str:
     """The terminal table: per method, all targets and those at least 30 % visible."""
-    lines = ["| method | targets | ADD(-S) | ≥30 % visible | MSSD AR | MSPD AR | VSD | rot ° "
-             "| trans mm | ms |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = ["| method | targets | ADD(-S) | ≥30 % visible | AR | AR_VSD | AR_MSSD | AR_MSPD "
+             "| rot ° | trans mm | ms |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for m, agg in results["methods"].items():
         a, v = agg["all"], agg["visible_0.3"]
         if not a.get("targets"):
             continue
         lines.append(f"| {m} | {a['targets']} | {100 * a['add_recall']:.1f} | "
-                     f"{100 * v.get('add_recall', np.nan):.1f} | {100 * a['mssd_ar']:.1f} | "
-                     f"{100 * a['mspd_ar']:.1f} | {100 * a['vsd_recall']:.1f} | "
+                     f"{100 * v.get('add_recall', np.nan):.1f} | {100 * a['ar']:.1f} | "
+                     f"{100 * a['ar_vsd']:.1f} | {100 * a['ar_mssd']:.1f} | "
+                     f"{100 * a['ar_mspd']:.1f} | "
                      f"{a['rotation_median_deg']:.1f} | {a['translation_median_mm']:.1f} | "
                      f"{a['ms_median']:.0f} |")
     return "\n".join(lines) + "\n"

@@ -51,17 +51,24 @@ def model_name(obj_id: int) -> str:
     return f"obj_{obj_id:06d}"
 
 
+def bbox_xywh(mask: np.ndarray, offset_px: tuple[int, int] = (0, 0)) -> list[int]:
+    """BOP box ``[x, y, width, height]`` of a mask (H, W) bool, as the BOP toolkit's
+    ``calc_2d_bbox``: width = max x − min x (not + 1); ``offset_px`` (x, y) is subtracted
+    (a mask rendered on an enlarged canvas); ``[-1, -1, -1, -1]`` when the mask is empty."""
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return [-1, -1, -1, -1]
+    x0, y0 = int(xs.min()) - offset_px[0], int(ys.min()) - offset_px[1]
+    return [x0, y0, int(xs.max() - xs.min()), int(ys.max() - ys.min())]
+
+
 def symmetry_from_bop(info: dict, where: str) -> Symmetry:
-    """Our :class:`Symmetry` from a ``models_info.json`` entry (translation parts of discrete
-    symmetries are dropped: ours act about the model origin)."""
+    """Our :class:`Symmetry` from a ``models_info.json`` entry, translations kept
+    (:meth:`Symmetry.from_bop`); ValueError naming ``where`` when malformed."""
     try:
-        discrete = [np.eye(3)] + [np.asarray(m, dtype=np.float64).reshape(4, 4)[:3, :3]
-                                  for m in info.get("symmetries_discrete", [])]
-        continuous = info.get("symmetries_continuous", [])
-        axis = np.asarray(continuous[0]["axis"], dtype=np.float64) if continuous else None
-        return Symmetry(np.stack(discrete), axis)
-    except (ValueError, TypeError, KeyError, IndexError) as error:
-        raise ValueError(f"{where}: bad symmetries ({error})") from error
+        return Symmetry.from_bop(info)
+    except ValueError as error:
+        raise ValueError(f"{where}: {error}") from error
 
 
 def models_info_entry(obj: ObjectModel) -> dict:
@@ -285,9 +292,47 @@ def results_rows(estimates: list[dict]) -> list[list]:
              f"{e['time_s']:.4f}"] for e in estimates]
 
 
+def results_csv_name(method: str, dataset: str, split: str) -> str:
+    """The BOP results file name ``METHOD_DATASET-SPLIT.csv``.
+
+    BOP's evaluation reads method, dataset and split back by splitting the stem on ``_`` and
+    then ``-``, so the method must not contain ``_`` and the dataset and split neither ``_``
+    nor ``-``.
+
+    Raises:
+        ValueError: a name that would be read back as something else.
+    """
+    name = f"{method}_{dataset}-{split}.csv"
+    if parse_results_csv_name(name) != (method, dataset, split):
+        raise ValueError(f"BOP results name {name!r} would be read back as "
+                         f"{parse_results_csv_name(name)}")
+    return name
+
+
+def parse_results_csv_name(name: str) -> tuple[str, str, str]:
+    """``(method, dataset, split)`` of a results file name, read as BOP's tools read it.
+
+    Raises:
+        ValueError: the name does not have the form ``METHOD_DATASET-SPLIT.csv`` (each part
+        non-empty; method without ``_``, dataset and split without ``_`` or ``-``).
+    """
+    stem, dot, suffix = name.partition(".")
+    parts = stem.split("_")
+    dataset_split = parts[1].split("-") if len(parts) == 2 else []
+    if suffix != "csv" or len(dataset_split) != 2 or not all(parts + dataset_split):
+        raise ValueError(f"BOP results file must be named METHOD_DATASET-SPLIT.csv (method "
+                         f"without '_', dataset and split without '_' or '-'), got {name!r}")
+    return parts[0], dataset_split[0], dataset_split[1]
+
+
 def write_results_csv(path: str | Path, estimates: list[dict]) -> Path:
-    """Write a BOP results CSV (R row-major, t in mm, time in s per image)."""
+    """Write a BOP results CSV (R row-major, t in mm, time in s per image).
+
+    Raises:
+        ValueError: the file name does not parse as BOP's (:func:`parse_results_csv_name`).
+    """
     path = Path(path)
+    parse_results_csv_name(path.name)
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(RESULTS_HEADER)

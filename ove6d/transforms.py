@@ -28,18 +28,29 @@ def as_rotation_matrices(R: np.ndarray, name: str = "R") -> np.ndarray:
 
 
 def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4), scalar first, w >= 0."""
+    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4), scalar first, w >= 0.
+
+    Shepperd's method: of the four ways to read a quaternion off R, each row takes the one
+    whose pivot (4·w², 4·x², 4·y² or 4·z²) is largest, so no division is ever by a small
+    number; exact half-turns (w = 0) and angles near π come out right.
+    """
     R = np.asarray(R, dtype=np.float64)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    q = np.empty(R.shape[:-2] + (4,))
-    q[..., 0] = np.sqrt(np.maximum(0.0, 1.0 + m00 + m11 + m22)) / 2
-    q[..., 1] = np.sqrt(np.maximum(0.0, 1.0 + m00 - m11 - m22)) / 2
-    q[..., 2] = np.sqrt(np.maximum(0.0, 1.0 - m00 + m11 - m22)) / 2
-    q[..., 3] = np.sqrt(np.maximum(0.0, 1.0 - m00 - m11 + m22)) / 2
-    q[..., 1] = np.copysign(q[..., 1], R[..., 2, 1] - R[..., 1, 2])
-    q[..., 2] = np.copysign(q[..., 2], R[..., 0, 2] - R[..., 2, 0])
-    q[..., 3] = np.copysign(q[..., 3], R[..., 1, 0] - R[..., 0, 1])
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    m = {f"{i}{j}": R[..., i, j] for i in range(3) for j in range(3)}
+    trace = m["00"] + m["11"] + m["22"]
+    # Row k is 4·q·q_k for the pivot component q_k; any row gives q after normalising.
+    candidates = np.stack([
+        np.stack([1 + trace, m["21"] - m["12"], m["02"] - m["20"], m["10"] - m["01"]], -1),
+        np.stack([m["21"] - m["12"], 1 + m["00"] - m["11"] - m["22"], m["01"] + m["10"],
+                  m["02"] + m["20"]], -1),
+        np.stack([m["02"] - m["20"], m["01"] + m["10"], 1 - m["00"] + m["11"] - m["22"],
+                  m["12"] + m["21"]], -1),
+        np.stack([m["10"] - m["01"], m["02"] + m["20"], m["12"] + m["21"],
+                  1 - m["00"] - m["11"] + m["22"]], -1),
+    ], axis=-2)  # (..., 4 candidates, 4)
+    pivot = np.argmax(np.stack([trace, m["00"], m["11"], m["22"]], -1), axis=-1)
+    q = np.take_along_axis(candidates, pivot[..., None, None], axis=-2)[..., 0, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
 
 
 def matrix_from_quat_wxyz(q: np.ndarray) -> np.ndarray:

@@ -79,3 +79,32 @@ def test_bad_configs_raise():
         SceneConfig(objects_min=5, objects_max=3)
     with pytest.raises(ValueError, match="pool has"):
         ClutterScene([make_object("box", 9)], SceneConfig(objects_min=1, objects_max=3))
+
+
+def test_an_object_cut_by_the_border_counts_its_whole_silhouette():
+    """The same settled scene through two cameras that differ only in cx: in the second the
+    object's image is shifted so that it straddles the left border (BOP's px_count_all and
+    bbox_obj include the part outside the image)."""
+    pool = [make_object(f, s) for f, s in split_keys("test", 1)[:3]]
+    frames = []
+    for shift_px in (0, None):
+        camera = CAMERA
+        if shift_px is None:
+            k = int(np.argmax(frames[0].visible_fraction))
+            shift_px = round(camera.project(frames[0].t_obj2cam_m[k : k + 1])[0, 0])
+            camera = Camera(CAMERA.width, CAMERA.height, CAMERA.fx, CAMERA.fy,
+                            CAMERA.cx - shift_px, CAMERA.cy)
+        scene = ClutterScene(pool, SceneConfig(objects_min=2, objects_max=2), camera)
+        try:
+            scene.reset(np.random.default_rng(5))
+            frames.append(scene.render())
+        finally:
+            scene.close()
+    whole, cut = frames
+    assert 0 < cut.masks_full[k].sum() < 0.75 * whole.masks_full[k].sum()
+    assert abs(int(cut.px_count_all[k]) - int(whole.px_count_all[k])) <= 0.01 * whole.px_count_all[k]
+    assert whole.px_count_all[k] == whole.masks_full[k].sum()
+    x, y, w, h = cut.bbox_obj[k]
+    assert x < 0 and abs(x - (whole.bbox_obj[k][0] - shift_px)) <= 1
+    assert abs(w - whole.bbox_obj[k][2]) <= 1 and abs(h - whole.bbox_obj[k][3]) <= 1
+    assert cut.visible_fraction[k] <= cut.masks_full[k].sum() / cut.px_count_all[k] + 1e-9

@@ -9,8 +9,11 @@ from envs.bop_export import ExportConfig, export_bop
 from ove6d.bench import BenchConfig, run_bench
 from ove6d.bop import (
     BopDataset,
+    bbox_xywh,
     models_info_entry,
+    parse_results_csv_name,
     read_results_csv,
+    results_csv_name,
     symmetry_from_bop,
     write_results_csv,
 )
@@ -23,7 +26,7 @@ METHODS = ("ove6d+icp", "centroid+icp")
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    root = tmp_path_factory.mktemp("bop") / "sim"
+    root = tmp_path_factory.mktemp("bop") / "sim"  # BOP dataset names have no '_' or '-'
     export_bop(ExportConfig(out=str(root), scenes=1, **SCENE))
     return root
 
@@ -58,7 +61,7 @@ def test_benchmark_from_disk_matches_the_simulated_one(exported, tmp_path):
     for method in METHODS:
         a, b = simulated["methods"][method]["all"], from_disk["methods"][method]["all"]
         assert a["add_recall"] == b["add_recall"], method
-        for key in ("mssd_ar", "mspd_ar", "vsd_recall"):  # one threshold crossing at most
+        for key in ("ar_mssd", "ar_mspd", "ar_vsd"):  # one threshold crossing at most
             assert abs(a[key] - b[key]) <= 1.0 / a["targets"] / 2 + 1e-9, (method, key)
         # uint16 depth at 0.1 mm and the PLY round trip move the poses by far less than a mm
         assert abs(a["translation_median_mm"] - b["translation_median_mm"]) < 1.0, method
@@ -72,7 +75,7 @@ def test_results_csv_round_trip_in_millimetres(tmp_path):
     R = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
     estimate = {"scene_id": 2, "im_id": 7, "obj_id": 5, "score": 0.5, "R": R,
                 "t_m": np.array([0.01, -0.02, 0.7]), "time_s": 0.25}
-    path = write_results_csv(tmp_path / "r.csv", [estimate])
+    path = write_results_csv(tmp_path / "ove6d-icp_sim-test.csv", [estimate])
     lines = path.read_text().splitlines()
     assert lines[0] == "scene_id,im_id,obj_id,score,R,t,time"
     assert lines[1].split(",")[5] == "10.0000 -20.0000 700.0000"
@@ -90,6 +93,36 @@ def test_bop_symmetries_round_trip():
     assert symmetry_from_bop({}, "test").kind == "none"
     with pytest.raises(ValueError, match="bad symmetries"):
         symmetry_from_bop({"symmetries_discrete": [[1, 2, 3]]}, "models_info.json, object 4")
+
+
+@pytest.mark.parametrize("method, dataset, split", [
+    ("ove6d-icp", "ove6d-sim", "test"), ("ove6d_icp", "lm", "test"), ("ove6d", "lm", "test_a"),
+    ("ove6d", "", "test")])
+def test_results_names_that_bop_would_misread_are_refused(tmp_path, method, dataset, split):
+    with pytest.raises(ValueError, match="METHOD_DATASET-SPLIT"):
+        results_csv_name(method, dataset, split)
+    with pytest.raises(ValueError, match="METHOD_DATASET-SPLIT"):
+        write_results_csv(tmp_path / f"{method}_{dataset}-{split}.csv", [])
+    assert not list(tmp_path.iterdir())
+
+
+def test_results_name_reads_back_as_bop_reads_it():
+    name = results_csv_name("ove6d-icp", "ove6dsim", "test")
+    assert name == "ove6d-icp_ove6dsim-test.csv"
+    assert parse_results_csv_name(name) == ("ove6d-icp", "ove6dsim", "test")
+
+
+def test_export_refuses_a_dataset_name_bop_would_misread(tmp_path):
+    with pytest.raises(ValueError, match="must not contain"):
+        ExportConfig(out=str(tmp_path / "ove6d-sim"))
+
+
+def test_bop_bbox_width_is_max_minus_min():
+    mask = np.zeros((10, 12), dtype=bool)
+    mask[2:5, 3:7] = True  # rows 2-4, columns 3-6
+    assert bbox_xywh(mask) == [3, 2, 3, 2]
+    assert bbox_xywh(mask, (5, 1)) == [-2, 1, 3, 2]
+    assert bbox_xywh(np.zeros((4, 4), dtype=bool)) == [-1, -1, -1, -1]
 
 
 def test_models_info_is_in_millimetres():

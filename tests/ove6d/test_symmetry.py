@@ -50,3 +50,22 @@ def test_invalid_symmetries_raise():
         Symmetry(np.eye(3)[None], continuous_axis=np.zeros(3))
     with pytest.raises(ValueError, match="dict"):
         Symmetry.from_json([1, 2])
+
+
+def test_transforms_about_an_offset_axis_keep_points_on_their_circle():
+    offset = np.array([0.01, -0.02, 0.0])
+    symmetry = Symmetry(np.eye(3)[None], continuous_axis=np.array([0.0, 0, 1]),
+                        continuous_offset_m=offset)
+    angles = np.linspace(0, 2 * np.pi, 7)
+    points = offset + np.stack([0.03 * np.cos(angles), 0.03 * np.sin(angles),
+                                np.linspace(-0.05, 0.05, 7)], axis=1)
+    R, t = symmetry.transforms(max_step_d=0.1)
+    assert len(R) == 32  # ceil(π / 0.1)
+    moved = np.einsum("gij,nj->gni", R, points) + t[:, None]
+    np.testing.assert_allclose(np.linalg.norm((moved - offset)[..., :2], axis=-1), 0.03)
+    np.testing.assert_allclose(moved[..., 2], np.broadcast_to(points[:, 2], moved.shape[:2]))
+    back = Symmetry.from_bop(symmetry.to_bop())
+    np.testing.assert_allclose(back.continuous_offset_m, offset)
+    np.testing.assert_allclose(Symmetry.from_json(symmetry.to_json()).continuous_offset_m, offset)
+    with pytest.raises(ValueError, match="max_step_d"):
+        symmetry.transforms(0.0)

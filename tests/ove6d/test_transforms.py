@@ -20,6 +20,28 @@ def test_quaternion_round_trip(rng):
     np.testing.assert_allclose(matrix_from_quat_wxyz(quat_wxyz_from_matrix(R)), R, atol=1e-9)
 
 
+@pytest.mark.parametrize("angle_rad", [np.pi, np.pi - 1e-9, np.pi - 1e-12, np.pi / 2, 1e-9])
+def test_quaternion_round_trip_of_half_turns_and_near_half_turns(rng, angle_rad):
+    axes = np.concatenate([np.eye(3), -np.eye(3), rng.normal(size=(1000, 3))])
+    R = np.stack([axis_angle_matrix(a, angle_rad) for a in axes])
+    q = quat_wxyz_from_matrix(R)
+    assert np.all(q[:, 0] >= 0)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(rotation_angle_rad(matrix_from_quat_wxyz(q), R), 0.0, atol=1e-6)
+    np.testing.assert_allclose(matrix_from_quat_wxyz(q), R, atol=1e-9)
+
+
+def test_quaternion_agrees_with_mujoco(rng):
+    import mujoco
+
+    R = np.concatenate([random_rotations(rng, 50),
+                        np.stack([axis_angle_matrix(a, np.pi) for a in rng.normal(size=(50, 3))])])
+    for matrix, q in zip(R, quat_wxyz_from_matrix(R)):
+        expected = np.zeros(4)
+        mujoco.mju_mat2Quat(expected, matrix.ravel())
+        assert min(np.abs(q - expected).max(), np.abs(q + expected).max()) < 1e-9
+
+
 def test_axis_angle_known_value():
     R = axis_angle_matrix(np.array([0.0, 0.0, 1.0]), np.pi / 2)
     np.testing.assert_allclose(R @ [1.0, 0, 0], [0.0, 1, 0], atol=1e-12)
