@@ -27,7 +27,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 bench: $(STAMP)
-	$(PY) -m ove6d.bench_render
+	$(PY) -m ove6d.apps.render_throughput
 
 clean:
 	rm -rf $(VENV) outputs .pytest_cache

@@ -35,14 +35,14 @@ def pose_config(poses: str, views: int | None = None) -> PoseEstimationConfig:
     return config if views is None else replace(config, views=views)
 
 
-def make_env(env_id: str, poses: str, views: int | None = None, max_objects: int = 10,
+def make_env(env_id: str, poses: str, views: int | None = None, objects_max: int = 10,
              progress: bool = False, **env_kwargs) -> PoseEstimationWrapper:
     """``gym.make(env_id, **env_kwargs)`` behind the pose-estimation wrapper for ``poses``;
-    scenes hold 6-10 objects (fewer when ``max_objects`` < 10: from half of it up)."""
+    scenes hold 6-10 objects (fewer when ``objects_max`` < 10: from half of it up)."""
     if env_id not in ENV_IDS:
         raise ValueError(f"env_id must be one of {ENV_IDS}, got {env_id!r}")
-    if max_objects < 1:
-        raise ValueError(f"max_objects must be >= 1, got {max_objects}")
-    scene = SceneConfig(objects_min=min(6, max(1, max_objects // 2)), objects_max=max_objects)
+    if objects_max < 1:
+        raise ValueError(f"objects_max must be >= 1, got {objects_max}")
+    scene = SceneConfig(objects_min=min(6, max(1, objects_max // 2)), objects_max=objects_max)
     return PoseEstimationWrapper(gym.make(env_id, scene_config=scene, **env_kwargs),
                                  pose_config(poses, views), progress=progress)

@@ -1,6 +1,6 @@
 """Learning curves of ``agents.train`` runs from their ``monitor.csv``.
 
-``python -m agents.curves RUN_DIR [RUN_DIR ...] --out curves.png`` plots the success rate over
+``python -m agents.curves RUN_DIR [RUN_DIR ...] --out-file curves.png`` plots the success rate over
 the last ``--window`` training episodes (the exploring policy, not the deterministic one that
 ``agents.evaluate`` scores) against episodes and minutes.
 """
@@ -16,18 +16,26 @@ import numpy as np
 
 
 def read_monitor(run_dir: str | Path) -> dict[str, np.ndarray]:
-    """Columns of a run's ``monitor.csv``: reward ``r``, time ``t`` (s), ``is_success``."""
-    path = Path(run_dir) / "monitor.csv"
-    if not path.is_file():
-        raise ValueError(f"{path} is missing: not a folder written by agents.train")
-    with open(path, newline="") as f:
-        lines = [line for line in f if not line.startswith("#")]
-    rows = list(csv.DictReader(lines))
-    if not rows or "is_success" not in rows[0]:
-        raise ValueError(f"{path}: no episodes with an is_success column")
-    return {"r": np.array([float(r["r"]) for r in rows]),
-            "t": np.array([float(r["t"]) for r in rows]),
-            "is_success": np.array([r["is_success"] == "True" for r in rows], dtype=float)}
+    """Columns of a run's episodes: reward ``r``, time ``t`` (s since training began) and
+    ``is_success``, from ``monitor.csv`` and, after resumed sessions, the
+    ``resumed-STEP.monitor.csv`` files in step order (their times continue the previous)."""
+    first = Path(run_dir) / "monitor.csv"
+    if not first.is_file():
+        raise ValueError(f"{first} is missing: not a folder written by agents.train")
+    columns: dict[str, list] = {"r": [], "t": [], "is_success": []}
+    for path in [first, *sorted(Path(run_dir).glob("resumed-*.monitor.csv"))]:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
+        if rows and "is_success" not in rows[0]:
+            raise ValueError(f"{path}: no is_success column")
+        offset = columns["t"][-1] if columns["t"] else 0.0
+        columns["r"] += [float(r["r"]) for r in rows]
+        columns["t"] += [offset + float(r["t"]) for r in rows]
+        columns["is_success"] += [r["is_success"] == "True" for r in rows]
+    if not columns["r"]:
+        raise ValueError(f"{first}: no episodes")
+    return {"r": np.array(columns["r"]), "t": np.array(columns["t"]),
+            "is_success": np.array(columns["is_success"], dtype=float)}
 
 
 def rolling_mean(values: np.ndarray, window: int) -> np.ndarray:
@@ -64,16 +72,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m agents.curves",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", help="agents.train output folders")
-    parser.add_argument("--out", default="outputs/agents/curves.png")
+    parser.add_argument("--out-file", default="outputs/agents/curves.png")
     parser.add_argument("--window", type=int, default=100)
     args = parser.parse_args(argv)
     if args.window < 1:
         parser.error("--window must be >= 1")
     try:
-        plot_curves(args.runs, args.out, args.window)
+        plot_curves(args.runs, args.out_file, args.window)
     except ValueError as error:
         parser.error(str(error))
-    print(f"wrote {args.out}")
+    print(f"wrote {args.out_file}")
     return 0
 
 

@@ -44,7 +44,7 @@ class Agent:
 
 
 def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int = 10_000,
-                 views: int | None = None, max_objects: int = 10, objects: str = "test",
+                 views: int | None = None, objects_max: int = 10, objects: str = "test",
                  progress: bool = True) -> dict:
     """Play ``episodes`` seeded episodes (seeds ``seed``, ``seed + 1``, …); success and the
     pose estimate's statistics at the start of each episode."""
@@ -54,7 +54,7 @@ def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int
         policy = load_policy(agent.name)
     else:
         policy = ScriptedGraspPolicy() if env_id == GRASP_ENV else ScriptedPickPolicy()
-    env: gym.Env = make_env(env_id, poses, views=views, max_objects=max_objects,
+    env: gym.Env = make_env(env_id, poses, views=views, objects_max=objects_max,
                             objects=objects, progress=progress)
     if agent.learned:
         env = GraspFrameWrapper(env)
@@ -145,7 +145,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m agents.evaluate",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--policy", action="append",
-                        help="'scripted' or an agents.train output folder (repeatable; "
+                        help="'scripted', a shipped policy (sac-estimated, sac-gt) or an "
+                             "agents.train output folder (repeatable; "
                              "default: scripted)")
     parser.add_argument("--env", choices=ENV_IDS, action="append",
                         help="environments (default: those the policy acts in)")
@@ -154,8 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=10_000, help="first episode seed")
     parser.add_argument("--views", type=int, default=None, help="codebook viewpoints N")
-    parser.add_argument("--max-objects", type=int, default=10, help="objects per scene at most")
-    parser.add_argument("--out", default="outputs/evaluate")
+    parser.add_argument("--objects-max", type=int, default=10, help="objects per scene at most")
+    parser.add_argument("--out-dir", default="outputs/evaluate")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
@@ -167,10 +168,10 @@ def main(argv: list[str] | None = None) -> int:
             for env_id in env_ids:
                 for poses in args.poses:
                     results.append(run_episodes(agent, env_id, poses, args.episodes, args.seed,
-                                                args.views, args.max_objects))
+                                                args.views, args.objects_max))
     except ValueError as error:
         parser.error(str(error))
-    out = Path(args.out)
+    out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=2))
     plot_success(results, out / "success.png")

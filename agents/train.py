@@ -3,10 +3,14 @@
 ``python -m agents.train --algo sac --poses estimated --minutes 30`` trains SAC (or PPO) in
 ``OVE6D/ClutterGrasp-v0`` behind the pose-estimation wrapper and the residual grasp frame
 (:mod:`agents.grasp_frame`), in ``--n-envs`` parallel envs, until the step budget or the time
-budget runs out. Writes into ``--out``: ``policy.zip`` (and checkpoints every few minutes),
-``policy.safetensors`` (the policy's weights alone: loads without unpickling, which is how
-``agents.evaluate`` reads them), ``config.json``, SB3's ``progress.csv``, the per-episode
-``monitor.csv`` and TensorBoard events with ``--tensorboard``.
+budget runs out. Writes into ``--out-dir``: ``policy.zip``, ``policy.safetensors`` (the
+policy's weights alone: loads without unpickling, which is how ``agents.evaluate`` reads
+them), ``config.json`` (the configuration and the policy architecture), SB3's
+``progress.csv``, the per-episode ``monitor.csv``, TensorBoard events with ``--tensorboard``,
+and numbered checkpoints every ``--checkpoint-minutes`` (:mod:`agents.checkpoints`: policy,
+optimizers, replay buffer, step count). Run the same command again and training resumes from
+the newest checkpoint (its episodes go to ``resumed-STEP.monitor.csv``, SB3's log to
+``resumed-STEP/``).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -30,59 +35,71 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
 from tqdm import tqdm
 
-from agents.common import POSE_SOURCES, make_env, pose_config
+from agents.checkpoints import latest_checkpoint, restore_latest, save_checkpoint
+from agents.common import make_env, pose_config
 from agents.grasp_frame import GraspFrameWrapper, frame_spaces
 from envs.clutter_env import object_pool
 from envs.wrappers import ensure_codebooks
-from ove6d.config import add_config_arguments, config_from_args
+from ove6d.config import add_config_arguments, check_choices, config_from_args
 
 ALGOS = {"sac": SAC, "ppo": PPO}
 GRASP_ENV = "OVE6D/ClutterGrasp-v0"
-POLICY_KWARGS = {"net_arch": [128, 128]}
+POLICIES_DIR = Path(__file__).parent / "policies"
+"""Shipped runs, loadable by name (:func:`load_policy`)."""
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    algo: str = field(default="sac", metadata={"help": f"one of {tuple(ALGOS)}"})
-    poses: str = field(default="estimated", metadata={"help": f"one of {tuple(POSE_SOURCES)}"})
+    algo: Literal["sac", "ppo"] = field(default="sac", metadata={"help": "algorithm"})
+    poses: Literal["gt", "estimated", "estimated-masks"] = field(default="estimated", metadata={
+        "help": "pose source (agents.common.POSE_SOURCES)"})
     steps: int = field(default=100_000, metadata={"help": "environment steps (= episodes) at most"})
     minutes: float = field(default=30.0, metadata={"help": "wall-clock budget; 0 = none"})
     n_envs: int = field(default=2, metadata={"help": "parallel envs (subprocesses when > 1)"})
     seed: int = field(default=0, metadata={"help": "seed of the policy and the envs"})
-    objects: str = field(default="train", metadata={"help": "object split of the scenes"})
+    objects: Literal["train", "val", "test", "heldout"] = field(default="train", metadata={
+        "help": "object split of the scenes"})
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
-    max_objects: int = field(default=10, metadata={"help": "objects per scene at most (6-10)"})
-    reward_type: str = field(default="dense", metadata={"help": "sparse or dense"})
+    objects_max: int = field(default=10, metadata={"help": "objects per scene at most (6-10)"})
+    reward_type: Literal["sparse", "dense"] = field(default="dense", metadata={
+        "help": "reward"})
+    net_arch: tuple[int, ...] = field(default=(128, 128), metadata={
+        "help": "hidden layer widths of the policy and value networks"})
     learning_starts: int = field(default=200, metadata={"help": "SAC: random steps first"})
     batch_size: int = field(default=128, metadata={"help": "SAC/PPO minibatch"})
     learning_rate: float = field(default=1e-3, metadata={"help": "Adam step size"})
     checkpoint_minutes: float = field(default=5.0, metadata={"help": "checkpoint period"})
-    out: str = field(default="outputs/agents/sac-estimated", metadata={"help": "output folder"})
+    out_dir: str = field(default="outputs/agents/sac-estimated", metadata={"help": "output folder"})
     tensorboard: bool = field(default=False, metadata={
         "help": "also log TensorBoard events (needs: pip install tensorboard)"})
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGOS:
-            raise ValueError(f"algo must be one of {tuple(ALGOS)}, got {self.algo!r}")
-        pose_config(self.poses)
+        check_choices(self)
         for name in ("steps", "n_envs", "views", "batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.minutes < 0 or self.checkpoint_minutes <= 0:
             raise ValueError("minutes must be >= 0 and checkpoint_minutes > 0")
+        if not self.net_arch or min(self.net_arch) < 1:
+            raise ValueError(f"net_arch must be positive layer widths, got {self.net_arch}")
+
+    @property
+    def policy_kwargs(self) -> dict:
+        """The SB3 ``policy_kwargs`` of the run (written to ``config.json``)."""
+        return {"net_arch": list(self.net_arch)}
 
 
-def make_policy_env(poses: str, views: int, objects: str = "test", max_objects: int = 10,
+def make_policy_env(poses: str, views: int, objects: str = "test", objects_max: int = 10,
                     reward_type: str = "sparse") -> GraspFrameWrapper:
     """One grasp-primitive env as a learned policy sees it (pose source ``poses``)."""
-    return GraspFrameWrapper(make_env(GRASP_ENV, poses, views=views, max_objects=max_objects,
+    return GraspFrameWrapper(make_env(GRASP_ENV, poses, views=views, objects_max=objects_max,
                                       objects=objects, reward_type=reward_type))
 
 
 def _env_factory(config: TrainConfig):
     def make() -> GraspFrameWrapper:
         torch.set_num_threads(1)  # one core per env process
-        return make_policy_env(config.poses, config.views, config.objects, config.max_objects,
+        return make_policy_env(config.poses, config.views, config.objects, config.objects_max,
                                config.reward_type)
     return make
 
@@ -102,7 +119,7 @@ def build_vec_env(config: TrainConfig, monitor_path: Path | None = None) -> VecE
 def build_model(config: TrainConfig, env: VecEnv) -> BaseAlgorithm:
     """SAC or PPO with small MLPs; the episodes are one step long, so γ hardly matters."""
     common = {"learning_rate": config.learning_rate, "seed": config.seed, "verbose": 0,
-              "policy_kwargs": dict(POLICY_KWARGS)}
+              "policy_kwargs": config.policy_kwargs}
     if config.algo == "sac":
         return SAC("MlpPolicy", env, batch_size=config.batch_size,
                    learning_starts=config.learning_starts, train_freq=1, gradient_steps=1,
@@ -111,21 +128,28 @@ def build_model(config: TrainConfig, env: VecEnv) -> BaseAlgorithm:
                batch_size=config.batch_size, n_epochs=10, gamma=0.9, **common)
 
 
-def load_policy(folder: str | Path) -> BasePolicy:
-    """The trained policy in ``folder`` from ``config.json`` and ``policy.safetensors`` (no
-    unpickling, unlike SB3's ``load`` of ``policy.zip``), in evaluation mode."""
-    folder = Path(folder)
+def load_policy(run: str | Path) -> BasePolicy:
+    """The trained policy of a run folder written by :func:`train`, or of a shipped run by name
+    (``"sac-estimated"``, ``"sac-gt"``: folders of :data:`POLICIES_DIR`), in evaluation mode.
+    The algorithm and architecture come from the run's ``config.json``, the weights from
+    ``policy.safetensors`` (no unpickling, unlike SB3's ``load`` of ``policy.zip``)."""
+    folder = Path(run)
+    if not folder.is_dir() and (POLICIES_DIR / str(run)).is_dir():
+        folder = POLICIES_DIR / str(run)
     config_path, weights = folder / "config.json", folder / "policy.safetensors"
     for path in (config_path, weights):
         if not path.is_file():
-            raise ValueError(f"{path} is missing: not a folder written by agents.train")
+            shipped = sorted(p.name for p in POLICIES_DIR.iterdir() if p.is_dir())
+            raise ValueError(f"{path} is missing: not a folder written by agents.train "
+                             f"(shipped policies: {shipped})")
     try:
-        config = TrainConfig(**json.loads(config_path.read_text())["config"])
+        written = json.loads(config_path.read_text())
+        algo, policy_kwargs = written["config"]["algo"], written["policy_kwargs"]
+        policy_cls = ALGOS[algo].policy_aliases["MlpPolicy"]
     except (json.JSONDecodeError, KeyError, TypeError) as error:
-        raise ValueError(f"{config_path} is not an agents.train config: {error}") from error
+        raise ValueError(f"{config_path} is not an agents.train config: {error!r}") from error
     observation_space, action_space = frame_spaces()
-    policy_cls = ALGOS[config.algo].policy_aliases["MlpPolicy"]
-    policy = policy_cls(observation_space, action_space, lambda _: 0.0, **POLICY_KWARGS)
+    policy = policy_cls(observation_space, action_space, lambda _: 0.0, **policy_kwargs)
     policy.load_state_dict(load_file(str(weights)))
     policy.set_training_mode(False)
     return policy
@@ -155,7 +179,7 @@ class BudgetCallback(BaseCallback):
         if ends:
             self.bar.set_postfix(episodes=self.num_timesteps, success=f"{np.mean(self.recent):.2f}")
         if now - self.last_checkpoint >= self.checkpoint_s:
-            self.model.save(self.out / "checkpoint.zip")
+            save_checkpoint(self.model, self.out)
             self.last_checkpoint = now
         return not (self.budget_s and now - self.start >= self.budget_s)
 
@@ -164,30 +188,39 @@ class BudgetCallback(BaseCallback):
 
 
 def train(config: TrainConfig) -> dict:
-    """Train, save ``policy.zip`` + ``config.json``; return the summary."""
-    out = Path(config.out)
+    """Train (or resume from the newest checkpoint in ``out_dir``), save ``policy.zip``,
+    ``policy.safetensors``, a final checkpoint and ``config.json``; return the summary."""
+    out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(1)
-    env = build_vec_env(config, out / "monitor.csv")
-    model = build_model(config, env)
-    formats = ["csv"] + (["tensorboard"] if config.tensorboard else [])
     if config.tensorboard:
         try:
             import tensorboard  # noqa: F401
         except ImportError as error:
             raise ValueError("--tensorboard needs the tensorboard package: "
                              "pip install tensorboard") from error
-    model.set_logger(configure(str(out), formats))
+    torch.set_num_threads(1)
+    latest = latest_checkpoint(out)
+    resumed = "" if latest is None else f"resumed-{latest.name}"
+    env = build_vec_env(config, out / (f"{resumed}.monitor.csv" if resumed else "monitor.csv"))
+    model = build_model(config, env)
+    done = restore_latest(model, out)
+    formats = ["csv"] + (["tensorboard"] if config.tensorboard else [])
+    model.set_logger(configure(str(out / resumed), formats))
     start = time.perf_counter()
-    callback = BudgetCallback(out, config.steps, 60 * config.minutes, 60 * config.checkpoint_minutes)
-    model.learn(total_timesteps=config.steps, callback=callback)
+    callback = BudgetCallback(out, config.steps - done, 60 * config.minutes,
+                              60 * config.checkpoint_minutes)
+    if done < config.steps:
+        model.learn(total_timesteps=config.steps - done, callback=callback,
+                    reset_num_timesteps=done == 0)
     seconds = time.perf_counter() - start
     model.save(out / "policy.zip")
     save_file({k: v.contiguous() for k, v in model.policy.state_dict().items()},
               str(out / "policy.safetensors"))
+    save_checkpoint(model, out)
     env.close()
-    summary = {"config": asdict(config), "env": GRASP_ENV, "episodes": int(model.num_timesteps),
-               "seconds": seconds, "policy": str(out / "policy.zip")}
+    summary = {"config": asdict(config), "policy_kwargs": config.policy_kwargs, "env": GRASP_ENV,
+               "episodes": int(model.num_timesteps), "resumed_at": done, "seconds": seconds,
+               "policy": str(out / "policy.zip")}
     (out / "config.json").write_text(json.dumps(summary, indent=2))
     return summary
 

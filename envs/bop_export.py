@@ -22,16 +22,16 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from envs.objects.library import SPLITS, make_object, split_keys
 from envs.scene import ClutterScene, SceneConfig
 from ove6d.bop import TARGETS_FILE, bbox_xywh, image_name, model_name, models_info_entry
 from ove6d.camera import Camera
 from ove6d.mesh import export_mesh
+from ove6d.objects.library import SPLITS, make_object, split_keys
 
 
 @dataclass(frozen=True)
 class ExportConfig:
-    out: str = field(default="outputs/bop/ove6dsim", metadata={
+    out_dir: str = field(default="outputs/bop/ove6dsim", metadata={
         "help": "dataset folder to create (its name is the dataset name: no '_' or '-')"})
     scenes: int = field(default=10, metadata={"help": "clutter scenes (one image each)"})
     seed: int = field(default=0, metadata={"help": "seed of the scenes (as ove6d bench)"})
@@ -54,7 +54,7 @@ class ExportConfig:
             raise ValueError("scenes and per_family must be >= 1")
         if not self.depth_scale > 0:
             raise ValueError(f"depth_scale must be > 0, got {self.depth_scale}")
-        name = Path(self.out).name
+        name = Path(self.out_dir).name
         if not name or "_" in name or "-" in name:
             raise ValueError(f"the dataset folder's name is the BOP dataset name and must not "
                              f"contain '_' or '-' (BOP splits result file names on them), "
@@ -63,7 +63,7 @@ class ExportConfig:
 
 def export_bop(config: ExportConfig) -> dict:
     """Write the dataset (see the module docstring); return a summary."""
-    out = Path(config.out)
+    out = Path(config.out_dir)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} exists and is not a folder")
     if out.exists() and any(out.iterdir()) and not config.overwrite:

@@ -16,9 +16,9 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.gripper import MAX_OPENING_M, narrowest_width
-from envs.objects.library import SPLITS, TabletopObject, make_object, split_keys
 from envs.scene import ClutterScene, SceneConfig, posed_hull_points
 from ove6d.camera import Camera
+from ove6d.objects.library import SPLITS, TabletopObject, make_object, split_keys
 from ove6d.transforms import quat_wxyz_from_matrix
 
 LIFT_SUCCESS_M = 0.10
@@ -50,7 +50,8 @@ class ClutterEnv(gym.Env):
     """Base class; subclasses define the action space and :meth:`step`.
 
     Args:
-        render_mode: None or "rgb_array" (the depth camera's colour view).
+        render_mode: None, "rgb_array" (the depth camera's colour view, (H, W, 3) uint8) or
+            "depth_array" (its z-depth, (H, W) float32 metres).
         objects: a split name ("train", "val", "test", "heldout") or a list of objects.
         pool_per_family: objects per family in a split's pool.
         scene_config: scene sampling; its object counts bound the clutter.
@@ -60,7 +61,8 @@ class ClutterEnv(gym.Env):
         target_min_visible: the target is drawn among graspable objects at least this visible.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+    metadata = {"render_modes": ["rgb_array", "depth_array"], "render_fps": 25}
+    """``render_fps``: simulated frames per second of one step (subclasses set theirs)."""
 
     def __init__(self, render_mode: str | None = None,
                  objects: str | Sequence[TabletopObject] = "test", pool_per_family: int = 2,
@@ -68,7 +70,8 @@ class ClutterEnv(gym.Env):
                  reward_type: str = "sparse", image_observations: bool = False,
                  target_min_visible: float = 0.3) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+            raise ValueError(f"render_mode must be None or one of "
+                             f"{self.metadata['render_modes']}, got {render_mode!r}")
         if reward_type not in REWARD_TYPES:
             raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
         self.render_mode = render_mode
@@ -106,6 +109,8 @@ class ClutterEnv(gym.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode == "rgb_array":
             return self.scene.render_rgb()
+        if self.render_mode == "depth_array":
+            return self.scene.render(full_masks=False).depth_m.astype(np.float32)
         return None
 
     def close(self) -> None:
@@ -151,14 +156,23 @@ class ClutterEnv(gym.Env):
 
     # ------------------------------------------------------------------ internals
     def _observation_space(self) -> spaces.Dict:
-        box = spaces.Box(-np.inf, np.inf, shape=(8,), dtype=np.float32)
-        fields = {"gripper": box,
-                  "target_pose": spaces.Box(-np.inf, np.inf, shape=(7,), dtype=np.float32),
-                  "target_size": spaces.Box(0.0, np.inf, shape=(3,), dtype=np.float32)}
+        """Finite bounds: positions within the workspace the divergence check enforces (an
+        object beyond it ends the episode), unit quaternions, depth up to the far plane."""
+        half = self.scene.config.workspace_half_m
+        low_z, high_z = float(self.scene.model.geom("floor").pos[2]) - 0.1, 2.0
+        position_low, position_high = [-half, -half, low_z], [half, half, high_z]
+        gripper = spaces.Box(np.array([*position_low, -1, -1, 0, 0, 0], dtype=np.float32),
+                             np.array([*position_high, 1, 1, MAX_OPENING_M + 0.01, 1, 1],
+                                      dtype=np.float32))
+        pose = spaces.Box(np.array([*position_low, -1, -1, -1, -1], dtype=np.float32),
+                          np.array([*position_high, 1, 1, 1, 1], dtype=np.float32))
+        fields = {"gripper": gripper, "target_pose": pose,
+                  "target_size": spaces.Box(0.0, 2 * half, shape=(3,), dtype=np.float32)}
         if self.image_observations:
             shape = self.scene.camera.shape
             top = self.scene.config.objects_max
-            fields.update(depth=spaces.Box(0.0, np.inf, shape=shape, dtype=np.float32),
+            fields.update(depth=spaces.Box(0.0, self.scene.camera.zfar_m, shape=shape,
+                                           dtype=np.float32),
                           segmentation=spaces.Box(0, top, shape=shape, dtype=np.int32),
                           target_label=spaces.Box(1, top, shape=(1,), dtype=np.int32))
         return spaces.Dict(fields)
@@ -196,12 +210,24 @@ class ClutterEnv(gym.Env):
                 "grasp": grasp, "lift": lift, "success": float(lift >= 1.0)}
 
     def _info(self, diverged: str | None, parts: dict | None = None) -> dict:
+        """Per-object arrays have ``scene_config.objects_max`` rows whatever the scene holds
+        (zeros beyond ``object_count``: NaN would make equal infos compare unequal), so
+        vector envs can stack infos."""
         parts = parts or self._reward_parts()
         R, t = self.scene.object_poses()
+        rows = self.scene.config.objects_max
         return {"is_success": bool(parts["success"]), "reward_parts": parts,
                 "diverged": diverged is not None, "divergence": diverged,
                 "target_index": self.target, "target_name": self.target_object.name,
+                "object_count": len(self.scene.objects),
                 "object_names": [o.name for o in self.scene.objects],
-                "R_obj2table": R, "t_obj2table_m": t,
+                "R_obj2table": _padded(R, rows), "t_obj2table_m": _padded(t, rows),
                 "settle_steps": self._reset_info["settle_steps"],
-                "visible_fraction": self._reset_info["visible_fraction"].copy()}
+                "visible_fraction": _padded(self._reset_info["visible_fraction"], rows)}
+
+
+def _padded(values: np.ndarray, rows: int) -> np.ndarray:
+    """``values`` (N, ...) float64 with zero rows appended up to ``rows``."""
+    out = np.zeros((rows, *np.shape(values)[1:]))
+    out[: len(values)] = values
+    return out

@@ -40,8 +40,46 @@ def action_grasp(action: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 class ClutterGraspEnv(ClutterEnv):
-    """One-shot grasp primitive (see the module docstring and
-    :class:`envs.clutter_env.ClutterEnv`)."""
+    """Pick the target out of physical clutter with one grasp primitive.
+
+    ## Description
+    The scene, target and gripper of ``OVE6D/ClutterPick-v0``; the agent chooses one grasp
+    and the env executes it in simulation: open, travel at ``SAFE_Z_M`` to above the grasp,
+    descend to ``APPROACH_M`` above it, then to it, close, lift by ``LIFT_M`` and hold.
+
+    ## Action Space
+    ``Box(-1, 1, (4,), float32)`` (:func:`grasp_action` converts a physical grasp):
+
+    | index | action | range |
+    |---|---|---|
+    | 0-1 | pad centre x, y (table frame) | ±``REACH_XY_M`` = ±0.3 m |
+    | 2 | pad centre z | 0 … ``REACH_Z_M`` = 0.3 m |
+    | 3 | wrist yaw | ±π/2 (the gripper is symmetric under a half-turn) |
+
+    ## Observation Space
+    As ``OVE6D/ClutterPick-v0`` (``gripper``, ``target_pose``, ``target_size`` and, with
+    ``image_observations=True``, ``depth``, ``segmentation``, ``target_label``).
+
+    ## Rewards
+    As ``OVE6D/ClutterPick-v0``, judged once the primitive has run.
+
+    ## Starting State
+    A freshly settled scene drawn from ``np_random``; the wrist parked beside the table.
+
+    ## Episode End
+    Terminates after its one step (so it is registered without a time limit); truncated
+    instead when the physics diverges during the primitive (state restored,
+    ``info["diverged"]``).
+
+    ## Arguments
+    As ``OVE6D/ClutterPick-v0``; see :class:`ClutterEnv`.
+
+    ## Version History
+    - v0: initial release.
+    """
+
+    metadata = {**ClutterEnv.metadata, "render_fps": 0.28}
+    """One rendered frame per step, and a step simulates the whole primitive: 3.5-3.8 s."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)

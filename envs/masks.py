@@ -11,6 +11,7 @@ Convention: masks are (H, W) bool; ``gt`` returns the mask unchanged.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -35,6 +36,8 @@ class MaskDegradation:
     fragment_fraction: float = 0.25
 
 
+MaskLevel = Literal["gt", "mild", "moderate", "severe"]
+"""The named levels, as a type configs can declare (keys of :data:`MASK_LEVELS`)."""
 MASK_LEVELS: dict[str, MaskDegradation | None] = {
     "gt": None,
     "mild": MaskDegradation(grow_px=1, jitter_px=1.0, fragments=0, blobs=0),

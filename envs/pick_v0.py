@@ -17,13 +17,72 @@ from envs.clutter_env import ClutterEnv
 MAX_STEP_M = 0.02
 MAX_YAW_STEP_RAD = 0.15
 FRAME_SKIP = 20
+TIMESTEP_S = 0.002  # the asset's <option timestep>
 WORKSPACE_LOW = np.array([-0.4, -0.4, 0.03])
 WORKSPACE_HIGH = np.array([0.4, 0.4, 0.6])
 START_M = np.array([0.0, 0.0, 0.45])  # where the wrist starts, above the pile
 
 
 class ClutterPickEnv(ClutterEnv):
-    """Per-step control (see the module docstring and :class:`envs.clutter_env.ClutterEnv`)."""
+    """Pick the target out of physical clutter with per-step control of a parallel-jaw gripper.
+
+    ## Description
+    6-10 procedural objects (:mod:`ove6d.objects`) are dropped onto a table and settled by
+    MuJoCo; one of them, at least 30 % visible to the depth camera and narrow enough for the
+    gripper, is the target. The wrist is a welded mocap body (position + yaw, fingers pointing
+    down); the fingers are force-limited position actuators.
+
+    ## Action Space
+    ``Box(-1, 1, (5,), float32)``:
+
+    | index | action | scale |
+    |---|---|---|
+    | 0-2 | wrist displacement Δx, Δy, Δz (table frame) | ``MAX_STEP_M`` = 0.02 m per unit |
+    | 3 | wrist yaw change | ``MAX_YAW_STEP_RAD`` = 0.15 rad per unit |
+    | 4 | finger command | -1 open … 1 closed |
+
+    The wrist goal stays in the workspace box ``WORKSPACE_LOW`` … ``WORKSPACE_HIGH``.
+
+    ## Observation Space
+    ``Dict``:
+
+    | key | shape | meaning |
+    |---|---|---|
+    | ``gripper`` | (8,) | wrist position (m), cos and sin of its yaw, finger opening (m), |
+    | | | left and right pad touching the target (0/1) |
+    | ``target_pose`` | (7,) | the target's position (m) and quaternion wxyz, table frame |
+    | ``target_size`` | (3,) | the target's bounding-box extents (m) |
+    | ``depth`` | (H, W) | z-depth (m); with ``image_observations=True`` |
+    | ``segmentation`` | (H, W) | instance labels, k + 1 for scene object k; likewise |
+    | ``target_label`` | (1,) | the target's label; likewise |
+
+    ## Rewards
+    ``reward_type="sparse"``: 1 on success, else 0. ``"dense"``: ``reach + grasp + lift +
+    success``, with ``reach`` = −distance from the pad centre to the target's centre (m),
+    ``grasp`` = 1 while both pads touch it, ``lift`` = its height gain over the success height
+    (0-1, only while grasped). The parts are in ``info["reward_parts"]``.
+
+    ## Starting State
+    A freshly settled scene drawn from ``np_random``, camera pose sampled around the table,
+    the wrist brought from its parking spot to 0.45 m above the table centre, fingers open.
+
+    ## Episode End
+    Never terminates; truncated after 150 steps (6 s) by the registered time limit, or at
+    once when the physics diverges (the state before the step is restored and
+    ``info["diverged"]`` is set). ``info["is_success"]``: the target held by both pads with its
+    lowest point at least 0.10 m above the table.
+
+    ## Arguments
+    ``gym.make("OVE6D/ClutterPick-v0", render_mode=None, objects="test",
+    pool_per_family=2, scene_config=SceneConfig(), camera=None, reward_type="sparse",
+    image_observations=False, target_min_visible=0.3)``; see :class:`ClutterEnv`.
+
+    ## Version History
+    - v0: initial release.
+    """
+
+    metadata = {**ClutterEnv.metadata, "render_fps": round(1 / (FRAME_SKIP * TIMESTEP_S))}
+    """One rendered frame per step of ``FRAME_SKIP`` physics steps: 25 per simulated second."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)

@@ -20,9 +20,9 @@ import mujoco
 import numpy as np
 
 from envs.gripper import Gripper
-from envs.objects.library import TabletopObject
 from ove6d.bop import bbox_xywh
 from ove6d.camera import Camera, mujoco_camera_rotation
+from ove6d.objects.library import TabletopObject
 from ove6d.render import MeshRenderer, configure_camera, palette_rgba, render_depth
 from ove6d.transforms import look_at_rotation, quat_wxyz_from_matrix, random_rotations
 

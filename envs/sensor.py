@@ -11,6 +11,7 @@ Convention: depth is z-depth in metres, float32, 0 = no reading (what the estima
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -42,6 +43,8 @@ class DepthNoise:
     hole_radius_px: int
 
 
+DepthNoiseLevel = Literal["none", "low", "kinect", "high"]
+"""The named levels, as a type configs can declare (keys of :data:`DEPTH_NOISE_LEVELS`)."""
 DEPTH_NOISE_LEVELS: dict[str, DepthNoise | None] = {
     "none": None,
     "low": DepthNoise(0.0005, 0.0008, 0.0, 0.05, 0.2, 85.0, 2.0, 3),

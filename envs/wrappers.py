@@ -16,28 +16,34 @@ estimated it.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from envs.clutter_env import pose_vector
-from envs.masks import MASK_LEVELS, degrade_mask
+from envs.masks import MaskLevel, degrade_mask
 from envs.scene import SceneFrame
-from envs.sensor import DEPTH_NOISE_LEVELS, apply_depth_noise
+from envs.sensor import DepthNoiseLevel, apply_depth_noise
+from ove6d.cache import default_codebook_dir
 from ove6d.codebook import CodebookDatabase
-from ove6d.estimator import ICP_MODES, EstimatorConfig, PoseEstimate, PoseEstimator
+from ove6d.config import check_choices
+from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.mesh import ObjectModel
 from ove6d.metrics import add_or_adds_error, rotation_error, translation_error
 from ove6d.network import OVE6DNet
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 from ove6d.transforms import matrix_from_quat_wxyz
 
-POSE_SOURCES = ("estimate", "ground_truth")
-WHEN = ("reset", "every_k", "on_demand")
+PoseSource = Literal["estimate", "ground_truth"]
+When = Literal["reset", "every_k", "on_demand"]
 INVALID_POSE = np.array([0, 0, 0, 1, 0, 0, 0], dtype=np.float32)
+MAX_POSE_AGE_STEPS = 1e6
+"""Observation bound of ``pose_age_steps`` (episodes are far shorter)."""
 
 
 @dataclass(frozen=True)
@@ -45,36 +51,29 @@ class PoseEstimationConfig:
     """What the wrapper perceives and when (defaults: GT visible masks, clean depth, estimate
     once per episode, ICP after selection)."""
 
-    pose_source: str = field(default="estimate", metadata={
+    pose_source: PoseSource = field(default="estimate", metadata={
         "help": "estimate (OVE6D) or ground_truth (same observation layout, for comparison)"})
-    masks: str = field(default="gt", metadata={"help": f"mask level {tuple(MASK_LEVELS)}"})
-    depth_noise: str = field(default="none", metadata={
-        "help": f"depth noise level {tuple(DEPTH_NOISE_LEVELS)}"})
-    when: str = field(default="reset", metadata={
+    masks: MaskLevel = field(default="gt", metadata={"help": "mask degradation level"})
+    depth_noise: DepthNoiseLevel = field(default="none", metadata={"help": "depth noise level"})
+    when: When = field(default="reset", metadata={
         "help": "estimate at reset only, every k steps, or on demand (request_estimate())"})
     every_k_steps: int = field(default=10, metadata={"help": "period when when=every_k"})
-    icp: str = field(default="after", metadata={"help": f"ICP mode {ICP_MODES}"})
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
     weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or file"})
-    db_dir: str = field(default="outputs/codebooks", metadata={
+    db_dir: str = field(default_factory=default_codebook_dir, metadata={
         "help": "codebook cache shared by every env (rebuilt when a mesh hash changes)"})
-    min_mask_pixels: int = field(default=30, metadata={
-        "help": "target masks with fewer pixels are refused (pose_valid 0)"})
     estimate_all: bool = field(default=False, metadata={
         "help": "also estimate every visible object (into info['all_pose_estimates'])"})
+    estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig(icp="after"))
+    """The cascade's settings (ICP after selection by default; target masks with fewer than
+    ``estimator.min_mask_pixels`` pixels are refused: pose_valid 0)."""
 
     def __post_init__(self) -> None:
-        for name, value, allowed in (("pose_source", self.pose_source, POSE_SOURCES),
-                                     ("masks", self.masks, tuple(MASK_LEVELS)),
-                                     ("depth_noise", self.depth_noise, tuple(DEPTH_NOISE_LEVELS)),
-                                     ("when", self.when, WHEN), ("icp", self.icp, ICP_MODES)):
-            if value not in allowed:
-                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+        check_choices(self)
         if self.every_k_steps < 1:
             raise ValueError(f"every_k_steps must be >= 1, got {self.every_k_steps}")
-        for name in ("views", "min_mask_pixels"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.views < 1:
+            raise ValueError(f"views must be >= 1, got {self.views}")
 
 
 class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -93,7 +92,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(self, config=config, progress=progress)
         gym.Wrapper.__init__(self, env)
         self.config = config or PoseEstimationConfig()
-        self._config_json = asdict(self.config)  # copied into every info, built once
+        self._config_json = json.dumps(asdict(self.config))  # a fresh copy in every info
         base = env.unwrapped
         if not hasattr(base, "scene") or "target_pose" not in base.observation_space.spaces:
             raise TypeError("PoseEstimationWrapper needs an OVE6D clutter env "
@@ -101,13 +100,11 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.observation_space = spaces.Dict({
             **env.observation_space.spaces,
             "pose_valid": spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32),
-            "pose_age_steps": spaces.Box(0.0, np.inf, shape=(1,), dtype=np.float32)})
+            "pose_age_steps": spaces.Box(0.0, MAX_POSE_AGE_STEPS, shape=(1,), dtype=np.float32)})
         self._estimator: PoseEstimator | None = None
         if self.config.pose_source == "estimate":
             network, database = ensure_codebooks(base.scene.pool, self.config, progress)
-            self._estimator = PoseEstimator(network, database, EstimatorConfig(
-                views=self.config.views, icp=self.config.icp,
-                min_mask_pixels=self.config.min_mask_pixels))
+            self._estimator = PoseEstimator(network, database, self.config.estimator)
             self._estimator.prepare([obj.name for obj in base.scene.pool])  # no cold first call
         self._rng = np.random.default_rng()
         self._requested = False
@@ -199,7 +196,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         hide = {"all"} if self._age == 0 else {"all", "time_ms"}  # time: where it was spent
         estimate = {**{k: v for k, v in self._estimate_info.items() if k not in hide},
                     "valid": self._valid(), "age_steps": self._age,
-                    "config": dict(self._config_json)}
+                    "config": json.loads(self._config_json)}
         if estimate["valid"]:
             base = self.env.unwrapped
             obj, k = base.target_object, base.target

@@ -1,13 +1,24 @@
 """OVE6D: depth-based 6D pose estimation of objects never seen in training.
 
-Importing the package selects headless EGL rendering for MuJoCo when ``MUJOCO_GL`` is unset
-and there is no display; this must happen before ``mujoco`` is first imported, so import
-``ove6d`` (or ``envs``) before ``mujoco`` in programs that render.
+The library (camera, render, mesh, symmetry, preprocess, network, codebook, estimator,
+registration, metrics, bop, inout, pretrained, visualize, objects, training) imports no
+application; the applications (the ``ove6d`` command, demo, benchmarks, network evaluation)
+live in :mod:`ove6d.apps`. Importing the package imports nothing heavy:
+``ove6d.load_pretrained`` loads torch on first use.
 """
 
-import os
+from __future__ import annotations
 
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
+from typing import Any
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+
+__all__ = ["__version__", "load_pretrained"]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "load_pretrained":
+        from ove6d.pretrained import load_pretrained
+
+        return load_pretrained
+    raise AttributeError(f"module 'ove6d' has no attribute {name!r}")

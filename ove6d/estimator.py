@@ -19,45 +19,48 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 import numpy as np
 import torch
 
 from ove6d.camera import Camera, crop_image
 from ove6d.codebook import Codebook, CodebookDatabase, dequantize_crops
+from ove6d.config import check_choices
 from ove6d.descriptors import histogram_descriptor
 from ove6d.inplane import alignment_scores, search_inplane
 from ove6d.mesh import surface_samples
 from ove6d.network import OVE6DNet, angle_to_cos_sin, cos_sin_to_angle, rotate_images
 from ove6d.preprocess import Crop, initial_location, preprocess
-from ove6d.registration import import_open3d, refine_pose_icp
+from ove6d.registration import import_open3d, refine_object_pose
 from ove6d.render import MeshRenderer
 from ove6d.transforms import inplane_rotation
 
-ICP_MODES = ("off", "before", "after")
-RETRIEVAL_MODES = ("learned", "histogram")
-VERIFICATION_MODES = ("depth", "network")
+IcpMode = Literal["off", "before", "after"]
+RetrievalMode = Literal["learned", "histogram"]
+VerificationMode = Literal["depth", "network"]
+ICP_MODES: tuple[str, ...] = get_args(IcpMode)
 STAGES = ("preprocess", "encode", "retrieve", "inplane", "verify", "refine", "select", "icp")
 
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """Cascade settings; the defaults are the paper's (N=4000, K=50, P=5, no ICP)."""
+    """Cascade settings; the defaults are the paper's (K=50, P=5, no ICP). The codebook's
+    size N is the codebook's own (:meth:`CodebookDatabase.ensure`)."""
 
-    views: int = field(default=4000, metadata={"help": "codebook viewpoints N (when building)"})
     topk: int = field(default=50, metadata={"help": "retrieved viewpoints K"})
     top_p: int = field(default=5, metadata={"help": "verified hypotheses P kept for selection"})
     outlier_factor: float = field(default=0.1, metadata={
         "help": "depth outlier threshold as a fraction of the diameter"})
     inplane_search_deg: float = field(default=10.0, metadata={
         "help": "coarse step of the crop-space in-plane search after regression (0 = off)"})
-    verification: str = field(default="depth", metadata={
+    verification: VerificationMode = field(default="depth", metadata={
         "help": "rank the K in-plane hypotheses by crop depth agreement (depth) or by the "
                 "network's verification head (network, the paper's)"})
-    icp: str = field(default="off", metadata={"help": "ICP: off, before or after selection"})
+    icp: IcpMode = field(default="off", metadata={"help": "ICP before or after selection"})
     icp_iterations: int = field(default=30, metadata={"help": "ICP iterations per scale"})
     icp_points: int = field(default=600, metadata={"help": "observed points used by ICP"})
-    retrieval: str = field(default="learned", metadata={
+    retrieval: RetrievalMode = field(default="learned", metadata={
         "help": "viewpoint retrieval: learned embeddings or non-learned depth histograms"})
     min_mask_pixels: int = field(default=30, metadata={"help": "smaller masks are refused"})
     render_size: int = field(default=96, metadata={"help": "side of hypothesis renders, px"})
@@ -65,7 +68,8 @@ class EstimatorConfig:
         "help": "hypothesis render window as a multiple of the diameter"})
 
     def __post_init__(self) -> None:
-        for name in ("views", "topk", "top_p", "icp_iterations", "icp_points",
+        check_choices(self)
+        for name in ("topk", "top_p", "icp_iterations", "icp_points",
                      "min_mask_pixels", "render_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"EstimatorConfig.{name} must be >= 1, got {getattr(self, name)}")
@@ -73,15 +77,8 @@ class EstimatorConfig:
             raise ValueError(f"top_p ({self.top_p}) cannot exceed topk ({self.topk})")
         if not 0 < self.outlier_factor < 1:
             raise ValueError(f"outlier_factor must lie in (0, 1), got {self.outlier_factor}")
-        if self.icp not in ICP_MODES:
-            raise ValueError(f"icp must be one of {ICP_MODES}, got {self.icp!r}")
-        if self.verification not in VERIFICATION_MODES:
-            raise ValueError(f"verification must be one of {VERIFICATION_MODES}, "
-                             f"got {self.verification!r}")
         if self.inplane_search_deg < 0:
             raise ValueError(f"inplane_search_deg must be >= 0, got {self.inplane_search_deg}")
-        if self.retrieval not in RETRIEVAL_MODES:
-            raise ValueError(f"retrieval must be one of {RETRIEVAL_MODES}, got {self.retrieval!r}")
         if self.render_margin < 1:
             raise ValueError(f"render_margin must be >= 1, got {self.render_margin}")
 
@@ -400,14 +397,9 @@ class PoseEstimator:
              ) -> tuple[np.ndarray, np.ndarray]:
         """Point-to-plane ICP of the observed points onto the camera-facing model surface at
         ``(R, t)``; returns the corrected pose (unchanged when too few points)."""
-        observed = window.camera.backproject(window.depth_m, window.mask)
-        if len(observed) > self.config.icp_points:
-            step = len(observed) / self.config.icp_points
-            observed = observed[(np.arange(self.config.icp_points) * step).astype(int)]
-        points, normals = self._model_surface(codebook)
-        return refine_pose_icp(observed, points, normals, R, t,
-                               (0.2 * codebook.diameter_m, 0.05 * codebook.diameter_m),
-                               self.config.icp_iterations, max_shift_m=0.5 * codebook.diameter_m)
+        return refine_object_pose(window.camera.backproject(window.depth_m, window.mask),
+                                  self._model_surface(codebook), codebook.diameter_m, R, t,
+                                  self.config.icp_iterations, self.config.icp_points)
 
     def _model_surface(self, codebook: Codebook) -> tuple[np.ndarray, np.ndarray]:
         """Surface samples and face normals (object frame) of a codebook's mesh, cached."""

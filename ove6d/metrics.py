@@ -65,7 +65,7 @@ VSD_THRESHOLDS = np.arange(0.05, 0.51, 0.05)
 SYMMETRY_STEP_D = 0.01
 """BOP'19: a continuous symmetry is discretised so that no surface point moves more than this
 fraction of the diameter between neighbouring steps (:meth:`Symmetry.transforms`)."""
-_CHUNK_POINTS = 2_000_000  # posed points held at once while searching the symmetries
+_CHUNK_POINTS = 50_000  # posed points held at once while searching the symmetries
 
 
 def _max_symmetric_distance(R_est: np.ndarray, t_est: np.ndarray, R_gt: np.ndarray,
@@ -80,16 +80,18 @@ def _max_symmetric_distance(R_est: np.ndarray, t_est: np.ndarray, R_gt: np.ndarr
     points = np.asarray(points, dtype=np.float64)
     if K is not None:
         estimated = _project(estimated, K)
-    best = np.inf
+    best_sq = np.inf
     chunk = max(1, _CHUNK_POINTS // len(points))
     for i in range(0, len(R_sym), chunk):
         R = R_gt @ R_sym[i : i + chunk]  # (c, 3, 3)
         t = t_sym[i : i + chunk] @ R_gt.T + t_gt  # (c, 3)
-        posed = np.einsum("cij,nj->cni", R, points) + t[:, None]
+        # (N, c, 3) in one matrix product: W[j, 3c + i] = R[c, i, j]
+        posed = (points @ R.transpose(2, 0, 1).reshape(3, -1)).reshape(len(points), -1, 3) + t
         if K is not None:
             posed = _project(posed, K)
-        best = min(best, float(np.linalg.norm(posed - estimated, axis=-1).max(axis=1).min()))
-    return best
+        diff = posed - estimated[:, None]
+        best_sq = min(best_sq, float(np.einsum("nck,nck->nc", diff, diff).max(axis=0).min()))
+    return float(np.sqrt(best_sq))
 
 
 def mssd_error(R_est: np.ndarray, t_est: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray,

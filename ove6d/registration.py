@@ -66,6 +66,25 @@ def refine_pose_icp(observed_points: np.ndarray, model_points: np.ndarray,
     return T_inv[:3, :3] @ R, t_new
 
 
+def refine_object_pose(observed_points: np.ndarray, surface: tuple[np.ndarray, np.ndarray],
+                       diameter_m: float, R: np.ndarray, t: np.ndarray, iterations: int = 30,
+                       max_points: int = 600) -> tuple[np.ndarray, np.ndarray]:
+    """The ICP every method of ours runs on an object: at most ``max_points`` observed points
+    (an even subsample), correspondence distances 0.2·d then 0.05·d, and a refinement that
+    moves the origin more than 0.5·d rejected (:func:`refine_pose_icp`).
+
+    Args:
+        observed_points: (N, 3) camera-frame points of the target.
+        surface: model surface samples and their normals, (M, 3) each, object frame.
+        diameter_m: the object's diameter d.
+    """
+    observed = np.asarray(observed_points, dtype=np.float64).reshape(-1, 3)
+    if len(observed) > max_points:
+        observed = observed[(np.arange(max_points) * (len(observed) / max_points)).astype(int)]
+    return refine_pose_icp(observed, *surface, R, t, (0.2 * diameter_m, 0.05 * diameter_m),
+                           iterations, max_shift_m=0.5 * diameter_m)
+
+
 def _cloud(o3d: ModuleType, points: np.ndarray, normals: np.ndarray | None = None):
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
     if normals is not None:

@@ -18,12 +18,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import mujoco  # ove6d/__init__.py has chosen the GL backend by now
 import numpy as np
 import trimesh
 
 from ove6d.camera import Camera, mujoco_camera_intrinsics, mujoco_camera_rotation
+from ove6d.gl import select_headless_gl
 from ove6d.transforms import as_rotation_matrices, quat_wxyz_from_matrix
+
+select_headless_gl()
+import mujoco  # noqa: E402  (MuJoCo reads MUJOCO_GL on import)
 
 _HIDDEN_GROUP = 5  # meshes not drawn this frame sit in this geom group, switched off
 

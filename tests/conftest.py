@@ -3,6 +3,10 @@
 import numpy as np
 import pytest
 
+from ove6d.gl import select_headless_gl
+
+select_headless_gl()  # before any test imports mujoco
+
 
 @pytest.fixture
 def rng() -> np.random.Generator:

@@ -30,6 +30,23 @@ class AugmentConfig:
     cutout_range: tuple[float, ...] = field(default=(0.01, 0.1), metadata={"help": "area range"})
     erode_max_px: int = field(default=1, metadata={"help": "max mask erosion in pixels"})
 
+    def __post_init__(self) -> None:
+        for name in ("occlusion_prob", "rescale_prob", "blur_prob", "cutout_prob"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"AugmentConfig.{name} must lie in [0, 1], "
+                                 f"got {getattr(self, name)}")
+        for name, upper in (("occlusion_range", 1.0), ("rescale_range", 1.0),
+                            ("cutout_range", 1.0)):
+            value = getattr(self, name)
+            if len(value) != 2 or not 0.0 <= value[0] <= value[1] <= upper:
+                raise ValueError(f"AugmentConfig.{name} must be (min, max) with "
+                                 f"0 <= min <= max <= {upper}, got {value}")
+        if self.rescale_range[0] <= 0:
+            raise ValueError(f"AugmentConfig.rescale_range must be > 0, got {self.rescale_range}")
+        if self.noise_max_fraction < 0 or self.blur_max_sigma_px < 0.1 or self.erode_max_px < 0:
+            raise ValueError("AugmentConfig: noise_max_fraction and erode_max_px must be >= 0 "
+                             "and blur_max_sigma_px >= 0.1")
+
 
 def augment_depth(depth_m: np.ndarray, diameter_m: float, rng: np.random.Generator,
                   config: AugmentConfig) -> np.ndarray:

@@ -25,10 +25,10 @@ SHARD_KEYS = ("anchors", "queries", "theta_rad", "R_anchor", "object_index", "ne
 
 @dataclass(frozen=True)
 class DatagenConfig:
-    out: str = field(default="data/triplets", metadata={"help": "output folder"})
+    out_dir: str = field(default="data/triplets", metadata={"help": "output folder"})
     batches: int = field(default=100, metadata={"help": "number of shards (batches)"})
     input_size: int = field(default=64, metadata={"help": "crop side (the network's)"})
-    objects_per_family: int = field(default=30, metadata={"help": "train-split objects a family"})
+    per_family: int = field(default=30, metadata={"help": "train-split objects a family"})
     seed: int = field(default=0, metadata={"help": "batch k uses default_rng([seed, k])"})
 
 
@@ -39,9 +39,9 @@ def generate(config: DatagenConfig, triplets: TripletConfig | None = None,
 
     triplets = triplets or TripletConfig()
     augment = augment or AugmentConfig()
-    out = Path(config.out)
+    out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    objects = training_objects(config.objects_per_family)
+    objects = training_objects(config.per_family)
     meta = {"datagen": asdict(config), "triplets": asdict(triplets), "augment": asdict(augment),
             "objects": [{"name": o.name, "family": o.family, "seed": o.seed,
                          "diameter_m": o.diameter_m, "symmetry": o.symmetry.to_json()}

@@ -12,19 +12,23 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import math
 import os
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
+from ove6d.config import check_choices
 from ove6d.network import PRESETS, NetworkConfig, OVE6DNet, angle_to_cos_sin, rotate_images
+from ove6d.objects.library import make_object, split_keys
 from ove6d.training.augment import AugmentConfig
 from ove6d.training.datagen import load_shard, shard_paths
 from ove6d.training.losses import (
@@ -35,11 +39,14 @@ from ove6d.training.losses import (
 )
 from ove6d.training.triplets import TripletConfig, TripletSampler
 
+_log = logging.getLogger(__name__)
+
 
 @dataclass(frozen=True)
 class TrainConfig:
     out_dir: str = field(default="runs/ove6d", metadata={"help": "run folder (resumed if present)"})
-    preset: str = field(default="cpu", metadata={"help": f"network preset: {sorted(PRESETS)}"})
+    preset: Literal["paper", "cpu", "tiny"] = field(default="cpu", metadata={
+        "help": "network preset"})
     steps: int = field(default=6000, metadata={"help": "optimizer steps (cosine schedule length)"})
     max_minutes: float = field(default=0.0, metadata={"help": "stop after this long (0: never)"})
     stop_at: int = field(default=0, metadata={"help": "pause at this step (0: never); rerun"})
@@ -47,13 +54,14 @@ class TrainConfig:
     lr: float = field(default=1e-3, metadata={"help": "initial learning rate"})
     lr_min: float = field(default=1e-5, metadata={"help": "final learning rate"})
     weight_decay: float = field(default=1e-5, metadata={"help": "Adam weight decay"})
-    vp_loss: str = field(default="infonce", metadata={"help": "viewpoint loss: infonce or margin"})
+    vp_loss: Literal["infonce", "margin"] = field(default="infonce", metadata={
+        "help": "viewpoint loss"})
     temperature: float = field(default=0.1, metadata={"help": "InfoNCE temperature"})
     weight_vp: float = field(default=100.0, metadata={"help": "viewpoint loss weight"})
     weight_ocv: float = field(default=10.0, metadata={"help": "verification loss weight"})
     weight_ior: float = field(default=1.0, metadata={"help": "in-plane loss weight"})
     margin: float = field(default=0.1, metadata={"help": "ranking margins"})
-    objects_per_family: int = field(default=30, metadata={"help": "train-split objects a family"})
+    per_family: int = field(default=30, metadata={"help": "train-split objects a family"})
     data: str = field(default="", metadata={"help": "'ove6d datagen' folder (default: render)"})
     bf16: bool = field(default=True, metadata={"help": "bfloat16 autocast (CPU AMX)"})
     workers: int = field(default=1, metadata={"help": "render processes (0: in the trainer)"})
@@ -63,19 +71,14 @@ class TrainConfig:
     val_every: int = field(default=200, metadata={"help": "steps between validations"})
 
     def __post_init__(self) -> None:
-        if self.preset not in PRESETS:
-            raise ValueError(f"unknown preset {self.preset!r}; choose from {sorted(PRESETS)}")
-        if self.vp_loss not in ("infonce", "margin"):
-            raise ValueError(f"vp_loss must be 'infonce' or 'margin', got {self.vp_loss!r}")
+        check_choices(self)
         if self.steps < 1:
             raise ValueError(f"steps must be >= 1, got {self.steps}")
 
 
-def training_objects(objects_per_family: int, split: str = "train") -> list:
+def training_objects(per_family: int, split: str = "train") -> list:
     """Procedural objects of a split (the train split excludes the held-out families)."""
-    from envs.objects.library import make_object, split_keys
-
-    return [make_object(f, s) for f, s in split_keys(split, objects_per_family)]
+    return [make_object(f, s) for f, s in split_keys(split, per_family)]
 
 
 @torch.no_grad()
@@ -103,19 +106,19 @@ class _Batches(torch.utils.data.IterableDataset):
     """Batches ``start, start + 1, ...``: read from shards, or rendered in whichever process
     iterates."""
 
-    def __init__(self, objects_per_family: int, input_size: int, triplets: TripletConfig,
+    def __init__(self, per_family: int, input_size: int, triplets: TripletConfig,
                  augment: AugmentConfig, seed: int, start: int, data: str = "") -> None:
-        self.args = (objects_per_family, input_size, triplets, augment)
+        self.args = (per_family, input_size, triplets, augment)
         self.seed, self.start = seed, start
         self.shards = shard_paths(data, input_size) if data else []
 
     def __iter__(self) -> Iterator[dict[str, np.ndarray]]:
-        objects_per_family, input_size, triplets, augment = self.args
+        per_family, input_size, triplets, augment = self.args
         step = self.start
         while self.shards:
             yield load_shard(self.shards[step % len(self.shards)])
             step += 1
-        sampler = TripletSampler(training_objects(objects_per_family), input_size, triplets,
+        sampler = TripletSampler(training_objects(per_family), input_size, triplets,
                                  augment)
         while True:
             yield sampler.sample(np.random.default_rng([self.seed, step])).to_arrays()
@@ -164,9 +167,9 @@ def train(config: TrainConfig, triplets: TripletConfig | None = None,
                                  weight_decay=config.weight_decay)
     step = _resume(out, model, optimizer, config, net_config, triplets, augment)
     if step >= config.steps:
-        print(f"{out}: already trained for {step} steps")
+        _log.info("%s: already trained for %d steps", out, step)
         return out
-    data = _Batches(config.objects_per_family, net_config.input_size, triplets, augment,
+    data = _Batches(config.per_family, net_config.input_size, triplets, augment,
                     config.seed, step, config.data)
     # Workers are spawned, not forked: a forked child inherits this process's GL state and
     # hangs creating its own EGL context.
@@ -236,7 +239,7 @@ def train(config: TrainConfig, triplets: TripletConfig | None = None,
                                 augment, previous_wall + now - start)
                 last_checkpoint = now
             if out_of_time:
-                print(f"\npaused at step {step} of {config.steps}; rerun to resume")
+                _log.info("paused at step %d of %d; rerun to resume", step, config.steps)
                 break
     finally:
         bar.close()
@@ -289,7 +292,7 @@ def _resume(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer, config
     free = ("steps", "max_minutes", "stop_at", "workers", "threads", "data")
     saved = {**state["train"], **{k: getattr(config, k) for k in free}}
     if config != TrainConfig(**saved):
-        print(f"note: resuming {out} with changed options; the log keeps both")
+        _log.warning("resuming %s with changed options; the log keeps both", out)
     model.load_state_dict(load_file(out / "model.safetensors"))
     tensors = load_file(out / "optimizer.safetensors")
     opt = optimizer.state_dict()
@@ -297,6 +300,6 @@ def _resume(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer, config
         pid, name = key.split(".", 1)
         opt["state"].setdefault(int(pid), {})[name] = value
     optimizer.load_state_dict(opt)
-    print(f"resuming {out} at step {state['step']}")
+    _log.info("resuming %s at step %d", out, state["step"])
     return int(state["step"])
 

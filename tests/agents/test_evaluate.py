@@ -7,7 +7,7 @@ from agents.evaluate import Agent, main, pose_statistics, run_episodes
 
 def test_scripted_episodes_report_success_and_pose_errors():
     result = run_episodes(Agent("scripted"), "OVE6D/ClutterGrasp-v0", "gt", episodes=2,
-                          max_objects=3, progress=False)
+                          objects_max=3, progress=False)
     assert result["episodes"] == 2 and len(result["per_episode"]) == 2
     assert 0.0 <= result["success_rate"] <= 1.0
     errors = result["pose_errors"]
@@ -29,7 +29,7 @@ def test_pose_statistics_on_a_hand_made_log():
 
 def test_cli_writes_results_and_plot(tmp_path):
     assert main(["--episodes", "1", "--env", "OVE6D/ClutterGrasp-v0", "--poses", "gt",
-                 "--max-objects", "3", "--out", str(tmp_path)]) == 0
+                 "--objects-max", "3", "--out-dir", str(tmp_path)]) == 0
     results = json.loads((tmp_path / "results.json").read_text())
     assert [(r["policy"], r["poses"]) for r in results] == [("scripted", "gt")]
     assert (tmp_path / "success.png").stat().st_size > 1000

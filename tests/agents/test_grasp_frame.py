@@ -5,14 +5,15 @@ import pytest
 import envs  # noqa: F401  (registers the ids)
 from agents.common import make_env
 from agents.grasp_frame import OBS_SIZE, OFFSET_M, YAW_OFFSET_RAD, GraspFrameWrapper
-from envs.objects.library import make_object, split_keys
 from envs.scene import SceneConfig
 from envs.wrappers import PoseEstimationConfig, PoseEstimationWrapper
+from ove6d.estimator import EstimatorConfig
+from ove6d.objects.library import make_object, split_keys
 
 
 @pytest.fixture(scope="module")
 def env():
-    env = GraspFrameWrapper(make_env("OVE6D/ClutterGrasp-v0", "gt", max_objects=3))
+    env = GraspFrameWrapper(make_env("OVE6D/ClutterGrasp-v0", "gt", objects_max=3))
     yield env
     env.close()
 
@@ -54,7 +55,7 @@ def test_invalid_pose_falls_back_to_the_observed_target_points(tmp_path):
     base = gym.make("OVE6D/ClutterGrasp-v0", objects=objects,
                     scene_config=SceneConfig(objects_min=2, objects_max=3, settle_max_steps=600))
     env = GraspFrameWrapper(PoseEstimationWrapper(base, PoseEstimationConfig(
-        views=200, db_dir=str(tmp_path), min_mask_pixels=10**7)))
+        views=200, db_dir=str(tmp_path), estimator=EstimatorConfig(min_mask_pixels=10**7))))
     observation, info = env.reset(seed=0)
     assert observation[0] == 0.0 and not info["pose_estimate"]["valid"]
     k = info["target_index"]

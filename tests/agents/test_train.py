@@ -10,8 +10,8 @@ from agents.train import TrainConfig, load_policy, train
 
 def _config(tmp_path, **overrides):
     values = {"poses": "gt", "steps": 6, "minutes": 0.0, "n_envs": 1, "objects": "test",
-              "max_objects": 3, "learning_starts": 2, "batch_size": 4,
-              "out": str(tmp_path / "run")}
+              "objects_max": 3, "learning_starts": 2, "batch_size": 4,
+              "out_dir": str(tmp_path / "run")}
     return TrainConfig(**{**values, **overrides})
 
 
@@ -46,10 +46,36 @@ def test_ppo_in_two_subprocess_envs(tmp_path):
 
 
 def test_bad_configs_and_folders_raise(tmp_path):
-    with pytest.raises(ValueError, match="algo"):
+    with pytest.raises(ValueError, match="algo must be one of"):
         TrainConfig(algo="dqn")
-    with pytest.raises(ValueError, match="poses"):
+    with pytest.raises(ValueError, match="poses must be one of"):
         TrainConfig(poses="oracle")
     with pytest.raises(ValueError, match="policy.safetensors"):
         (tmp_path / "config.json").write_text("{}")
         load_policy(tmp_path)
+
+
+def test_a_rerun_resumes_sac_from_its_numbered_checkpoint(tmp_path):
+    from agents.checkpoints import latest_checkpoint
+
+    first = train(_config(tmp_path, steps=6))
+    assert first["resumed_at"] == 0
+    checkpoint = latest_checkpoint(tmp_path / "run")
+    assert checkpoint.name == f"{6:010d}"
+    with np.load(checkpoint / "replay.npz", allow_pickle=False) as replay:
+        assert int(replay["pos"]) == 6
+    second = train(_config(tmp_path, steps=10))
+    assert second["resumed_at"] == 6 and second["episodes"] == 10
+    assert latest_checkpoint(tmp_path / "run").name == f"{10:010d}"
+    assert len(read_monitor(tmp_path / "run")["is_success"]) == 10  # both sessions' episodes
+    assert (tmp_path / "run" / f"resumed-{6:010d}.monitor.csv").is_file()
+    with pytest.raises(ValueError, match="another algorithm"):
+        train(_config(tmp_path, algo="ppo", steps=12, batch_size=8))
+
+
+def test_shipped_policies_load_by_name_with_their_own_architecture():
+    for name in ("sac-estimated", "sac-gt"):
+        policy = load_policy(name)
+        assert policy.actor.latent_pi[0].out_features == 128
+    with pytest.raises(ValueError, match="shipped policies"):
+        load_policy("no-such-policy")

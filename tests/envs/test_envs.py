@@ -1,3 +1,7 @@
+import subprocess
+import sys
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -19,15 +23,76 @@ def env(request):
     env.close()
 
 
-@pytest.mark.filterwarnings("ignore::UserWarning")
-def test_gymnasium_and_sb3_checkers_pass(env):
-    gym_check_env(env.unwrapped, skip_render_check=True)
-    sb3_check_env(env.unwrapped, warn=False)
+WRAPPER_NOTICE = "is different from the unwrapped version"
+"""Gymnasium's check_env says this of every wrapped env (gym.make wraps); nothing else may warn."""
+
+
+def check_without_warnings(env: gym.Env) -> None:
+    """Gymnasium's and SB3's checkers (render check included); any warning but the wrapper
+    notice fails."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gym_check_env(env)
+        sb3_check_env(env)
+    assert [str(w.message) for w in caught if WRAPPER_NOTICE not in str(w.message)] == []
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("render_mode", ["rgb_array", "depth_array"])
+def test_gymnasium_and_sb3_checkers_pass_on_the_made_env(env_id, render_mode):
+    env = gym.make(env_id, render_mode=render_mode, **SMALL)
+    check_without_warnings(env)
+    env.reset(seed=0)
+    image = env.render()
+    H, W = env.unwrapped.scene.camera.shape
+    assert image.shape == ((H, W, 3) if render_mode == "rgb_array" else (H, W))
+    if render_mode == "depth_array":
+        assert image.dtype == np.float32 and 0.2 < np.median(image[image > 0]) < 3.0
+    env.close()
 
 
 def test_registered_with_time_limits():
     assert gym.spec("OVE6D/ClutterPick-v0").max_episode_steps == 150
-    assert gym.spec("OVE6D/ClutterGrasp-v0").max_episode_steps == 1
+    # one step always terminates Grasp: a limit of 1 would also truncate it there
+    assert gym.spec("OVE6D/ClutterGrasp-v0").max_episode_steps is None
+
+
+def test_render_fps_is_simulated_frames_per_second(env):
+    env.reset(seed=0)
+    data = env.unwrapped.scene.data
+    start = data.time
+    env.step(env.action_space.sample())
+    fps = env.metadata["render_fps"]
+    assert fps * (data.time - start) == pytest.approx(1.0, rel=0.15)
+
+
+ASYNC_CHECK = """
+import gymnasium as gym
+import envs
+from envs.scene import SceneConfig
+small = dict(pool_per_family=1, scene_config=SceneConfig(objects_min=2, objects_max=3,
+                                                         settle_max_steps=400))
+for env_id in ("OVE6D/ClutterPick-v0", "OVE6D/ClutterGrasp-v0"):
+    vec = gym.make_vec(env_id, num_envs=2, vectorization_mode="async", **small)
+    observations, infos = vec.reset(seed=[0, 1])
+    assert observations["target_pose"].shape == (2, 7)
+    assert infos["R_obj2table"].shape == (2, 3, 3, 3)  # objects_max rows each
+    _, rewards, terminated, _, infos = vec.step(vec.action_space.sample())
+    assert rewards.shape == (2,) and infos["t_obj2table_m"].shape == (2, 3, 3)
+    assert infos["visible_fraction"].shape == (2, 3)
+    assert terminated.all() == (env_id == "OVE6D/ClutterGrasp-v0")
+    vec.close()
+print("ok")
+"""
+
+
+def test_async_vector_envs_step_both_ids():
+    """In a fresh interpreter, as a training script meets it: forked workers of a process that
+    has already rendered (this test process has) inherit its EGL state and hang, so such a
+    process passes ``vector_kwargs={"context": "spawn"}`` (see the envs README section)."""
+    result = subprocess.run([sys.executable, "-c", ASYNC_CHECK], capture_output=True, text=True,
+                            timeout=600)
+    assert result.returncode == 0 and result.stdout.strip().endswith("ok"), result.stderr[-2000:]
 
 
 def test_same_seed_same_episode_other_seed_other_scene(env):
@@ -48,8 +113,10 @@ def test_same_seed_same_episode_other_seed_other_scene(env):
 
 def test_info_carries_ground_truth_and_success(env):
     obs, info = env.reset(seed=3)
-    n = len(info["object_names"])
-    assert info["R_obj2table"].shape == (n, 3, 3) and info["visible_fraction"].shape == (n,)
+    n, rows = len(info["object_names"]), SMALL["scene_config"].objects_max
+    assert info["object_count"] == n
+    assert info["R_obj2table"].shape == (rows, 3, 3) and info["visible_fraction"].shape == (rows,)
+    assert not info["R_obj2table"][n:].any()  # zero rows beyond the scene's objects
     assert info["visible_fraction"][info["target_index"]] >= 0.3
     np.testing.assert_allclose(obs["target_pose"][:3], info["t_obj2table_m"][info["target_index"]],
                                atol=1e-6)

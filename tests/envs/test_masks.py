@@ -39,3 +39,11 @@ def test_empty_masks_stay_empty_and_bad_input_raises():
         degrade_mask(empty, "awful", np.random.default_rng(0))
     with pytest.raises(ValueError, match="2-D bool or integer"):
         degrade_mask(np.zeros((4, 4), np.float32), "mild", np.random.default_rng(0))
+
+
+def test_the_mask_level_type_lists_every_named_level():
+    from typing import get_args
+
+    from envs.masks import MASK_LEVELS, MaskLevel
+
+    assert set(get_args(MaskLevel)) == set(MASK_LEVELS)

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from envs.objects.library import make_object, split_keys
 from envs.scene import ClutterScene, SceneConfig
 from ove6d.camera import Camera
+from ove6d.objects.library import make_object, split_keys
 from ove6d.render import MeshRenderer
 
 CAMERA = Camera.from_K(Camera.linemod().K * [[0.5], [0.5], [1]], 320, 240)

@@ -53,3 +53,11 @@ def test_unknown_level_and_wrong_shape_raise():
     with pytest.raises(ValueError, match="camera expects"):
         apply_depth_noise(np.ones((10, 10)), CAMERA, "low", np.random.default_rng(0))
     assert set(DEPTH_NOISE_LEVELS) == {"none", "low", "kinect", "high"}
+
+
+def test_the_depth_noise_type_lists_every_named_level():
+    from typing import get_args
+
+    from envs.sensor import DEPTH_NOISE_LEVELS, DepthNoiseLevel
+
+    assert set(get_args(DepthNoiseLevel)) == set(DEPTH_NOISE_LEVELS)

@@ -4,9 +4,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 
 import envs  # noqa: F401  (registers the ids)
-from envs.objects.library import make_object, split_keys
 from envs.scene import SceneConfig
 from envs.wrappers import INVALID_POSE, PoseEstimationConfig, PoseEstimationWrapper
+from ove6d.estimator import EstimatorConfig
+from ove6d.objects.library import make_object, split_keys
 from ove6d.transforms import matrix_from_quat_wxyz
 
 OBJECTS = [make_object(f, s) for f, s in split_keys("test", 1)[:3]]
@@ -18,10 +19,13 @@ def db_dir(tmp_path_factory):
     return str(tmp_path_factory.mktemp("codebooks"))
 
 
-def _wrapped(db_dir, env_id="OVE6D/ClutterGrasp-v0", time_limit=True, **config):
+def _wrapped(db_dir, env_id="OVE6D/ClutterGrasp-v0", time_limit=True, icp="after",
+             min_mask_pixels=30, **config):
     env = gym.make(env_id, objects=OBJECTS, scene_config=SCENE)
     env = env if time_limit else env.unwrapped  # check_env refuses Grasp's 1-step limit
-    return PoseEstimationWrapper(env, PoseEstimationConfig(views=600, db_dir=db_dir, **config))
+    estimator = EstimatorConfig(icp=icp, min_mask_pixels=min_mask_pixels)
+    return PoseEstimationWrapper(env, PoseEstimationConfig(views=600, db_dir=db_dir,
+                                                           estimator=estimator, **config))
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")

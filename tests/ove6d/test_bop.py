@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from envs.bop_export import ExportConfig, export_bop
-from ove6d.bench import BenchConfig, run_bench
+from ove6d.apps.clutter_bench.config import BenchConfig
+from ove6d.apps.clutter_bench.run import run_bench
 from ove6d.bop import (
     BopDataset,
     bbox_xywh,
@@ -27,7 +28,7 @@ METHODS = ("ove6d+icp", "centroid+icp")
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
     root = tmp_path_factory.mktemp("bop") / "sim"  # BOP dataset names have no '_' or '-'
-    export_bop(ExportConfig(out=str(root), scenes=1, **SCENE))
+    export_bop(ExportConfig(out_dir=str(root), scenes=1, **SCENE))
     return root
 
 
@@ -114,7 +115,7 @@ def test_results_name_reads_back_as_bop_reads_it():
 
 def test_export_refuses_a_dataset_name_bop_would_misread(tmp_path):
     with pytest.raises(ValueError, match="must not contain"):
-        ExportConfig(out=str(tmp_path / "ove6d-sim"))
+        ExportConfig(out_dir=str(tmp_path / "ove6d-sim"))
 
 
 def test_bop_bbox_width_is_max_minus_min():
@@ -166,13 +167,13 @@ def test_export_refuses_a_used_folder_and_leaves_nothing_when_it_fails(tmp_path)
     used.mkdir()
     (used / "x").write_text("")
     with pytest.raises(ValueError, match="not empty"):
-        export_bop(ExportConfig(out=str(used)))
+        export_bop(ExportConfig(out_dir=str(used)))
     with pytest.raises(ValueError, match="does not fit uint16"):  # a failed overwrite keeps it
-        export_bop(ExportConfig(out=str(used), overwrite=True, scenes=1, depth_scale=0.001,
+        export_bop(ExportConfig(out_dir=str(used), overwrite=True, scenes=1, depth_scale=0.001,
                                 **SCENE))
     assert (used / "x").is_file()
     with pytest.raises(ValueError, match="does not fit uint16"):  # 0.001 mm steps: 65 mm
-        export_bop(ExportConfig(out=str(tmp_path / "new"), scenes=1, depth_scale=0.001, **SCENE))
+        export_bop(ExportConfig(out_dir=str(tmp_path / "new"), scenes=1, depth_scale=0.001, **SCENE))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["used"]
 
 

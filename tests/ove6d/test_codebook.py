@@ -3,7 +3,6 @@ import json
 import numpy as np
 import pytest
 
-from envs.objects.library import make_object
 from ove6d.codebook import (
     CodebookDatabase,
     build_codebook,
@@ -13,6 +12,7 @@ from ove6d.codebook import (
     save_codebook,
 )
 from ove6d.network import build_network
+from ove6d.objects.library import make_object
 
 
 @pytest.fixture(scope="module")

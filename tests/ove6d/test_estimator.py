@@ -1,13 +1,13 @@
 import numpy as np
 import pytest
 
-from envs.objects.library import make_object
 from ove6d.camera import Camera
 from ove6d.codebook import CodebookDatabase, build_codebook
 from ove6d.estimator import EstimatorConfig, PoseEstimator
 from ove6d.mesh import ObjectModel
 from ove6d.metrics import add_or_adds_error, translation_error
 from ove6d.network import build_network
+from ove6d.objects.library import make_object
 from ove6d.pretrained import load_pretrained
 from ove6d.render import MeshRenderer
 from ove6d.transforms import random_rotations

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from envs.objects.library import make_object
 from ove6d.mesh import ObjectModel, export_mesh, load_mesh, load_object_model, mesh_diameter
+from ove6d.objects.library import make_object
 
 
 @pytest.mark.parametrize("suffix", [".obj", ".ply", ".stl", ".glb", ".off"])

@@ -1,8 +1,8 @@
 import numpy as np
 import trimesh
 
-from envs.objects.library import make_object
 from ove6d.camera import Camera
+from ove6d.objects.library import make_object
 from ove6d.preprocess import preprocess, ray_rotation
 from ove6d.render import MeshRenderer
 from ove6d.transforms import random_rotations

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from envs.objects.library import make_object
 from ove6d.network import encode
+from ove6d.objects.library import make_object
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_pretrained, weights_id, weights_path
 from ove6d.training.triplets import TripletSampler
 from ove6d.transforms import fibonacci_sphere, random_rotations, viewpoint_rotations

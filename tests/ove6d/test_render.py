@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from envs.objects.library import make_object
 from ove6d.camera import Camera, crop_image
+from ove6d.objects.library import make_object
 from ove6d.render import MeshRenderer
 from ove6d.transforms import random_rotations
 

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from envs.objects.library import make_object
 from ove6d.network import angle_to_cos_sin, build_network
+from ove6d.objects.library import make_object
 from ove6d.training.losses import (
     inplane_loss,
     verification_loss,

@@ -5,7 +5,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from ove6d.cli import main
+from ove6d.apps.cli import main
 from ove6d.pretrained import export_run, load_network, weights_id
 from ove6d.training.trainer import TrainConfig, train
 from ove6d.training.triplets import TripletConfig
@@ -15,7 +15,7 @@ SMALL = TripletConfig(objects_per_batch=2, views_per_object=4)
 
 def _config(out, steps, **kw):
     kw = {"preset": "tiny", **kw}
-    return TrainConfig(out_dir=str(out), steps=steps, objects_per_family=1, workers=0,
+    return TrainConfig(out_dir=str(out), steps=steps, per_family=1, workers=0,
                        threads=1, log_every=1, val_every=2, **kw)
 
 
@@ -64,14 +64,16 @@ def test_bad_train_options():
         TrainConfig(vp_loss="triplet")
     with pytest.raises(ValueError, match="preset"):
         TrainConfig(preset="giant")
-    assert main(["train", "--preset", "giant"]) == 2
+    with pytest.raises(SystemExit) as info:  # argparse lists the choices
+        main(["train", "--preset", "giant"])
+    assert info.value.code == 2
 
 
 def test_datagen_shards_train_like_rendered_batches(tmp_path):
     from ove6d.training.datagen import DatagenConfig, generate, load_shard
 
-    data = generate(DatagenConfig(out=str(tmp_path / "data"), batches=2, input_size=32,
-                                  objects_per_family=1, seed=0), SMALL)
+    data = generate(DatagenConfig(out_dir=str(tmp_path / "data"), batches=2, input_size=32,
+                                  per_family=1, seed=0), SMALL)
     shards = sorted(data.glob("shard_*.npz"))
     assert len(shards) == 2
     meta = json.loads((data / "dataset.json").read_text())
@@ -86,3 +88,12 @@ def test_datagen_shards_train_like_rendered_batches(tmp_path):
         torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="px"):
         train(_config(tmp_path / "bad", 2, data=str(data), preset="cpu"), SMALL)
+
+
+def test_the_preset_choices_are_the_network_presets():
+    from typing import get_type_hints
+
+    from ove6d.config import literal_choices
+    from ove6d.network import PRESETS
+
+    assert set(literal_choices(get_type_hints(TrainConfig)["preset"])) == set(PRESETS)

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from envs.objects.library import make_object
 from ove6d.network import angle_to_cos_sin, rotate_images
+from ove6d.objects.library import make_object
 from ove6d.training.augment import AugmentConfig
 from ove6d.training.triplets import TripletConfig, TripletSampler
 from ove6d.transforms import axis_angle_matrix

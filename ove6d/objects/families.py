@@ -1,7 +1,7 @@
 """Procedural, seeded generators of ShapeNet-like tabletop object families.
 
 Convention: metres; each generator builds the object upright (z up) in a frame of its own
-choosing; :func:`envs.objects.library.make_object` recentres it at the bounding-box centre.
+choosing; :func:`ove6d.objects.library.make_object` recentres it at the bounding-box centre.
 Every generator returns a watertight visual mesh, the convex collision pieces it is made of,
 its rotational symmetry (axes through the bounding-box centre) and a material density.
 """
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from envs.objects import primitives as prim
+from ove6d.objects import primitives as prim
 from ove6d.symmetry import Symmetry
 
 X, Y, Z = np.eye(3)

@@ -1,6 +1,6 @@
 import json
 
-from ove6d.eval_net import CONDITIONS, EvalNetConfig, evaluate
+from ove6d.apps.eval_net import CONDITIONS, EvalNetConfig, evaluate
 from ove6d.pretrained import export_run
 from ove6d.training.trainer import TrainConfig, train
 from ove6d.training.triplets import TripletConfig
@@ -8,11 +8,11 @@ from ove6d.training.triplets import TripletConfig
 
 def test_eval_net_compares_three_methods_on_the_same_queries(tmp_path):
     run = train(TrainConfig(out_dir=str(tmp_path / "run"), preset="tiny", steps=1,
-                            objects_per_family=1, workers=0, threads=1),
+                            per_family=1, workers=0, threads=1),
                 TripletConfig(objects_per_batch=2, views_per_object=4))
     weights = export_run(run, "tiny", tmp_path / "weights")
     results = evaluate(EvalNetConfig(out_dir=str(tmp_path / "eval"), weights=str(weights),
-                                     codebook_views=60, queries=3, test_per_family=1,
+                                     views=60, queries=3, test_per_family=1,
                                      heldout_per_family=1, topk=3))
     rows = results["rows"]
     assert len(rows) == 3 * 2 * len(CONDITIONS)

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from envs.objects.families import FAMILIES
-from envs.objects.library import (
+from ove6d.objects.families import FAMILIES
+from ove6d.objects.library import (
     HELDOUT_FAMILIES,
     TRAIN_FAMILIES,
     make_object,
@@ -55,7 +55,7 @@ def test_bad_keys_raise():
 
 def test_same_object_in_another_process():
     # Seeds hash the family name with crc32, not Python's per-process salted hash().
-    code = "from envs.objects.library import make_object; print(make_object('blob', 5).mesh_hash)"
+    code = "from ove6d.objects.library import make_object; print(make_object('blob', 5).mesh_hash)"
     env = {**os.environ, "PYTHONHASHSEED": "12345"}
     other = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                            check=True, cwd=Path(__file__).parents[3]).stdout.strip()

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from envs.objects.collision import convex_decomposition
-from envs.objects.families import FAMILIES
 from ove6d.mesh import ObjectModel, load_mesh, recenter
+from ove6d.objects.collision import convex_decomposition
+from ove6d.objects.families import FAMILIES
 from ove6d.symmetry import Symmetry
 
 HELDOUT_FAMILIES = ("mug", "bracket")

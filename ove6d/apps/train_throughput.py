@@ -1,6 +1,6 @@
 """Benchmark: training throughput per network preset and triplet rendering rate.
 
-    python -m ove6d.bench_train [--steps 5]
+    python -m ove6d.apps.train_throughput [--steps 5]
 
 For each preset, images per second through a full training step (forward and backward of all
 three losses, Adam) on a fixed batch of 8 objects × 12 views (192 crops), in fp32 and with

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from envs.objects.families import FAMILIES
-from envs.objects.library import make_object
 from ove6d.camera import Camera
+from ove6d.objects.families import FAMILIES
+from ove6d.objects.library import make_object
 from ove6d.render import MeshRenderer
 from ove6d.transforms import axis_angle_matrix, random_rotations
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from envs.objects.shapenet import ShapeNetCore
+from ove6d.objects.shapenet import ShapeNetCore
 
 
 def _tree(root):

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from envs.objects import collision
-from envs.objects.library import load_user_object
 from ove6d.mesh import export_mesh
+from ove6d.objects import collision
+from ove6d.objects.library import load_user_object
 
 
 def _l_shape() -> trimesh.Trimesh:

@@ -11,15 +11,20 @@ import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import cv2
 import numpy as np
 from tqdm import tqdm
 
+from envs.scene import ClutterScene, SceneConfig
+from ove6d.cache import default_codebook_dir
 from ove6d.camera import Camera
 from ove6d.codebook import CodebookDatabase
+from ove6d.config import check_choices
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.metrics import add_or_adds_error, rotation_error, translation_error
+from ove6d.objects.library import make_object, split_keys
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 from ove6d.render import MeshRenderer
 from ove6d.visualize import colorize_labels, montage, pose_overlay
@@ -28,32 +33,39 @@ from ove6d.visualize import colorize_labels, montage, pose_overlay
 @dataclass(frozen=True)
 class DemoConfig:
     out_dir: str = field(default="outputs/demo", metadata={"help": "output folder"})
-    db_dir: str = field(default="outputs/codebooks", metadata={
-        "help": "codebook database (built on first use, reused after)"})
+    db_dir: str = field(default_factory=default_codebook_dir, metadata={
+        "help": "codebook database (built on first use, reused after; default: the user "
+                "cache, $OVE6D_CACHE/codebooks)"})
     weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or .safetensors"})
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
-    icp: str = field(default="after", metadata={"help": "ICP: off, before or after selection"})
     seed: int = field(default=0, metadata={"help": "seed of the arrangement"})
-    num_objects: int = field(default=6, metadata={"help": "objects on the table"})
-    split: str = field(default="test", metadata={"help": "object split: test or heldout"})
+    objects_max: int = field(default=6, metadata={"help": "objects on the table"})
+    objects: Literal["test", "heldout"] = field(default="test", metadata={
+        "help": "object split"})
     min_visible: float = field(default=0.1, metadata={
         "help": "estimate objects at least this visible (BOP's visib_fract)"})
+    estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig(icp="after"))
+    """The cascade's settings (ICP after selection by default)."""
+
+    def __post_init__(self) -> None:
+        check_choices(self)
+        for name in ("views", "objects_max"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"DemoConfig.{name} must be >= 1, got {getattr(self, name)}")
 
 
 def run_demo(config: DemoConfig) -> dict:
     """Drop objects into clutter, estimate every visible object's pose, write ``overlay.png``
     (estimated outlines magenta, true ones green), ``montage.png`` and ``results.json``; return
     the summary."""
-    from envs.objects.library import make_object, split_keys
-    from envs.scene import ClutterScene, SceneConfig
 
     start = time.perf_counter()
     rng = np.random.default_rng(config.seed)
-    keys = split_keys(config.split, per_family=3)
-    chosen = [keys[i] for i in rng.choice(len(keys), size=config.num_objects, replace=False)]
+    keys = split_keys(config.objects, per_family=3)
+    chosen = [keys[i] for i in rng.choice(len(keys), size=config.objects_max, replace=False)]
     objects = [make_object(family, seed) for family, seed in chosen]
-    scene = ClutterScene(objects, SceneConfig(objects_min=config.num_objects,
-                                              objects_max=config.num_objects), Camera.linemod())
+    scene = ClutterScene(objects, SceneConfig(objects_min=config.objects_max,
+                                              objects_max=config.objects_max), Camera.linemod())
     settle_steps = scene.reset(rng)
     frame = scene.render()
     scene.close()
@@ -63,9 +75,8 @@ def run_demo(config: DemoConfig) -> dict:
     database = CodebookDatabase(config.db_dir)
     for obj in tqdm(objects, desc="codebooks", unit="object"):
         database.ensure(network, obj, config.views, progress=True)
-    estimator_config = EstimatorConfig(views=config.views, icp=config.icp)
     targets = [k for k in range(len(objects)) if frame.visible_fraction[k] >= config.min_visible]
-    with PoseEstimator(network, database, estimator_config) as estimator:
+    with PoseEstimator(network, database, config.estimator) as estimator:
         estimator.prepare([objects[k].name for k in targets])
         results = estimator.estimate(frame.depth_m, camera, [(objects[k].name,
                                                               frame.mask_visible(k))
@@ -83,7 +94,7 @@ def run_demo(config: DemoConfig) -> dict:
     cv2.imwrite(str(out / "montage.png"), montage(
         [overlay, colorize_labels(frame.labels, len(objects))],
         ["estimated (magenta) vs true (green) outlines", "visible instance masks"]))
-    summary = {"config": asdict(config), "estimator": asdict(estimator_config),
+    summary = {"config": asdict(config), "estimator": asdict(config.estimator),
                "camera_K": camera.K.tolist(), "weights": network.weights_id,
                "settle_steps": settle_steps, "objects": rows,
                "seconds": time.perf_counter() - start}

@@ -13,13 +13,13 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ove6d.cache import cache_dir
 from ove6d.mesh import mesh_hash
 
 
 def default_cache_dir() -> Path:
-    """``$OVE6D_CACHE`` or ``~/.cache/ove6d``, subfolder ``collision``."""
-    root = os.environ.get("OVE6D_CACHE") or Path.home() / ".cache" / "ove6d"
-    return Path(root) / "collision"
+    """The user cache's ``collision`` folder (:func:`ove6d.cache.cache_dir`)."""
+    return cache_dir("collision")
 
 
 def convex_decomposition(mesh: trimesh.Trimesh, threshold: float = 0.05, max_parts: int = 32,

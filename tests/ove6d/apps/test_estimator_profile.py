@@ -1,11 +1,11 @@
 import json
 
-from ove6d.bench_estimator import VARIANTS, main
+from ove6d.apps.estimator_profile import VARIANTS, main
 
 
 def test_bench_runs_on_a_tiny_database_and_reports_every_variant(tmp_path, capsys):
     args = ["--db-dir", str(tmp_path / "db"), "--out-dir", str(tmp_path / "out"), "--views", "60",
-            "--per-family", "1", "--scenes", "1", "--objects-per-scene", "2"]
+            "--per-family", "1", "--scenes", "1", "--objects-max", "2"]
     assert main(args) == 0
     report = json.loads((tmp_path / "out" / "results.json").read_text())
     assert report["codebooks"]["objects"] == 10 and report["memory"]["objects"] == 10

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from envs.objects.collision import convex_decomposition
-from envs.objects.library import DEFAULT_DENSITY_KG_M3, SPLITS, TabletopObject
 from ove6d.mesh import load_mesh, recenter, validate_mesh
+from ove6d.objects.collision import convex_decomposition
+from ove6d.objects.library import DEFAULT_DENSITY_KG_M3, SPLITS, TabletopObject
 
 MODEL_RELPATH = Path("models") / "model_normalized.obj"
 _Y_UP_TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])

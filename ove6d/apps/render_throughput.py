@@ -1,6 +1,6 @@
 """Benchmark: MuJoCo depth rendering throughput and procedural object generation time.
 
-    python -m ove6d.bench_render [--frames 400] [--objects-per-family 5]
+    python -m ove6d.apps.render_throughput [--frames 400] [--per-family 5]
 
 Prints frames/s for one object at 128×128 (the codebook/training workhorse, depth only) and at
 640×480, for a cluttered 8-object frame with depth + instance labels at 640×480, and the time to
@@ -15,6 +15,8 @@ import time
 import numpy as np
 
 from ove6d.camera import Camera
+from ove6d.objects.families import FAMILIES
+from ove6d.objects.library import make_object
 from ove6d.render import MeshRenderer
 from ove6d.transforms import random_rotations
 
@@ -24,12 +26,10 @@ def _rate(count: int, seconds: float) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from envs.objects.families import FAMILIES
-    from envs.objects.library import make_object
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=400, help="frames per measurement")
-    parser.add_argument("--objects-per-family", type=int, default=5, help="objects timed per family")
+    parser.add_argument("--per-family", type=int, default=5, help="objects timed per family")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
 
@@ -37,8 +37,8 @@ def main(argv: list[str] | None = None) -> None:
     objects = []
     for family in FAMILIES:
         start = time.perf_counter()
-        made = [make_object(family, seed) for seed in range(args.objects_per_family)]
-        ms = 1000 * (time.perf_counter() - start) / args.objects_per_family
+        made = [make_object(family, seed) for seed in range(args.per_family)]
+        ms = 1000 * (time.perf_counter() - start) / args.per_family
         objects += made[:1]
         print(f"  {family:13s} {ms:7.1f} ms   {len(made[0].mesh.faces):6d} faces   "
               f"{len(made[0].collision_parts):3d} convex parts")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from ove6d.cli import main
+from ove6d.apps.cli import main
 
 
 def test_help_lists_subcommands(capsys):
@@ -19,13 +19,44 @@ def test_help_lists_subcommands(capsys):
 
 
 def test_console_script_runs():
-    result = subprocess.run([sys.executable, "-m", "ove6d.cli", "--help"], capture_output=True,
+    result = subprocess.run([sys.executable, "-m", "ove6d.apps.cli", "--help"], capture_output=True,
                             text=True, check=True)
     assert "usage: ove6d" in result.stdout
 
 
+def test_help_and_version_import_nothing_heavy():
+    code = ("import sys\nfrom ove6d.apps.cli import main\n"
+            "for argv in (['--help'], ['--version']):\n"
+            "    try:\n        main(argv)\n    except SystemExit:\n        pass\n"
+            "heavy = {'torch', 'mujoco', 'gymnasium', 'trimesh', 'cv2', 'open3d'} & set(sys.modules)\n"
+            "print(sorted(heavy))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            check=True)
+    assert result.stdout.strip().endswith("[]"), result.stdout
+    from ove6d import __version__
+
+    assert f"ove6d {__version__}" in result.stdout
+
+
+def test_no_command_is_a_usage_error(capsys):
+    assert main([]) == 2
+    assert "usage: ove6d" in capsys.readouterr().err
+
+
+def test_choices_are_shown_and_enforced(capsys):
+    with pytest.raises(SystemExit):
+        main(["estimate", "--help"])
+    assert "{off,before,after}" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as info:
+        main(["bench", "--icp", "after"])  # the bench's methods decide ICP
+    assert info.value.code == 2
+    with pytest.raises(SystemExit) as info:
+        main(["bench", "--methods", "ove6d", "magic"])
+    assert info.value.code == 2 and "invalid choice: 'magic'" in capsys.readouterr().err
+
+
 def test_demo_estimates_poses_reuses_codebooks_and_is_deterministic(tmp_path, capsys):
-    options = ["--db-dir", str(tmp_path / "db"), "--num-objects", "2", "--views", "300"]
+    options = ["--db-dir", str(tmp_path / "db"), "--objects-max", "2", "--views", "300"]
     for run in ("a", "b"):
         assert main(["demo", "--out-dir", str(tmp_path / run), *options]) == 0
     out = capsys.readouterr().out
@@ -45,13 +76,13 @@ def test_demo_estimates_poses_reuses_codebooks_and_is_deterministic(tmp_path, ca
 
 
 def test_codebook_add_then_estimate_from_files(tmp_path, capsys):
-    from envs.objects.library import make_object
     from ove6d.camera import Camera
     from ove6d.metrics import add_or_adds_error
+    from ove6d.objects.library import make_object
     from ove6d.render import MeshRenderer
 
     db = str(tmp_path / "db")
-    assert main(["codebook", "add", "--db", db, "--family", "blob", "--seed", "9",
+    assert main(["codebook", "add", "--db-dir", db, "--family", "blob", "--seed", "9",
                  "--views", "300"]) == 0
     obj, camera = make_object("blob", 9), Camera.linemod()
     R = np.array([[0.0, -1, 0], [0.6, 0, -0.8], [0.8, 0, 0.6]])
@@ -61,10 +92,10 @@ def test_codebook_add_then_estimate_from_files(tmp_path, capsys):
     cv2.imwrite(str(tmp_path / "depth.png"), np.rint(frame.depth_m * 1000).astype(np.uint16))
     cv2.imwrite(str(tmp_path / "mask.png"), frame.mask(0).astype(np.uint8) * 255)
     K = f"{camera.fx},{camera.fy},{camera.cx},{camera.cy}"
-    args = ["estimate", "--db", db, "--object-id", obj.name, "--depth", str(tmp_path / "depth.png"),
+    args = ["estimate", "--db-dir", db, "--object-id", obj.name, "--depth", str(tmp_path / "depth.png"),
             "--mask", str(tmp_path / "mask.png"), "--icp", "after"]
     capsys.readouterr()
-    assert main([*args, "--K", K, "--out", str(tmp_path / "pose.json")]) == 0
+    assert main([*args, "--K", K, "--out-file", str(tmp_path / "pose.json")]) == 0
     pose = json.loads(capsys.readouterr().out)
     assert pose == json.loads((tmp_path / "pose.json").read_text())
     assert pose["status"] == "ok"
@@ -79,12 +110,16 @@ def test_codebook_add_then_estimate_from_files(tmp_path, capsys):
 
 
 def test_demo_bad_option_is_a_clear_error(tmp_path, capsys):
-    assert main(["demo", "--out-dir", str(tmp_path), "--split", "nope"]) == 2
-    assert "unknown split" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        main(["demo", "--out-dir", str(tmp_path), "--objects", "nope"])
+    assert info.value.code == 2 and "invalid choice: 'nope'" in capsys.readouterr().err
+    assert main(["demo", "--out-dir", str(tmp_path), "--objects-max", "0"]) == 2
+    assert "objects_max must be >= 1" in capsys.readouterr().err
 
 
 def test_objects_export(tmp_path):
-    assert main(["objects", "export", "--family", "mug", "--seed", "4", "--out", str(tmp_path)]) == 0
+    assert main(["objects", "export", "--family", "mug", "--seed", "4",
+                 "--out-dir", str(tmp_path)]) == 0
     meta = json.loads((tmp_path / "mug-00004.json").read_text())
     mesh = trimesh.load(tmp_path / "mug-00004.ply", force="mesh")
     np.testing.assert_allclose(mesh.extents, np.array(meta["extents_m"]) * 1000, rtol=1e-6)

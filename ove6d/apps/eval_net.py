@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from ove6d.descriptors import histogram_descriptor
 from ove6d.network import OVE6DNet, build_network, cos_sin_to_angle, encode, rotate_images
+from ove6d.objects.library import make_object, split_keys
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 from ove6d.training.augment import AugmentConfig
 from ove6d.training.triplets import TripletConfig, TripletSampler
@@ -46,7 +47,7 @@ CONDITIONS = {
 class EvalNetConfig:
     out_dir: str = field(default="outputs/eval-net", metadata={"help": "output folder"})
     weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or .safetensors"})
-    codebook_views: int = field(default=1000, metadata={"help": "codebook viewpoints N"})
+    views: int = field(default=1000, metadata={"help": "codebook viewpoints N"})
     queries: int = field(default=30, metadata={"help": "queries per object and condition"})
     test_per_family: int = field(default=2, metadata={"help": "test-split objects a family"})
     heldout_per_family: int = field(default=5, metadata={"help": "objects a held-out family"})
@@ -76,7 +77,6 @@ class _Scores:
 
 def evaluate(config: EvalNetConfig) -> dict:
     """Run the comparison; write ``results.json`` and ``table.md``; return the results."""
-    from envs.objects.library import make_object, split_keys
 
     trained = load_network(weights_path(config.weights))
     torch.manual_seed(config.seed)
@@ -88,7 +88,7 @@ def evaluate(config: EvalNetConfig) -> dict:
     all_objects = objects["test"] + objects["heldout"]
     sampler = TripletSampler(all_objects, trained.config.input_size, TripletConfig())
     scores = {(m, s, c): _Scores() for m in methods for s in sets for c in CONDITIONS}
-    R_codebook = viewpoint_rotations(fibonacci_sphere(config.codebook_views))
+    R_codebook = viewpoint_rotations(fibonacci_sphere(config.views))
     start = time.perf_counter()
     for index, obj in enumerate(tqdm(all_objects, desc="eval-net", unit="object")):
         set_name = "test" if index < len(objects["test"]) else "heldout"

@@ -3,7 +3,9 @@ import json
 
 import pytest
 
-from ove6d.bench import METHODS, BenchConfig, format_summary, run_bench
+from ove6d.apps.clutter_bench.config import METHODS, BenchConfig
+from ove6d.apps.clutter_bench.report import format_summary
+from ove6d.apps.clutter_bench.run import run_bench
 
 
 def test_quick_bench_on_two_scenes_writes_every_output(tmp_path):
@@ -22,14 +24,21 @@ def test_quick_bench_on_two_scenes_writes_every_output(tmp_path):
     assert 0.0 <= ours["add_recall"] <= 1.0 and ours["ms_median"] > 0
     assert set(results["methods"]["ove6d"]["bins"]) == {"0.1-0.3", "0.3-0.5", "0.5-0.7",
                                                         "0.7-0.9", "0.9-1.0"}
+    for method in METHODS:  # BOP'19's average recalls and their mean, overall and per bin
+        for summary in [results["methods"][method]["all"],
+                        *results["methods"][method]["bins"].values()]:
+            if summary["targets"]:
+                parts = [summary[k] for k in ("ar_vsd", "ar_mssd", "ar_mspd")]
+                assert all(0.0 <= p <= 1.0 for p in parts)
+                assert summary["ar"] == pytest.approx(sum(parts) / 3)
     assert "inplane" in results["methods"]["ove6d"]["stage_ms_median"]
     assert "| ove6d+icp |" in format_summary(results)
 
 
 def test_bad_bench_options_raise(tmp_path):
-    with pytest.raises(ValueError, match="unknown methods"):
+    with pytest.raises(ValueError, match="methods must be one of"):
         BenchConfig(methods=("ove6d", "magic"))
     with pytest.raises(ValueError, match="must be a split"):
         run_bench(BenchConfig(objects=str(tmp_path / "no-such-folder")))
-    with pytest.raises(ValueError, match="unknown depth noise level"):
-        run_bench(BenchConfig(depth_noise="awful"))
+    with pytest.raises(ValueError, match="depth_noise must be one of"):
+        BenchConfig(depth_noise="awful")

@@ -1,6 +1,6 @@
 """Benchmark of codebooks and the estimator on this machine.
 
-``python -m ove6d.bench_estimator`` prints and writes (``results.json`` in ``--out-dir``):
+``python -m ove6d.apps.estimator_profile`` prints and writes (``results.json`` in ``--out-dir``):
 
 - codebook build time per object (N=4000 by default) and size on disk;
 - resident memory of a process with a 20-object database open for queries, before and after
@@ -21,16 +21,18 @@ import argparse
 import json
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from envs.scene import ClutterScene, SceneConfig
+from ove6d.cache import default_codebook_dir
 from ove6d.camera import Camera
 from ove6d.codebook import CodebookDatabase
 from ove6d.estimator import STAGES, EstimatorConfig, PoseEstimator
 from ove6d.metrics import add_or_adds_error
+from ove6d.objects.library import make_object, split_keys
 from ove6d.pretrained import load_pretrained
 
 VARIANTS = {
@@ -93,7 +95,6 @@ def bench_memory(db: CodebookDatabase) -> dict:
 
 def bench_estimation(db: CodebookDatabase, objects: list, scenes: int, per_scene: int,
                      seed: int, min_visible: float = 0.1) -> dict:
-    from envs.scene import ClutterScene, SceneConfig
 
     network = load_pretrained()
     by_name = {o.name: o for o in objects}
@@ -111,7 +112,6 @@ def bench_estimation(db: CodebookDatabase, objects: list, scenes: int, per_scene
     camera = Camera.linemod()
     results = {}
     for name, config in VARIANTS.items():
-        config = replace(config, views=db.open(objects[0].name).meta["views"])
         timings = {stage: [] for stage in (*STAGES, "total")}
         hits = []
         with PoseEstimator(network, db, config) as estimator:
@@ -147,24 +147,23 @@ def format_report(report: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ove6d.bench_estimator",
+    parser = argparse.ArgumentParser(prog="python -m ove6d.apps.estimator_profile",
                                      description=__doc__.split("\n\n")[0])
-    parser.add_argument("--db-dir", default="outputs/codebooks",
+    parser.add_argument("--db-dir", default=default_codebook_dir(),
                         help="codebook database (shared with the demo and the benchmark)")
     parser.add_argument("--out-dir", default="outputs/bench-estimator")
     parser.add_argument("--views", type=int, default=4000, help="codebook viewpoints N")
     parser.add_argument("--per-family", type=int, default=2,
                         help="test-split objects per family in the database (10 families)")
     parser.add_argument("--scenes", type=int, default=5, help="clutter scenes to estimate")
-    parser.add_argument("--objects-per-scene", type=int, default=8)
+    parser.add_argument("--objects-max", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    from envs.objects.library import make_object, split_keys
 
     objects = [make_object(f, s) for f, s in split_keys("test", args.per_family)]
     db = CodebookDatabase(args.db_dir)
     report = {"codebooks": bench_codebooks(db, objects, args.views), "memory": bench_memory(db),
-              "estimation": bench_estimation(db, objects, args.scenes, args.objects_per_scene,
+              "estimation": bench_estimation(db, objects, args.scenes, args.objects_max,
                                              args.seed)}
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)

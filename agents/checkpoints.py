@@ -1,0 +1,100 @@
+"""Numbered training checkpoints of stable-baselines3 models that load without unpickling.
+
+A checkpoint is the folder ``RUN/checkpoints/STEP`` (zero-padded environment steps) holding
+``state.pt`` (the model's torch state: policy, optimizers, entropy coefficient; read with
+``torch.load(weights_only=True)``, which executes no code), ``replay.npz`` for off-policy
+algorithms (the replay buffer's arrays, ``allow_pickle=False``) and ``meta.json`` (steps,
+updates, episodes). A checkpoint appears whole or not at all: it is written under a temporary
+name and renamed. :func:`restore_latest` puts the newest one back into a freshly built model
+of the same configuration, so training resumes where it stopped rather than from scratch.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.save_util import recursive_getattr
+
+REPLAY_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def save_checkpoint(model: BaseAlgorithm, run_dir: str | Path) -> Path:
+    """Write the model's checkpoint at its current step; return its folder."""
+    root = Path(run_dir) / "checkpoints"
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / f"{model.num_timesteps:010d}"
+    partial = Path(tempfile.mkdtemp(prefix=".partial-", dir=root))
+    try:
+        state_dicts, variables = model._get_torch_save_params()
+        state = {name: recursive_getattr(model, name).state_dict() for name in state_dicts}
+        state.update({name: recursive_getattr(model, name).detach().cpu() for name in variables})
+        torch.save(state, partial / "state.pt")
+        if isinstance(model, OffPolicyAlgorithm):
+            buffer = model.replay_buffer
+            np.savez(partial / "replay.npz", pos=np.array(buffer.pos),
+                     full=np.array(buffer.full),
+                     **{k: getattr(buffer, k) for k in REPLAY_ARRAYS})
+        meta = {"num_timesteps": int(model.num_timesteps), "n_updates": int(model._n_updates),
+                "episodes": int(model._episode_num)}
+        (partial / "meta.json").write_text(json.dumps(meta, indent=2))
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(partial, final)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    return final
+
+
+def latest_checkpoint(run_dir: str | Path) -> Path | None:
+    """The newest complete checkpoint folder of a run, or None."""
+    root = Path(run_dir) / "checkpoints"
+    done = sorted(p for p in root.glob("[0-9]*") if (p / "meta.json").is_file()) \
+        if root.is_dir() else []
+    return done[-1] if done else None
+
+
+def restore_latest(model: BaseAlgorithm, run_dir: str | Path) -> int:
+    """Load the run's newest checkpoint into ``model`` (built with the run's configuration);
+    return its step count (0 when there is none).
+
+    Raises:
+        ValueError: a checkpoint that does not fit the model (another algorithm or shape).
+    """
+    folder = latest_checkpoint(run_dir)
+    if folder is None:
+        return 0
+    meta = json.loads((folder / "meta.json").read_text())
+    state = torch.load(folder / "state.pt", weights_only=True)
+    state_dicts, variables = model._get_torch_save_params()
+    missing = sorted((set(state_dicts) | set(variables)) - set(state))
+    if missing:
+        raise ValueError(f"{folder}: checkpoint lacks {missing}: written by another algorithm")
+    try:
+        for name in state_dicts:
+            recursive_getattr(model, name).load_state_dict(state[name])
+        for name in variables:
+            recursive_getattr(model, name).data.copy_(state[name])
+        if isinstance(model, OffPolicyAlgorithm):
+            with np.load(folder / "replay.npz", allow_pickle=False) as replay:
+                buffer = model.replay_buffer
+                for key in REPLAY_ARRAYS:
+                    if getattr(buffer, key).shape != replay[key].shape:
+                        raise ValueError(f"replay {key} has shape {replay[key].shape}, the "
+                                         f"model's buffer {getattr(buffer, key).shape}")
+                    getattr(buffer, key)[...] = replay[key]
+                buffer.pos, buffer.full = int(replay["pos"]), bool(replay["full"])
+    except (RuntimeError, KeyError) as error:
+        raise ValueError(f"{folder}: checkpoint does not fit the model: {error}") from error
+    model.num_timesteps = meta["num_timesteps"]
+    model._n_updates = meta["n_updates"]
+    model._episode_num = meta["episodes"]
+    return int(meta["num_timesteps"])

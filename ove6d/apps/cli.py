@@ -1,0 +1,380 @@
+"""The ``ove6d`` command: one subcommand per job; ``ove6d COMMAND --help`` documents each.
+
+Only the chosen command's modules are imported, so ``ove6d --help`` and ``ove6d --version``
+answer without loading torch, MuJoCo or Gymnasium.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from ove6d import __version__
+from ove6d.config import add_config_arguments, config_from_args
+
+Handler = Callable[[argparse.Namespace], int]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``ove6d COMMAND [OPTIONS]``; return the exit status (2: usage or input error)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    top = _top_parser().parse_args(argv)
+    if top.command is None:
+        _top_parser().print_usage(sys.stderr)
+        print("ove6d: error: a command is required (ove6d --help lists them)", file=sys.stderr)
+        return 2
+    description, build = COMMANDS[top.command]
+    parser = argparse.ArgumentParser(prog=f"ove6d {top.command}", description=description)
+    handler = build(parser)
+    args = parser.parse_args(top.args)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")  # the library's reports
+    try:
+        return int(handler(args) or 0)
+    except (ValueError, FileNotFoundError, TypeError) as exc:
+        print(f"ove6d {top.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    commands = "\n".join(f"  {name:15s} {text.split(';')[0].split('. ')[0]}"
+                         for name, (text, _) in COMMANDS.items())
+    parser = argparse.ArgumentParser(
+        prog="ove6d", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="OVE6D pose estimation of unseen objects, with a MuJoCo world.",
+        epilog=f"commands:\n{commands}\n\n'ove6d COMMAND --help' shows a command's options.")
+    parser.add_argument("--version", action="version", version=f"ove6d {__version__}")
+    parser.add_argument("command", nargs="?", choices=list(COMMANDS), metavar="COMMAND")
+    parser.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    return parser
+
+
+# ---------------------------------------------------------------------- command parsers
+def _demo_parser(parser: argparse.ArgumentParser) -> Handler:
+    from ove6d.apps.demo import DemoConfig
+
+    add_config_arguments(parser, DemoConfig)
+    return _demo
+
+
+def _train_parser(parser: argparse.ArgumentParser) -> Handler:
+    for config_cls in _train_configs():
+        add_config_arguments(parser, config_cls)
+    return _train
+
+
+def _datagen_parser(parser: argparse.ArgumentParser) -> Handler:
+    from ove6d.training.datagen import DatagenConfig
+
+    add_config_arguments(parser, DatagenConfig)
+    for config_cls in _train_configs()[1:]:
+        add_config_arguments(parser, config_cls)
+    return _datagen
+
+
+def _eval_net_parser(parser: argparse.ArgumentParser) -> Handler:
+    from ove6d.apps.eval_net import EvalNetConfig
+
+    add_config_arguments(parser, EvalNetConfig)
+    return _eval_net
+
+
+def _export_weights_parser(parser: argparse.ArgumentParser) -> Handler:
+    parser.add_argument("--run", required=True, help="training run folder")
+    parser.add_argument("--name", required=True, help="weights name, e.g. ove6d-cpu")
+    parser.add_argument("--out-dir", default=None, help="destination (default: the package)")
+    return _export_weights
+
+
+def _codebook_parser(parser: argparse.ArgumentParser) -> Handler:
+    actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    add = actions.add_parser("add", help="build the codebook of a mesh or procedural object")
+    add.add_argument("--db-dir", required=True, help="codebook database folder")
+    add.add_argument("--mesh", help="mesh file (OBJ/PLY/STL/GLB/OFF)")
+    add.add_argument("--units", default="mm", choices=["m", "cm", "mm"], help="mesh file units")
+    add.add_argument("--object-id", help="id in the database (default: file stem)")
+    add.add_argument("--family", help="procedural family instead of a mesh file")
+    add.add_argument("--seed", type=int, default=0, help="procedural seed")
+    add.add_argument("--views", type=int, default=4000, help="codebook viewpoints N")
+    add.add_argument("--weights", default=None, help="network weights (default: shipped)")
+    add.add_argument("--overwrite", action="store_true", help="replace an existing codebook")
+    add.set_defaults(handler=_codebook_add)
+    listing = actions.add_parser("list", help="objects in a database")
+    listing.add_argument("--db-dir", required=True, help="codebook database folder")
+    listing.set_defaults(handler=_codebook_list)
+    remove = actions.add_parser("remove", help="delete one object's codebook")
+    remove.add_argument("--db-dir", required=True, help="codebook database folder")
+    remove.add_argument("--object-id", required=True, help="id to remove")
+    remove.set_defaults(handler=_codebook_remove)
+    return lambda args: args.handler(args)
+
+
+def _bench_parser(parser: argparse.ArgumentParser) -> Handler:
+    from ove6d.apps.clutter_bench.config import BenchConfig
+
+    add_config_arguments(parser, BenchConfig)
+    return _bench
+
+
+def _export_bop_parser(parser: argparse.ArgumentParser) -> Handler:
+    from envs.bop_export import ExportConfig
+
+    add_config_arguments(parser, ExportConfig)
+    return _export_bop
+
+
+def _estimate_parser(parser: argparse.ArgumentParser) -> Handler:
+    from ove6d.estimator import EstimatorConfig
+
+    parser.add_argument("--db-dir", required=True, help="codebook database folder")
+    parser.add_argument("--object-id", required=True, help="object id in the database")
+    parser.add_argument("--depth", required=True, help="depth image: uint16 PNG or .npy")
+    parser.add_argument("--depth-scale", type=float, default=None,
+                        help="metres per depth unit (default: 0.001 for PNG, 1 for float .npy;"
+                        " a --K JSON's depth_scale, BOP-style in mm per unit, wins)")
+    parser.add_argument("--mask", required=True,
+                        help="mask image (PNG or .npy), non-zero = object")
+    parser.add_argument("--mask-label", type=int, default=None,
+                        help="use pixels equal to this value (instance label images)")
+    parser.add_argument("--K", required=True, dest="intrinsics",
+                        help="'fx,fy,cx,cy' or a JSON file with K or fx, fy, cx, cy")
+    parser.add_argument("--weights", default=None, help="network weights (default: shipped)")
+    parser.add_argument("--out-file", default=None, help="also write the JSON to this file")
+    add_config_arguments(parser, EstimatorConfig)
+    return _estimate
+
+
+def _objects_parser(parser: argparse.ArgumentParser) -> Handler:
+    actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    listing = actions.add_parser("list", help="families, splits and metadata")
+    listing.add_argument("--objects", default="test", choices=["train", "val", "test", "heldout"],
+                         help="object split")
+    listing.add_argument("--per-family", type=int, default=1, help="objects per family")
+    listing.set_defaults(handler=_objects_list)
+    export = actions.add_parser("export", help="write OBJ + PLY and metadata JSON")
+    export.add_argument("--family", required=True, help="family name (see 'objects list')")
+    export.add_argument("--seed", type=int, required=True, help="generator seed")
+    export.add_argument("--out-dir", required=True, help="output folder")
+    export.add_argument("--units", default="mm", choices=["m", "cm", "mm"], help="file units")
+    export.set_defaults(handler=_objects_export)
+    return lambda args: args.handler(args)
+
+
+COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Handler]]] = {
+    "demo": ("estimate poses of unseen objects in physical clutter on a MuJoCo table; the main "
+             "job on embedded defaults (shipped weights, procedural objects, no downloads), "
+             "see ove6d/apps/demo.py", _demo_parser),
+    "estimate": ("pose of one object from a depth image, a mask and K (JSON out); metres, "
+                 "object-to-camera, OpenCV axes, timings on stderr", _estimate_parser),
+    "codebook": ("add, list or remove object codebooks", _codebook_parser),
+    "objects": ("list or export procedural objects", _objects_parser),
+    "bench": ("the clutter stress benchmark, methods side by side; seeded clutter scenes or a "
+              "BOP dataset, BOP'19 metrics per visible-fraction bin, see "
+              "ove6d/apps/clutter_bench/", _bench_parser),
+    "export-bop": ("write seeded clutter scenes as a BOP dataset; the scenes ove6d bench draws "
+                   "with the same seed, see envs/bop_export.py", _export_bop_parser),
+    "train": ("train the OVE6D network on MuJoCo renders; resumes a run folder, see "
+              "ove6d/training", _train_parser),
+    "datagen": ("write training batches to disk as .npz shards; see ove6d/training/datagen.py",
+                _datagen_parser),
+    "eval-net": ("score network weights against baselines; viewpoint retrieval, in-plane and "
+                 "verification accuracy on unseen objects, see ove6d/apps/eval_net.py",
+                 _eval_net_parser),
+    "export-weights": ("copy a training run's weights into a folder (default: the package)",
+                       _export_weights_parser),
+}
+"""name → (description: its first clause is the one-line help; parser builder → handler)."""
+
+
+# ---------------------------------------------------------------------- handlers
+def _demo(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from ove6d.apps.demo import DemoConfig, run_demo
+
+    config = config_from_args(DemoConfig, args)
+    summary = run_demo(config)
+    print(f"{'object':18s} {'symmetry':>10s} {'visible':>7s} {'status':>11s} {'ADD(-S)/d':>9s} "
+          f"{'+ICP':>6s} {'rot °':>6s} {'trans mm':>8s} {'ms':>6s}")
+    for o in summary["objects"]:
+        errors = (f"{o['add_cascade_m'] / o['diameter_m']:9.3f} {o['add_m'] / o['diameter_m']:6.3f} "
+                  f"{o['rotation_error_deg']:6.1f} {1000 * o['translation_error_m']:8.1f}"
+                  if "add_m" in o else f"{'—':>9s} {'—':>6s} {'—':>6s} {'—':>8s}")
+        total = o.get("timings_ms", {}).get("total", 0.0)
+        print(f"{o['name']:18s} {o['symmetry']:>10s} {o['visible_fraction']:7.2f} "
+              f"{o['status']:>11s} {errors} {total:6.1f}")
+    estimated = [o for o in summary["objects"] if o["status"] != "not visible"]
+    hits = [o.get("add_m", np.inf) < 0.1 * o["diameter_m"] for o in estimated]
+    print(f"ADD(-S) < 0.1·d: {sum(hits)}/{len(estimated)} objects at least "
+          f"{config.min_visible:.0%} visible (ICP: {summary['estimator']['icp']}); scene settled "
+          f"in {summary['settle_steps']} physics steps")
+    out = Path(config.out_dir)
+    print(f"wrote {out / 'overlay.png'}, {out / 'montage.png'} and {out / 'results.json'} in "
+          f"{summary['seconds']:.1f} s")
+    return 0
+
+
+def _train_configs() -> tuple[type, ...]:
+    from ove6d.training.augment import AugmentConfig
+    from ove6d.training.trainer import TrainConfig
+    from ove6d.training.triplets import TripletConfig
+
+    return TrainConfig, TripletConfig, AugmentConfig
+
+
+def _train(args: argparse.Namespace) -> int:
+    from ove6d.training.trainer import train
+
+    train_cls, triplet_cls, augment_cls = _train_configs()
+    out = train(config_from_args(train_cls, args), config_from_args(triplet_cls, args),
+                config_from_args(augment_cls, args))
+    print(f"run folder: {out}")
+    return 0
+
+
+def _datagen(args: argparse.Namespace) -> int:
+    from ove6d.training.datagen import DatagenConfig, generate
+
+    _, triplet_cls, augment_cls = _train_configs()
+    out = generate(config_from_args(DatagenConfig, args), config_from_args(triplet_cls, args),
+                   config_from_args(augment_cls, args))
+    print(f"wrote shards and dataset.json to {out}")
+    return 0
+
+
+def _eval_net(args: argparse.Namespace) -> int:
+    from ove6d.apps.eval_net import EvalNetConfig, evaluate
+
+    config = config_from_args(EvalNetConfig, args)
+    results = evaluate(config)
+    print((Path(config.out_dir) / "table.md").read_text())
+    print(f"wrote {config.out_dir}/results.json in {results['seconds']:.0f} s")
+    return 0
+
+
+def _export_weights(args: argparse.Namespace) -> int:
+    from ove6d.pretrained import WEIGHTS_DIR, export_run
+
+    path = export_run(args.run, args.name, args.out_dir or WEIGHTS_DIR)
+    print(f"wrote {path} with its .json config and training log")
+    return 0
+
+
+def _codebook_add(args: argparse.Namespace) -> int:
+    from ove6d.codebook import CodebookDatabase
+    from ove6d.mesh import load_object_model
+    from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
+
+    if bool(args.mesh) == bool(args.family):
+        raise ValueError("give either --mesh or --family")
+    if args.mesh:
+        # The file's own frame: estimated poses come back in it.
+        obj = load_object_model(args.mesh, units=args.units, name=args.object_id, center=False)
+    else:
+        from ove6d.objects.library import make_object
+
+        obj = make_object(args.family, args.seed)
+    network = load_network(weights_path(args.weights or DEFAULT_WEIGHTS))
+    codebook = CodebookDatabase(args.db_dir).add(network, obj, args.views, args.overwrite,
+                                             progress=True)
+    print(f"added {obj.name} ({args.views} views, diameter {1000 * obj.diameter_m:.1f} mm) in "
+          f"{codebook.meta['build_seconds']:.1f} s to {args.db_dir}")
+    return 0
+
+
+def _codebook_list(args: argparse.Namespace) -> int:
+    from ove6d.codebook import CodebookDatabase
+
+    for meta in CodebookDatabase(args.db_dir).list():
+        print(f"{meta['object_id']:24s} {meta['views']:6d} views  diameter "
+              f"{1000 * meta['diameter_m']:7.1f} mm  weights {meta['weights_id']}")
+    return 0
+
+
+def _codebook_remove(args: argparse.Namespace) -> int:
+    from ove6d.codebook import CodebookDatabase
+
+    CodebookDatabase(args.db_dir).remove(args.object_id)
+    print(f"removed {args.object_id} from {args.db_dir}")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from ove6d.apps.clutter_bench.config import BenchConfig
+    from ove6d.apps.clutter_bench.report import format_summary
+    from ove6d.apps.clutter_bench.run import run_bench
+
+    config = config_from_args(BenchConfig, args)
+    results = run_bench(config)
+    print(format_summary(results))
+    csv_note = ", BOP results CSVs" if config.bop_root else ""
+    print(f"{results['targets']} targets in {results['seconds']:.0f} s; wrote results.json, "
+          f"targets.csv{csv_note} and plots to {config.out_dir}")
+    return 0
+
+
+def _export_bop(args: argparse.Namespace) -> int:
+    from envs.bop_export import ExportConfig, export_bop
+
+    config = config_from_args(ExportConfig, args)
+    summary = export_bop(config)
+    print(f"wrote {config.scenes} scenes, {summary['objects']} models and "
+          f"{summary['targets']} targets to {config.out_dir}")
+    return 0
+
+
+def _estimate(args: argparse.Namespace) -> int:
+    from ove6d.camera import Camera
+    from ove6d.codebook import CodebookDatabase
+    from ove6d.estimator import EstimatorConfig, PoseEstimator
+    from ove6d.inout import load_depth, load_mask, parse_intrinsics
+    from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
+
+    K, camera_info = parse_intrinsics(args.intrinsics)
+    scale = args.depth_scale
+    if "depth_scale" in camera_info:  # BOP: millimetres per unit
+        scale = 0.001 * float(camera_info["depth_scale"])
+    depth = load_depth(args.depth, scale)
+    mask = load_mask(args.mask, args.mask_label)
+    camera = Camera.from_K(K, depth.shape[1], depth.shape[0])
+    network = load_network(weights_path(args.weights or DEFAULT_WEIGHTS))
+    config = config_from_args(EstimatorConfig, args)
+    with PoseEstimator(network, CodebookDatabase(args.db_dir), config) as estimator:
+        result = estimator.estimate_one(depth, camera, args.object_id, mask)
+    text = json.dumps(result.to_json(), indent=2)
+    print(text)
+    if args.out_file:
+        Path(args.out_file).write_text(text)
+    stages = ", ".join(f"{k} {v:.1f}" for k, v in result.timings_ms.items())
+    print(f"{result.object_id}: {result.status}, score {result.score:.3f}; ms: {stages}",
+          file=sys.stderr)
+    return 0 if result.ok else 1
+
+
+def _objects_list(args: argparse.Namespace) -> int:
+    from ove6d.objects.library import make_object, split_keys
+
+    for family, seed in split_keys(args.objects, args.per_family):
+        print(json.dumps(make_object(family, seed).metadata()))
+    return 0
+
+
+def _objects_export(args: argparse.Namespace) -> int:
+    from ove6d.mesh import export_mesh
+    from ove6d.objects.library import make_object
+
+    obj = make_object(args.family, args.seed)
+    out = Path(args.out_dir)
+    for suffix in (".obj", ".ply"):
+        export_mesh(obj.mesh, out / f"{obj.name}{suffix}", units=args.units)
+    meta = {**obj.metadata(), "units": args.units, **obj.symmetry.to_bop()}
+    (out / f"{obj.name}.json").write_text(json.dumps(meta, indent=2))
+    print(f"wrote {out / obj.name}.obj, .ply and .json ({args.units})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,82 @@
+"""The clutter benchmark's settings (``ove6d bench``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Literal, get_args
+
+from envs.sensor import DepthNoiseLevel
+from ove6d.cache import default_codebook_dir
+from ove6d.config import check_choices
+from ove6d.estimator import EstimatorConfig
+from ove6d.pretrained import DEFAULT_WEIGHTS
+
+Method = Literal["ove6d", "ove6d+icp", "histogram", "histogram+icp", "fpfh+ransac+icp",
+                 "centroid+icp"]
+METHODS: tuple[str, ...] = get_args(Method)
+"""OVE6D without and with ICP; the same cascade with the non-learned histogram retrieval; the
+classic depth-only peer; the centroid with the identity rotation + ICP."""
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    out_dir: str = field(default="outputs/bench", metadata={"help": "output folder"})
+    db_dir: str = field(default_factory=default_codebook_dir, metadata={
+        "help": "codebook database (built on first use, reused after; default: the user "
+                "cache, $OVE6D_CACHE/codebooks)"})
+    weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or file"})
+    objects: str = field(default="test", metadata={
+        "help": "test, heldout, or a folder of mesh files (see --units)"})
+    units: Literal["m", "cm", "mm"] = field(default="mm", metadata={
+        "help": "units of the mesh files in a folder"})
+    per_family: int = field(default=2, metadata={"help": "procedural objects per family"})
+    scenes: int = field(default=50, metadata={"help": "clutter scenes"})
+    objects_min: int = field(default=6, metadata={"help": "fewest objects per scene"})
+    objects_max: int = field(default=10, metadata={"help": "most objects per scene"})
+    min_visible: float = field(default=0.1, metadata={"help": "targets are at least this visible"})
+    depth_noise: DepthNoiseLevel = field(default="none", metadata={"help": "depth noise level"})
+    masks: str = field(default="gt", metadata={
+        "help": "gt, mild, moderate or severe; with --bop-root also mask_visib (= gt) or a "
+                "folder of masks laid out like the split (SCENE/IM_GT.png)"})
+    views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
+    methods: tuple[Method, ...] = field(default=METHODS, metadata={"help": "methods to run"})
+    overlays: int = field(default=3, metadata={"help": "frames drawn with poses"})
+    seed: int = field(default=0, metadata={"help": "seed of scenes, noise and masks"})
+    bop_root: str = field(default="", metadata={
+        "help": "evaluate on a BOP dataset in this folder instead of simulated scenes"})
+    bop_split: str = field(default="test", metadata={"help": "BOP split folder"})
+    bop_models: str = field(default="models", metadata={
+        "help": "BOP models folder under the root (T-LESS: models_cad)"})
+    bop_camera: str = field(default="camera.json", metadata={
+        "help": "BOP camera file under the root (T-LESS: camera_primesense.json)"})
+    targets: str = field(default="", metadata={
+        "help": "BOP targets JSON (default: ROOT/test_targets_bop19.json, else all instances)"})
+    images: int = field(default=0, metadata={"help": "BOP: the first N images only (0 = all)"})
+    quick: bool = field(default=False, metadata={
+        "help": "smoke preset: 3 scenes of 4-6 objects, 500-view codebooks"})
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig, metadata={
+        "hide": ("icp", "retrieval")})  # the methods set these
+    """OVE6D's cascade settings (icp and retrieval follow the method)."""
+
+    def __post_init__(self) -> None:
+        check_choices(self)
+        for name in ("per_family", "scenes", "objects_min", "views"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"BenchConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.objects_max < self.objects_min:
+            raise ValueError(f"objects_max ({self.objects_max}) < objects_min "
+                             f"({self.objects_min})")
+        if not self.methods:
+            raise ValueError("BenchConfig.methods is empty")
+
+    def resolved(self) -> BenchConfig:
+        """The config with the quick preset applied."""
+        if not self.quick:
+            return self
+        return replace(self, scenes=min(self.scenes, 3), objects_min=4, objects_max=6, views=500,
+                       quick=False)
+
+    def method_estimator(self, method: str) -> EstimatorConfig:
+        """The cascade settings of one of OVE6D's methods (ICP and retrieval from its name)."""
+        return replace(self.estimator, icp="after" if method.endswith("+icp") else "off",
+                       retrieval="histogram" if method.startswith("histogram") else "learned")

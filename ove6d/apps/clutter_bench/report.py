@@ -1,0 +1,100 @@
+"""The benchmark's outputs: ``results.json``, ``targets.csv``, the plots and the terminal
+table."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ove6d.apps.clutter_bench.scoring import VISIBILITY_BINS
+
+
+def write_outputs(out: Path, rows: list[dict], results: dict) -> None:
+    """``results.json``, ``targets.csv``, ``recall_vs_visibility.png`` and ``error_cdf.png``."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    with open(out / "targets.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["scene"])
+        writer.writeheader()
+        writer.writerows(rows)
+    plot_recall_vs_visibility(out / "recall_vs_visibility.png", results)
+    plot_error_cdfs(out / "error_cdf.png", rows, list(results["methods"]))
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_recall_vs_visibility(path: Path, results: dict) -> None:
+    """ADD(-S) recall per visible-fraction bin, one line per method."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    centres = [(lo + min(hi, 1.0)) / 2 for lo, hi in VISIBILITY_BINS]
+    for m, agg in results["methods"].items():
+        ax.plot(centres, [100 * b.get("add_recall", np.nan) for b in agg["bins"].values()],
+                "o-", label=m)
+    ax.set(xlabel="visible fraction of the target", ylabel="ADD(-S) recall at 0.1·d (%)",
+           title="Recall under occlusion", ylim=(0, 100))
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_error_cdfs(path: Path, rows: list[dict], methods: list[str]) -> None:
+    """Cumulative distributions of the rotation and translation errors per method."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    for m in methods:
+        for ax, key, limit in ((axes[0], "rotation_deg", 180), (axes[1], "translation_mm", 100)):
+            values = np.sort(np.nan_to_num([r[key] for r in rows if r["method"] == m],
+                                           nan=np.inf))
+            if len(values):
+                ax.plot(values, np.arange(1, len(values) + 1) / len(values), label=m)
+                ax.set_xlim(0, limit)
+    axes[0].set(xlabel="rotation error (°, symmetry-aware)", ylabel="fraction of targets")
+    axes[1].set(xlabel="translation error (mm)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def format_summary(results: dict) -> str:
+    """The terminal table: per method, all targets and those at least 30 % visible, then
+    ADD(-S) and AR per visible-fraction bin."""
+    lines = ["| method | targets | ADD(-S) | ≥30 % visible | AR | AR_VSD | AR_MSSD | AR_MSPD "
+             "| rot ° | trans mm | ms |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for m, agg in results["methods"].items():
+        a, v = agg["all"], agg["visible_0.3"]
+        if not a.get("targets"):
+            continue
+        lines.append(f"| {m} | {a['targets']} | {100 * a['add_recall']:.1f} | "
+                     f"{100 * v.get('add_recall', np.nan):.1f} | {100 * a['ar']:.1f} | "
+                     f"{100 * a['ar_vsd']:.1f} | {100 * a['ar_mssd']:.1f} | "
+                     f"{100 * a['ar_mspd']:.1f} | {a['rotation_median_deg']:.1f} | "
+                     f"{a['translation_median_mm']:.1f} | {a['ms_median']:.0f} |")
+    methods = [m for m, agg in results["methods"].items() if agg["all"].get("targets")]
+    if methods:
+        first = results["methods"][methods[0]]["bins"]
+        lines += ["", "ADD(-S) recall / AR (%) per visible-fraction bin:", "",
+                  "| visible fraction | targets | " + " | ".join(methods) + " |",
+                  "| --- | ---: |" + " ---: |" * len(methods)]
+        for label, b in first.items():
+            cells = [results["methods"][m]["bins"][label] for m in methods]
+            lines.append(f"| {label} | {b['targets']} | " + " | ".join(
+                f"{100 * c['add_recall']:.0f} / {100 * c['ar']:.0f}" if c["targets"] else "—"
+                for c in cells) + " |")
+    return "\n".join(lines) + "\n"
