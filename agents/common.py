@@ -16,7 +16,7 @@ from dataclasses import replace
 import gymnasium as gym
 
 import envs  # noqa: F401  (registers the environments)
-from envs.scene import SceneConfig
+from envs.scene import clutter_preset
 from envs.wrappers import PoseEstimationConfig, PoseEstimationWrapper
 
 ENV_IDS = ("OVE6D/ClutterGrasp-v0", "OVE6D/ClutterPick-v0")
@@ -35,14 +35,19 @@ def pose_config(poses: str, views: int | None = None) -> PoseEstimationConfig:
     return config if views is None else replace(config, views=views)
 
 
-def make_env(env_id: str, poses: str, views: int | None = None, objects_max: int = 10,
-             progress: bool = False, **env_kwargs) -> PoseEstimationWrapper:
-    """``gym.make(env_id, **env_kwargs)`` behind the pose-estimation wrapper for ``poses``;
-    scenes hold 6-10 objects (fewer when ``objects_max`` < 10: from half of it up)."""
+def make_env(env_id: str, poses: str, views: int | None = None, objects_max: int | None = None,
+             clutter: str = "light", progress: bool = False,
+             **env_kwargs) -> PoseEstimationWrapper:
+    """``gym.make(env_id, clutter=clutter, **env_kwargs)`` behind the pose-estimation wrapper
+    for ``poses``. Scenes hold the preset's object counts (light: 6-10); ``objects_max``
+    caps them (from half of it up)."""
     if env_id not in ENV_IDS:
         raise ValueError(f"env_id must be one of {ENV_IDS}, got {env_id!r}")
-    if objects_max < 1:
-        raise ValueError(f"objects_max must be >= 1, got {objects_max}")
-    scene = SceneConfig(objects_min=min(6, max(1, objects_max // 2)), objects_max=objects_max)
+    scene = clutter_preset(clutter)
+    if objects_max is not None:
+        if objects_max < 1:
+            raise ValueError(f"objects_max must be >= 1, got {objects_max}")
+        scene = replace(scene, objects_max=objects_max,
+                        objects_min=min(scene.objects_min, max(1, objects_max // 2)))
     return PoseEstimationWrapper(gym.make(env_id, scene_config=scene, **env_kwargs),
                                  pose_config(poses, views), progress=progress)

@@ -1,9 +1,10 @@
 """Environment throughput on this machine: ``python -m envs.bench``.
 
-For both pick environments with default clutter (6-10 objects, 320×240 camera): reset time
-(settling and target choice included) and its settle steps, and environment steps per second
-with random actions, without images and with depth + segmentation observations. A
-``ClutterGrasp-v0`` step is a whole grasp primitive (about 1,500 physics steps).
+For both pick environments with the ``light`` clutter preset (6-10 objects, 320×240 camera):
+reset time (settling and target choice included) and its settle steps, and environment steps
+per second with random actions, without images and with depth + segmentation observations; for
+the ``dense`` and ``bin`` presets the same for ``ClutterPick-v0`` with state observations. A
+``ClutterGrasp-v0`` step is a whole grasp primitive (about 1,800 physics steps).
 """
 
 from __future__ import annotations
@@ -19,8 +20,9 @@ import numpy as np
 import envs  # noqa: F401  (registers the ids)
 
 
-def bench(env_id: str, episodes: int, steps: int, image_observations: bool) -> dict:
-    env = gym.make(env_id, image_observations=image_observations)
+def bench(env_id: str, episodes: int, steps: int, image_observations: bool,
+          clutter: str = "light") -> dict:
+    env = gym.make(env_id, image_observations=image_observations, clutter=clutter)
     env.action_space.seed(0)
     resets, settle, step_time, count = [], [], 0.0, 0
     for episode in range(episodes):
@@ -36,7 +38,8 @@ def bench(env_id: str, episodes: int, steps: int, image_observations: bool) -> d
                 break
         step_time += time.perf_counter() - start
     env.close()
-    return {"env": env_id, "images": image_observations, "reset_s": float(np.mean(resets)),
+    return {"env": env_id, "clutter": clutter, "images": image_observations,
+            "reset_s": float(np.mean(resets)),
             "settle_steps": float(np.mean(settle)), "steps_per_s": count / step_time}
 
 
@@ -48,12 +51,14 @@ def main(argv: list[str] | None = None) -> int:
     rows = [bench(env_id, args.episodes, args.steps, images)
             for env_id in ("OVE6D/ClutterPick-v0", "OVE6D/ClutterGrasp-v0")
             for images in (False, True)]
-    print("| environment | observations | reset (s) | settle steps | env steps/s |")
-    print("| --- | --- | ---: | ---: | ---: |")
+    rows += [bench("OVE6D/ClutterPick-v0", args.episodes, args.steps, False, clutter)
+             for clutter in ("dense", "bin")]
+    print("| environment | clutter | observations | reset (s) | settle steps | env steps/s |")
+    print("| --- | --- | --- | ---: | ---: | ---: |")
     for r in rows:
         kind = "state + depth + segmentation" if r["images"] else "state"
-        print(f"| {r['env']} | {kind} | {r['reset_s']:.2f} | {r['settle_steps']:.0f} | "
-              f"{r['steps_per_s']:.1f} |")
+        print(f"| {r['env']} | {r['clutter']} | {kind} | {r['reset_s']:.2f} | "
+              f"{r['settle_steps']:.0f} | {r['steps_per_s']:.1f} |")
     print(json.dumps(rows))
     return 0
 

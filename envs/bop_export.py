@@ -17,16 +17,18 @@ import shutil
 import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import cv2
 import numpy as np
 from tqdm import tqdm
 
-from envs.scene import ClutterScene, SceneConfig
+from envs.scene import ClutterLevel, ClutterScene, clutter_config
 from ove6d.bop import TARGETS_FILE, bbox_xywh, image_name, model_name, models_info_entry
 from ove6d.camera import Camera
+from ove6d.config import check_choices
 from ove6d.mesh import export_mesh
-from ove6d.objects.library import SPLITS, make_object, split_keys
+from ove6d.objects.library import make_object, per_family_for, split_keys
 
 
 @dataclass(frozen=True)
@@ -35,10 +37,15 @@ class ExportConfig:
         "help": "dataset folder to create (its name is the dataset name: no '_' or '-')"})
     scenes: int = field(default=10, metadata={"help": "clutter scenes (one image each)"})
     seed: int = field(default=0, metadata={"help": "seed of the scenes (as ove6d bench)"})
-    objects: str = field(default="test", metadata={"help": f"object split {SPLITS}"})
-    per_family: int = field(default=2, metadata={"help": "procedural objects per family"})
-    objects_min: int = field(default=6, metadata={"help": "fewest objects per scene"})
-    objects_max: int = field(default=10, metadata={"help": "most objects per scene"})
+    objects: Literal["train", "val", "test", "heldout"] = field(default="test", metadata={
+        "help": "object split"})
+    clutter: ClutterLevel = field(default="light", metadata={"help": "clutter preset"})
+    per_family: int = field(default=0, metadata={
+        "help": "procedural objects per family (0: 2, or enough for the preset's scenes)"})
+    objects_min: int = field(default=0, metadata={
+        "help": "fewest objects per scene (0: the preset's)"})
+    objects_max: int = field(default=0, metadata={
+        "help": "most objects per scene (0: the preset's)"})
     min_visible: float = field(default=0.1, metadata={
         "help": "objects at least this visible become targets"})
     depth_scale: float = field(default=0.1, metadata={
@@ -48,10 +55,10 @@ class ExportConfig:
         "help": "replace an existing dataset folder (once the new one is complete)"})
 
     def __post_init__(self) -> None:
-        if self.objects not in SPLITS:
-            raise ValueError(f"objects must be one of {SPLITS}, got {self.objects!r}")
-        if self.scenes < 1 or self.per_family < 1:
-            raise ValueError("scenes and per_family must be >= 1")
+        check_choices(self)
+        if self.scenes < 1 or min(self.per_family, self.objects_min, self.objects_max) < 0:
+            raise ValueError("scenes must be >= 1 and per_family, objects_min, objects_max >= 0")
+        clutter_config(self.clutter, self.objects_min, self.objects_max)  # min <= max
         if not self.depth_scale > 0:
             raise ValueError(f"depth_scale must be > 0, got {self.depth_scale}")
         name = Path(self.out_dir).name
@@ -82,7 +89,9 @@ def export_bop(config: ExportConfig) -> dict:
 
 
 def _write_dataset(config: ExportConfig, root: Path) -> dict:
-    pool = [make_object(f, s) for f, s in split_keys(config.objects, config.per_family)]
+    scene_config = clutter_config(config.clutter, config.objects_min, config.objects_max)
+    per_family = config.per_family or per_family_for(config.objects, scene_config.objects_max)
+    pool = [make_object(f, s) for f, s in split_keys(config.objects, per_family)]
     obj_ids = {o.name: i + 1 for i, o in enumerate(pool)}
     camera = Camera.linemod()
     _write_json(root / "camera.json", {"cx": camera.cx, "cy": camera.cy,
@@ -95,8 +104,8 @@ def _write_dataset(config: ExportConfig, root: Path) -> dict:
                 {str(obj_ids[o.name]): models_info_entry(o) for o in pool})
     _write_json(root / "models" / "objects.json",  # which procedural object each id is
                 {str(obj_ids[o.name]): o.metadata() for o in pool})
-    scene = ClutterScene(pool, SceneConfig(objects_min=config.objects_min,
-                                           objects_max=min(config.objects_max, len(pool))), camera)
+    scene = ClutterScene(pool, clutter_config(config.clutter, config.objects_min,
+                                              config.objects_max, len(pool)), camera)
     targets = []
     try:
         for s in tqdm(range(config.scenes), desc="export-bop", unit="scene"):

@@ -16,9 +16,9 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.gripper import MAX_OPENING_M, narrowest_width
-from envs.scene import ClutterScene, SceneConfig, posed_hull_points
+from envs.scene import ClutterLevel, ClutterScene, SceneConfig, clutter_preset, posed_hull_points
 from ove6d.camera import Camera
-from ove6d.objects.library import SPLITS, TabletopObject, make_object, split_keys
+from ove6d.objects.library import SPLITS, TabletopObject, make_object, per_family_for, split_keys
 from ove6d.transforms import quat_wxyz_from_matrix
 
 LIFT_SUCCESS_M = 0.10
@@ -53,8 +53,12 @@ class ClutterEnv(gym.Env):
         render_mode: None, "rgb_array" (the depth camera's colour view, (H, W, 3) uint8) or
             "depth_array" (its z-depth, (H, W) float32 metres).
         objects: a split name ("train", "val", "test", "heldout") or a list of objects.
-        pool_per_family: objects per family in a split's pool.
-        scene_config: scene sampling; its object counts bound the clutter.
+        pool_per_family: objects per family in a split's pool (default: 2, or more when the
+            scenes need more objects).
+        clutter: the clutter preset, ``light``, ``dense`` or ``bin``
+            (:data:`envs.scene.CLUTTER_PRESETS`).
+        scene_config: scene sampling instead of the preset's; its object counts bound the
+            clutter.
         camera: the depth camera's intrinsics (default :func:`default_camera`).
         reward_type: "sparse" (1 on success) or "dense" (shaped, see :meth:`_reward`).
         image_observations: add depth, segmentation and the target's label to observations.
@@ -65,7 +69,8 @@ class ClutterEnv(gym.Env):
     """``render_fps``: simulated frames per second of one step (subclasses set theirs)."""
 
     def __init__(self, render_mode: str | None = None,
-                 objects: str | Sequence[TabletopObject] = "test", pool_per_family: int = 2,
+                 objects: str | Sequence[TabletopObject] = "test",
+                 pool_per_family: int | None = None, clutter: ClutterLevel = "light",
                  scene_config: SceneConfig | None = None, camera: Camera | None = None,
                  reward_type: str = "sparse", image_observations: bool = False,
                  target_min_visible: float = 0.3) -> None:
@@ -78,6 +83,10 @@ class ClutterEnv(gym.Env):
         self.reward_type = reward_type
         self.image_observations = image_observations
         self.target_min_visible = target_min_visible
+        scene_config = scene_config or clutter_preset(clutter)
+        if pool_per_family is None:
+            pool_per_family = per_family_for(objects if isinstance(objects, str) else "test",
+                                             scene_config.objects_max)
         self.scene = ClutterScene(object_pool(objects, pool_per_family), scene_config,
                                   camera or default_camera())
         self.gripper = self.scene.gripper

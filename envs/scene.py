@@ -8,6 +8,11 @@ t_obj2cam_m`` (OpenCV camera axes). An object's frame is its mesh's canonical fr
 origin = mesh origin; MuJoCo's internal mesh recentring is undone by the geom offset it adds).
 Objects of the pool that are not in the current scene are *parked*: hidden, collision-free,
 gravity-compensated, far from the table.
+
+Clutter presets (:data:`CLUTTER_PRESETS`, :func:`clutter_preset`): ``light`` (6-10 objects
+spread out: most are more than 90 % visible), ``dense`` (12-20 objects dropped onto a small
+area, so that they lean on, stack on and hide each other) and ``bin`` (15-25 objects in a
+tote with walls, the camera looking in from above).
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
+from typing import Literal
 
 import mujoco
 import numpy as np
@@ -53,6 +59,9 @@ class SceneConfig:
     workspace_half_m: float = field(default=1.5, metadata={
         "help": "objects farther out (or below the floor) have left the workspace: the "
                 "simulation flung them (falling off the table onto the floor is physics)"})
+    tote_half_m: float = field(default=0.0, metadata={
+        "help": "inner half-width of a tote on the table centre (0: no tote)"})
+    tote_height_m: float = field(default=0.12, metadata={"help": "height of the tote's walls"})
 
     def __post_init__(self) -> None:
         if not 1 <= self.objects_min <= self.objects_max:
@@ -67,6 +76,48 @@ class SceneConfig:
         if not 0 < lo <= hi < 90:
             raise ValueError(f"camera_elevation_deg must lie in (0, 90), got "
                              f"{self.camera_elevation_deg}")
+        if not 0.0 <= self.tote_half_m <= 0.35 or self.tote_height_m <= 0:
+            raise ValueError(f"tote_half_m must lie in [0, 0.35] (the table is 0.4) and "
+                             f"tote_height_m be > 0, got {self.tote_half_m}, "
+                             f"{self.tote_height_m}")
+        if self.tote_half_m and self.drop_spread_m > self.tote_half_m:
+            raise ValueError(f"drop_spread_m ({self.drop_spread_m}) must not exceed "
+                             f"tote_half_m ({self.tote_half_m})")
+
+
+ClutterLevel = Literal["light", "dense", "bin"]
+CLUTTER_PRESETS: dict[str, SceneConfig] = {
+    "light": SceneConfig(),
+    "dense": SceneConfig(objects_min=14, objects_max=20, drop_spread_m=0.05, drop_height_m=0.3,
+                         settle_max_steps=4000, camera_distance_m=(0.45, 0.9),
+                         camera_elevation_deg=(12.0, 45.0)),
+    "bin": SceneConfig(objects_min=15, objects_max=25, drop_spread_m=0.15, drop_height_m=0.4,
+                       settle_max_steps=4000, tote_half_m=0.2, tote_height_m=0.15,
+                       camera_distance_m=(0.55, 1.0), camera_elevation_deg=(55.0, 85.0)),
+}
+"""Named clutter levels (see the module docstring)."""
+
+
+def clutter_preset(name: str) -> SceneConfig:
+    """The :class:`SceneConfig` of a named clutter level.
+
+    Raises:
+        ValueError: an unknown name.
+    """
+    if name not in CLUTTER_PRESETS:
+        raise ValueError(f"unknown clutter preset {name!r}; choose from {list(CLUTTER_PRESETS)}")
+    return CLUTTER_PRESETS[name]
+
+
+def clutter_config(name: str, objects_min: int = 0, objects_max: int = 0,
+                   pool_size: int | None = None) -> SceneConfig:
+    """A clutter preset with its object counts overridden (0 keeps the preset's) and capped
+    at ``pool_size`` objects."""
+    preset = clutter_preset(name)
+    low, high = objects_min or preset.objects_min, objects_max or preset.objects_max
+    if pool_size is not None:
+        low, high = min(low, pool_size), min(high, pool_size)
+    return replace(preset, objects_min=low, objects_max=high)
 
 
 @dataclass(frozen=True)
@@ -123,7 +174,7 @@ class ClutterScene:
                              f"{self.config.objects_max}")
         self.pool = list(pool)
         self.camera = camera or Camera.linemod()
-        self.model = _build_model(self.pool, self.camera)
+        self.model = _build_model(self.pool, self.camera, self.config)
         self.data = mujoco.MjData(self.model)
         m = self.model
         self._bodies = np.array([m.body(f"object{i}").id for i in range(len(pool))])
@@ -320,9 +371,10 @@ class ClutterScene:
             self.data.qpos[q + 3 : q + 7] = [1.0, 0.0, 0.0, 0.0]
 
     def _off_table(self) -> np.ndarray:
-        """(N,) bool: scene objects whose origin is below the table top or beyond its edge."""
+        """(N,) bool: scene objects whose origin is below the table top or beyond its edge
+        (beyond the tote's walls when there is one)."""
         _, t = self.object_poses()
-        half = self.model.geom("table_top").size[0]
+        half = self.config.tote_half_m or self.model.geom("table_top").size[0]
         return (t[:, 2] < -0.02) | (np.abs(t[:, :2]) > half).any(axis=1)
 
     def _drop(self, rng: np.random.Generator, indices: list[int], above_all: bool = False
@@ -398,17 +450,38 @@ class ClutterScene:
         return self._mesh_renderer
 
 
+TOTE_WALL_M = 0.03  # thick enough that settling objects never sink through
+
+
+def _add_tote(spec: mujoco.MjSpec, half_m: float, height_m: float) -> None:
+    """Four walls standing on the table around its centre (the table top is the floor)."""
+    tote = spec.worldbody.add_body(name="tote")
+    out = half_m + TOTE_WALL_M / 2
+    for k, (x, y, sx, sy) in enumerate([(out, 0, TOTE_WALL_M / 2, out + TOTE_WALL_M / 2),
+                                        (-out, 0, TOTE_WALL_M / 2, out + TOTE_WALL_M / 2),
+                                        (0, out, out + TOTE_WALL_M / 2, TOTE_WALL_M / 2),
+                                        (0, -out, out + TOTE_WALL_M / 2, TOTE_WALL_M / 2)]):
+        tote.add_geom(name=f"tote_wall{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                      size=[sx, sy, height_m / 2], pos=[x, y, height_m / 2],
+                      rgba=[0.35, 0.45, 0.6, 1.0], contype=1, conaffinity=1, condim=4,
+                      friction=[0.8, 0.02, 0.002])
+
+
 def posed_hull_points(mesh, R_obj2table: np.ndarray, t_obj2table_m: np.ndarray) -> np.ndarray:
     """Convex-hull vertices (V, 3) of ``mesh`` at a pose, in the table frame."""
     return np.asarray(mesh.convex_hull.vertices) @ np.asarray(R_obj2table).T + t_obj2table_m
 
 
-def _build_model(pool: Sequence[TabletopObject], camera: Camera) -> mujoco.MjModel:
-    """The tabletop asset plus one free body per pool object (visual mesh + convex pieces)."""
+def _build_model(pool: Sequence[TabletopObject], camera: Camera, config: SceneConfig
+                 ) -> mujoco.MjModel:
+    """The tabletop asset, a tote when the config has one, and one free body per pool object
+    (visual mesh + convex pieces)."""
     with resources.as_file(resources.files("envs") / "assets" / ASSET) as path:
         spec = mujoco.MjSpec.from_file(str(path))
     spec.visual.global_.offwidth = max(camera.width, 640)
     spec.visual.global_.offheight = max(camera.height, 480)
+    if config.tote_half_m:
+        _add_tote(spec, config.tote_half_m, config.tote_height_m)
     for i, obj in enumerate(pool):
         if not obj.collision_parts:
             raise ValueError(f"object {obj.name!r} has no collision pieces")

@@ -1,5 +1,6 @@
 """The main job on embedded defaults: procedural test objects (never trained on) dropped into
-physical clutter on a MuJoCo table, seen by the LINEMOD camera; codebooks built (or reused)
+dense physical clutter on a MuJoCo table (they lean on, stack on and hide each other), seen by
+the LINEMOD camera; codebooks built (or reused)
 with the shipped weights; every visible object's pose estimated from the depth image and its
 visible mask; errors against simulator ground truth tabulated; an overlay of estimated and true
 outlines written.
@@ -17,7 +18,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from envs.scene import ClutterScene, SceneConfig
+from envs.scene import ClutterLevel, ClutterScene, clutter_config
 from ove6d.cache import default_codebook_dir
 from ove6d.camera import Camera
 from ove6d.codebook import CodebookDatabase
@@ -39,7 +40,9 @@ class DemoConfig:
     weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or .safetensors"})
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
     seed: int = field(default=0, metadata={"help": "seed of the arrangement"})
-    objects_max: int = field(default=6, metadata={"help": "objects on the table"})
+    clutter: ClutterLevel = field(default="dense", metadata={
+        "help": "clutter preset: how the objects are dropped and seen"})
+    objects_max: int = field(default=12, metadata={"help": "objects on the table"})
     objects: Literal["test", "heldout"] = field(default="test", metadata={
         "help": "object split"})
     min_visible: float = field(default=0.1, metadata={
@@ -64,8 +67,8 @@ def run_demo(config: DemoConfig) -> dict:
     keys = split_keys(config.objects, per_family=3)
     chosen = [keys[i] for i in rng.choice(len(keys), size=config.objects_max, replace=False)]
     objects = [make_object(family, seed) for family, seed in chosen]
-    scene = ClutterScene(objects, SceneConfig(objects_min=config.objects_max,
-                                              objects_max=config.objects_max), Camera.linemod())
+    scene = ClutterScene(objects, clutter_config(config.clutter, config.objects_max,
+                                                 config.objects_max), Camera.linemod())
     settle_steps = scene.reset(rng)
     frame = scene.render()
     scene.close()

@@ -88,6 +88,13 @@ def split_of(family: str, seed: int) -> str:
     return {8: "val", 9: "test"}.get(seed % 10, "train")
 
 
+def per_family_for(split: str, objects: int, least: int = 2) -> int:
+    """Objects per family (at least ``least``) for a pool of ``split`` that holds ``objects``
+    objects or more: enough for scenes of that many."""
+    families = len(HELDOUT_FAMILIES if split == "heldout" else TRAIN_FAMILIES)
+    return max(least, -(-objects // families))
+
+
 def split_keys(split: str, per_family: int, families: tuple[str, ...] | None = None
                ) -> list[tuple[str, int]]:
     """The first ``per_family`` ``(family, seed)`` keys of ``split`` for each family, in a fixed

@@ -108,3 +108,29 @@ def test_an_object_cut_by_the_border_counts_its_whole_silhouette():
     assert x < 0 and abs(x - (whole.bbox_obj[k][0] - shift_px)) <= 1
     assert abs(w - whole.bbox_obj[k][2]) <= 1 and abs(h - whole.bbox_obj[k][3]) <= 1
     assert cut.visible_fraction[k] <= cut.masks_full[k].sum() / cut.px_count_all[k] + 1e-9
+
+
+@pytest.mark.parametrize("name, scenes", [("dense", 3), ("bin", 2)])
+def test_occluding_presets_fill_every_visibility_bin_without_interpenetration(name, scenes):
+    from envs.scene import clutter_preset
+    from ove6d.objects.library import per_family_for
+
+    config = clutter_preset(name)
+    pool = [make_object(f, s) for f, s in split_keys("test", per_family_for("test",
+                                                                            config.objects_max))]
+    scene = ClutterScene(pool, config, Camera.linemod())
+    fractions = []
+    try:
+        for s in range(scenes):
+            scene.reset(np.random.default_rng([0, s]))
+            assert len(scene.active) >= config.objects_min - 3  # few fell out and were dropped
+            assert min(scene.data.contact.dist, default=0.0) > -0.005  # resting, not inside
+            if config.tote_half_m:
+                _, t = scene.object_poses()
+                assert (np.abs(t[:, :2]) <= config.tote_half_m).all()
+            fraction = scene.render().visible_fraction
+            fractions += list(fraction[fraction >= 0.1])
+    finally:
+        scene.close()
+    counts = np.histogram(fractions, [0.1, 0.3, 0.5, 0.7, 0.9, 1.01])[0]
+    assert len(fractions) >= 25 and counts.min() >= 0.05 * len(fractions), counts

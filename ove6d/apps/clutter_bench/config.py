@@ -5,10 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Literal, get_args
 
+from envs.scene import ClutterLevel, SceneConfig, clutter_config
 from envs.sensor import DepthNoiseLevel
 from ove6d.cache import default_codebook_dir
 from ove6d.config import check_choices
 from ove6d.estimator import EstimatorConfig
+from ove6d.objects.library import per_family_for
 from ove6d.pretrained import DEFAULT_WEIGHTS
 
 Method = Literal["ove6d", "ove6d+icp", "histogram", "histogram+icp", "fpfh+ransac+icp",
@@ -29,10 +31,15 @@ class BenchConfig:
         "help": "test, heldout, or a folder of mesh files (see --units)"})
     units: Literal["m", "cm", "mm"] = field(default="mm", metadata={
         "help": "units of the mesh files in a folder"})
-    per_family: int = field(default=2, metadata={"help": "procedural objects per family"})
+    clutter: ClutterLevel = field(default="light", metadata={
+        "help": "clutter preset of the simulated scenes (envs.scene.CLUTTER_PRESETS)"})
+    per_family: int = field(default=0, metadata={
+        "help": "procedural objects per family (0: 2, or enough for the preset's scenes)"})
     scenes: int = field(default=50, metadata={"help": "clutter scenes"})
-    objects_min: int = field(default=6, metadata={"help": "fewest objects per scene"})
-    objects_max: int = field(default=10, metadata={"help": "most objects per scene"})
+    objects_min: int = field(default=0, metadata={
+        "help": "fewest objects per scene (0: the preset's)"})
+    objects_max: int = field(default=0, metadata={
+        "help": "most objects per scene (0: the preset's)"})
     min_visible: float = field(default=0.1, metadata={"help": "targets are at least this visible"})
     depth_noise: DepthNoiseLevel = field(default="none", metadata={"help": "depth noise level"})
     masks: str = field(default="gt", metadata={
@@ -53,19 +60,20 @@ class BenchConfig:
         "help": "BOP targets JSON (default: ROOT/test_targets_bop19.json, else all instances)"})
     images: int = field(default=0, metadata={"help": "BOP: the first N images only (0 = all)"})
     quick: bool = field(default=False, metadata={
-        "help": "smoke preset: 3 scenes of 4-6 objects, 500-view codebooks"})
+        "help": "smoke preset: 3 scenes of 4-6 objects, 500-view codebooks, 1 object a family"})
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig, metadata={
         "hide": ("icp", "retrieval")})  # the methods set these
     """OVE6D's cascade settings (icp and retrieval follow the method)."""
 
     def __post_init__(self) -> None:
         check_choices(self)
-        for name in ("per_family", "scenes", "objects_min", "views"):
+        for name in ("scenes", "views"):
             if getattr(self, name) < 1:
                 raise ValueError(f"BenchConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.objects_max < self.objects_min:
-            raise ValueError(f"objects_max ({self.objects_max}) < objects_min "
-                             f"({self.objects_min})")
+        for name in ("per_family", "objects_min", "objects_max"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"BenchConfig.{name} must be >= 0, got {getattr(self, name)}")
+        self.scene_config()  # objects_min <= objects_max
         if not self.methods:
             raise ValueError("BenchConfig.methods is empty")
 
@@ -74,7 +82,16 @@ class BenchConfig:
         if not self.quick:
             return self
         return replace(self, scenes=min(self.scenes, 3), objects_min=4, objects_max=6, views=500,
-                       quick=False)
+                       per_family=self.per_family or 1, quick=False)
+
+    def scene_config(self, pool_size: int | None = None) -> SceneConfig:
+        """The clutter preset with the configured object counts (capped at the pool's)."""
+        return clutter_config(self.clutter, self.objects_min, self.objects_max, pool_size)
+
+    def pool_per_family(self) -> int:
+        """Objects per family of a procedural pool: as set, or enough for the scenes."""
+        split = self.objects if self.objects in ("train", "val", "test", "heldout") else "test"
+        return self.per_family or per_family_for(split, self.scene_config().objects_max)
 
     def method_estimator(self, method: str) -> EstimatorConfig:
         """The cascade settings of one of OVE6D's methods (ICP and retrieval from its name)."""

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from envs.masks import MASK_LEVELS, degrade_mask
-from envs.scene import ClutterScene, SceneConfig
+from envs.scene import ClutterScene
 from envs.sensor import apply_depth_noise
 from ove6d.apps.clutter_bench.config import BenchConfig
 from ove6d.bop import BopDataset
@@ -56,7 +56,7 @@ class Frame:
 def object_pool(config: BenchConfig) -> list[ObjectModel]:
     """The procedural split's objects, or every mesh file of a folder."""
     if config.objects in SPLITS:
-        return [make_object(f, s) for f, s in split_keys(config.objects, config.per_family)]
+        return [make_object(f, s) for f, s in split_keys(config.objects, config.pool_per_family())]
     folder = Path(config.objects)
     if not folder.is_dir():
         raise ValueError(f"--objects must be a split {SPLITS} or a folder, got {config.objects!r}")
@@ -70,8 +70,7 @@ def sim_frames(config: BenchConfig, pool: list, ids: dict[str, int]) -> Iterator
     """Seeded clutter scenes (scene ``s`` from ``default_rng([seed, s])``), one image each;
     every object at least ``min_visible`` visible is a target."""
     camera = Camera.linemod()
-    scene = ClutterScene(pool, SceneConfig(objects_min=config.objects_min,
-                                           objects_max=min(config.objects_max, len(pool))), camera)
+    scene = ClutterScene(pool, config.scene_config(len(pool)), camera)
     try:
         for s in range(config.scenes):
             rng = np.random.default_rng([config.seed, s])

@@ -89,6 +89,10 @@ def format_summary(results: dict) -> str:
     methods = [m for m, agg in results["methods"].items() if agg["all"].get("targets")]
     if methods:
         first = results["methods"][methods[0]]["bins"]
+        total = max(sum(b["targets"] for b in first.values()), 1)
+        lines += ["", "Visible fractions of the targets: " + ", ".join(
+            f"{label} {b['targets']} ({100 * b['targets'] / total:.0f} %)"
+            for label, b in first.items())]
         lines += ["", "ADD(-S) recall / AR (%) per visible-fraction bin:", "",
                   "| visible fraction | targets | " + " | ".join(methods) + " |",
                   "| --- | ---: |" + " ---: |" * len(methods)]

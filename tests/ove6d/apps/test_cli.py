@@ -56,7 +56,8 @@ def test_choices_are_shown_and_enforced(capsys):
 
 
 def test_demo_estimates_poses_reuses_codebooks_and_is_deterministic(tmp_path, capsys):
-    options = ["--db-dir", str(tmp_path / "db"), "--objects-max", "2", "--views", "300"]
+    options = ["--db-dir", str(tmp_path / "db"), "--objects-max", "2", "--views", "300",
+               "--clutter", "light"]
     for run in ("a", "b"):
         assert main(["demo", "--out-dir", str(tmp_path / run), *options]) == 0
     out = capsys.readouterr().out
