@@ -34,17 +34,26 @@ def _pyplot():
 
 
 def plot_recall_vs_visibility(path: Path, results: dict) -> None:
-    """ADD(-S) recall per visible-fraction bin, one line per method."""
+    """ADD(-S) recall per visible-fraction bin, one line per method, with binomial standard
+    errors ``sqrt(p (1 - p) / n)`` as error bars and each bin's target count under it."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    centres = [(lo + min(hi, 1.0)) / 2 for lo, hi in VISIBILITY_BINS]
-    for m, agg in results["methods"].items():
-        ax.plot(centres, [100 * b.get("add_recall", np.nan) for b in agg["bins"].values()],
-                "o-", label=m)
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    centres = np.array([(lo + min(hi, 1.0)) / 2 for lo, hi in VISIBILITY_BINS])
+    methods = list(results["methods"])
+    for k, (m, agg) in enumerate(results["methods"].items()):
+        bins = list(agg["bins"].values())
+        p = np.array([b.get("add_recall", np.nan) for b in bins])
+        n = np.array([max(b["targets"], 1) for b in bins])
+        shift = 0.012 * (k - (len(methods) - 1) / 2)  # keep the error bars apart
+        ax.errorbar(centres + shift, 100 * p, yerr=100 * np.sqrt(p * (1 - p) / n), fmt="o-",
+                    capsize=3, label=m)
+    counts = [b["targets"] for b in next(iter(results["methods"].values()))["bins"].values()]
+    ax.set_xticks(centres, [f"{lo:.1f}-{min(hi, 1.0):.1f}\n{c} targets"
+                            for (lo, hi), c in zip(VISIBILITY_BINS, counts)])
     ax.set(xlabel="visible fraction of the target", ylabel="ADD(-S) recall at 0.1·d (%)",
-           title="Recall under occlusion", ylim=(0, 100))
+           title="Recall under occlusion (bars: binomial standard error)", ylim=(0, 100))
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

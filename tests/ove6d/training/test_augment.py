@@ -1,5 +1,6 @@
 import cv2
 import numpy as np
+import pytest
 
 from ove6d.training.augment import AugmentConfig, augment_depth, occluder
 
@@ -43,3 +44,15 @@ def test_noise_scales_with_the_diameter(rng):
         noisy = [augment_depth(depth, diameter, rng, config) - depth for _ in range(10)]
         spreads.append(np.mean([np.abs(n[depth > 0]).mean() for n in noisy]))
     assert 5 < spreads[1] / spreads[0] < 20
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"blur_prob": 1.5}, "blur_prob must lie in"),
+    ({"occlusion_range": (0.5, 0.2)}, "occlusion_range must be"),
+    ({"cutout_range": (0.1,)}, "cutout_range must be"),
+    ({"rescale_range": (0.0, 0.8)}, "rescale_range must be > 0"),
+    ({"erode_max_px": -1}, "erode_max_px"),
+])
+def test_bad_augmentation_settings_raise(bad, message):
+    with pytest.raises(ValueError, match=message):
+        AugmentConfig(**bad)
