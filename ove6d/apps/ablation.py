@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     base = BenchConfig(out_dir=args.out_dir, scenes=args.scenes, per_family=args.per_family,
                        methods=("ove6d",), overlays=0)
     tables = run_ablation(base, args.db_root, tuple(args.parameters))
-    command = "python -m ove6d.apps.ablation" + ("" if argv is None else " " + " ".join(argv))
+    command = " ".join(["python -m ove6d.apps.ablation", *(sys.argv[1:] if argv is None else argv)])
     text = (f"# Ablation of N, K and P on the clutter benchmark\n\n"
             f"{args.scenes} seeded clutter scenes of 6-10 test-split objects ({args.per_family} "
             f"per family), GT visible masks, no depth noise, targets at least 10 % visible, "
