@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ove6d.apps.clutter_bench.config import BenchConfig
 from ove6d.apps.clutter_bench.run import run_bench
+from ove6d.apps.reports import command_line, write_report
 
 GRID = {"views": (1000, 2000, 4000, 8000, 16000), "topk": (1, 10, 30, 50, 100),
         "top_p": (1, 3, 5, 10, 20)}
@@ -63,16 +64,13 @@ def main(argv: list[str] | None = None) -> int:
     base = BenchConfig(out_dir=args.out_dir, scenes=args.scenes, per_family=args.per_family,
                        methods=("ove6d",), overlays=0)
     tables = run_ablation(base, args.db_root, tuple(args.parameters))
-    command = " ".join(["python -m ove6d.apps.ablation", *(sys.argv[1:] if argv is None else argv)])
+    command = command_line("ove6d.apps.ablation", argv)
     text = (f"# Ablation of N, K and P on the clutter benchmark\n\n"
             f"{args.scenes} seeded clutter scenes of 6-10 test-split objects ({args.per_family} "
             f"per family), GT visible masks, no depth noise, targets at least 10 % visible, "
             f"OVE6D without ICP; one size varied at a time around N=4000, K=50, P=5 (P is "
             f"capped at K). Made by:\n\n```text\n{command}\n```\n\n{tables}")
-    for path in [Path(args.out_dir) / "ablation.md"] + ([Path(args.doc)] if args.doc else []):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-    print(text)
+    write_report(text, args.out_dir, "ablation.md", args.doc)
     return 0
 
 

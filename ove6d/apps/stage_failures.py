@@ -34,6 +34,7 @@ from tqdm import tqdm
 from ove6d.apps.clutter_bench.config import BenchConfig
 from ove6d.apps.clutter_bench.frames import object_pool, sim_frames
 from ove6d.apps.clutter_bench.scoring import VISIBILITY_BINS, bin_label
+from ove6d.apps.reports import command_line, write_report
 from ove6d.codebook import CodebookDatabase
 from ove6d.estimator import PoseEstimate, PoseEstimator
 from ove6d.metrics import add_or_adds_error, rotation_error
@@ -125,8 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     config = BenchConfig(clutter=args.clutter, scenes=args.scenes, views=args.views,
                          seed=args.seed, **({"db_dir": args.db_dir} if args.db_dir else {}))
     rows = run(config)
-    command = " ".join(["python -m ove6d.apps.stage_failures",
-                        *(sys.argv[1:] if argv is None else argv)])
+    command = command_line("ove6d.apps.stage_failures", argv)
     text = (f"# Where the cascade fails under occlusion\n\n{args.scenes} seeded "
             f"`{args.clutter}` scenes (the benchmark's, seed {args.seed}), GT visible masks, "
             f"clean depth, targets at least 10 % visible, OVE6D with ICP after selection "
@@ -134,13 +134,9 @@ def main(argv: list[str] | None = None) -> int:
             f"Shares (%) of targets that pass each stage (see "
             f"`ove6d/apps/stage_failures.py`). Made by:\n\n```text\n{command}\n```\n\n"
             f"{format_table(rows)}")
-    out = Path(args.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps(rows, indent=1))
-    for path in [out / "stage_failures.md"] + ([Path(args.doc)] if args.doc else []):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-    print(text)
+    Path(args.out_dir).mkdir(parents=True, exist_ok=True)
+    (Path(args.out_dir) / "results.json").write_text(json.dumps(rows, indent=1))
+    write_report(text, args.out_dir, "stage_failures.md", args.doc)
     return 0
 
 

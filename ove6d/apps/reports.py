@@ -1,0 +1,19 @@
+"""What the measurement apps share: the command line that made a report, and writing it."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def command_line(module: str, argv: list[str] | None) -> str:
+    """``python -m MODULE ARGS`` as the user typed it (``argv`` None: ``sys.argv``)."""
+    return " ".join([f"python -m {module}", *(sys.argv[1:] if argv is None else argv)])
+
+
+def write_report(text: str, out_dir: str | Path, name: str, doc: str = "") -> None:
+    """Write a markdown report to ``OUT_DIR/NAME`` and, when given, to ``doc`` too; print it."""
+    for path in [Path(out_dir) / name] + ([Path(doc)] if doc else []):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    print(text)
