@@ -10,7 +10,7 @@ from envs.sensor import DepthNoiseLevel
 from ove6d.cache import default_codebook_dir
 from ove6d.config import check_choices
 from ove6d.estimator import EstimatorConfig
-from ove6d.objects.library import per_family_for
+from ove6d.objects.library import SPLITS, per_family_for
 from ove6d.pretrained import DEFAULT_WEIGHTS
 
 Method = Literal["ove6d", "ove6d+icp", "histogram", "histogram+icp", "fpfh+ransac+icp",
@@ -90,7 +90,7 @@ class BenchConfig:
 
     def pool_per_family(self) -> int:
         """Objects per family of a procedural pool: as set, or enough for the scenes."""
-        split = self.objects if self.objects in ("train", "val", "test", "heldout") else "test"
+        split = self.objects if self.objects in SPLITS else "test"
         return self.per_family or per_family_for(split, self.scene_config().objects_max)
 
     def method_estimator(self, method: str) -> EstimatorConfig:
