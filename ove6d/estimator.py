@@ -39,6 +39,7 @@ from ove6d.transforms import inplane_rotation
 IcpMode = Literal["off", "before", "after"]
 RetrievalMode = Literal["learned", "histogram"]
 VerificationMode = Literal["depth", "network"]
+LocationMode = Literal["paper", "occlusion-aware"]
 ICP_MODES: tuple[str, ...] = get_args(IcpMode)
 STAGES = ("preprocess", "encode", "retrieve", "inplane", "verify", "refine", "select", "icp")
 
@@ -66,11 +67,16 @@ class EstimatorConfig:
     render_size: int = field(default=96, metadata={"help": "side of hypothesis renders, px"})
     render_margin: float = field(default=1.6, metadata={
         "help": "hypothesis render window as a multiple of the diameter"})
+    location: LocationMode = field(default="paper", metadata={
+        "help": "location refinement: the paper's t = 2·t_init − t_syn, or that corrected by "
+                "renders that hide what the scene occludes (occlusion-aware)"})
+    location_iterations: int = field(default=2, metadata={
+        "help": "corrections of the occlusion-aware location refinement"})
 
     def __post_init__(self) -> None:
         check_choices(self)
         for name in ("topk", "top_p", "icp_iterations", "icp_points",
-                     "min_mask_pixels", "render_size"):
+                     "min_mask_pixels", "render_size", "location_iterations"):
             if getattr(self, name) < 1:
                 raise ValueError(f"EstimatorConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.top_p > self.topk:
@@ -322,7 +328,7 @@ class PoseEstimator:
 
         window = self._window(depth, camera, mask, crop.t_init_m, codebook.diameter_m)
         index = self._renderer_ids.index(codebook.object_id)
-        t_p = self._refine_location(window, index, R_p, crop.t_init_m)
+        t_p = self._refine_location(window, index, R_p, crop.t_init_m, codebook.diameter_m)
         clock.lap("refine")
 
         if cfg.icp == "before":  # refine every hypothesis; keep what the depth agrees with more
@@ -365,15 +371,36 @@ class PoseEstimator:
         return _Window(crop_camera, window_depth, window_mask)
 
     def _refine_location(self, window: _Window, index: int, R_p: np.ndarray,
-                         t_init: np.ndarray) -> np.ndarray:
+                         t_init: np.ndarray, diameter_m: float) -> np.ndarray:
         """``t_p = 2·t_init − t_syn``: ``t_syn`` is what preprocessing makes of a render at
-        ``[R_p | t_init]``, so the bias of the mask-centroid-and-median estimate cancels."""
+        ``[R_p | t_init]``, so the bias of the mask-centroid-and-median estimate cancels.
+
+        That holds when the object is seen whole. ``location="occlusion-aware"`` then corrects
+        each ``t_p`` ``location_iterations`` times by ``t_obs − t_vis``: ``t_vis`` is the same
+        estimate from a render at ``[R_p | t_p]`` without the pixels the scene hides (scene
+        depth more than ``outlier_factor·d`` in front, outside the target mask), ``t_obs``
+        the observed one in the same window, so a half-hidden object's bias cancels too."""
         renders = self._renderer.render_depth_batch(window.camera, R_p, t_init, index)
         t_p = np.repeat(t_init[None], len(R_p), axis=0)
         for j, render in enumerate(renders):
             located = initial_location(render, render > 0, window.camera)
             if located is not None:
                 t_p[j] = 2.0 * t_init - located[0]
+        if self.config.location != "occlusion-aware":
+            return t_p
+        observed = initial_location(window.depth_m, window.mask, window.camera)
+        if observed is None:
+            return t_p
+        threshold = self.config.outlier_factor * diameter_m
+        scene = window.depth_m
+        for _ in range(self.config.location_iterations):
+            renders = self._renderer.render_depth_batch(window.camera, R_p, t_p, index)
+            for j, render in enumerate(renders):
+                drawn = render > 0
+                hidden = drawn & ~window.mask & (scene > 0) & (scene < render - threshold)
+                located = initial_location(render, drawn & ~hidden, window.camera)
+                if located is not None:
+                    t_p[j] = t_p[j] + observed[0] - located[0]
         return t_p
 
     def _outlier_ratios(self, window: _Window, index: int, R: np.ndarray, t: np.ndarray,

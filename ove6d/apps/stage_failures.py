@@ -36,7 +36,7 @@ from ove6d.apps.clutter_bench.frames import object_pool, sim_frames
 from ove6d.apps.clutter_bench.scoring import VISIBILITY_BINS, bin_label
 from ove6d.apps.reports import command_line, write_report
 from ove6d.codebook import CodebookDatabase
-from ove6d.estimator import PoseEstimate, PoseEstimator
+from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.metrics import add_or_adds_error, rotation_error
 from ove6d.pretrained import load_network, weights_path
 
@@ -119,18 +119,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenes", type=int, default=20)
     parser.add_argument("--views", type=int, default=4000, help="codebook viewpoints N")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--location", default="paper", choices=["paper", "occlusion-aware"],
+                        help="the estimator's location refinement")
     parser.add_argument("--db-dir", default=None, help="codebook database (default: cache)")
     parser.add_argument("--out-dir", default="outputs/stage-failures")
     parser.add_argument("--doc", default="", help="also write the table to this file")
     args = parser.parse_args(argv)
     config = BenchConfig(clutter=args.clutter, scenes=args.scenes, views=args.views,
-                         seed=args.seed, **({"db_dir": args.db_dir} if args.db_dir else {}))
+                         seed=args.seed, estimator=EstimatorConfig(location=args.location),
+                         **({"db_dir": args.db_dir} if args.db_dir else {}))
     rows = run(config)
     command = command_line("ove6d.apps.stage_failures", argv)
     text = (f"# Where the cascade fails under occlusion\n\n{args.scenes} seeded "
             f"`{args.clutter}` scenes (the benchmark's, seed {args.seed}), GT visible masks, "
             f"clean depth, targets at least 10 % visible, OVE6D with ICP after selection "
-            f"(N={args.views}, K={config.estimator.topk}, P={config.estimator.top_p}). "
+            f"(N={args.views}, K={config.estimator.topk}, P={config.estimator.top_p}, "
+            f"location refinement {args.location}). "
             f"Shares (%) of targets that pass each stage (see "
             f"`ove6d/apps/stage_failures.py`). Made by:\n\n```text\n{command}\n```\n\n"
             f"{format_table(rows)}")

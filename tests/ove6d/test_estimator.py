@@ -177,3 +177,29 @@ def test_codebooks_of_other_weights_are_refused(scene, tmp_path):
         PoseEstimator(network, db).codebook(objects[0].name)
     with pytest.raises(ValueError, match="made with weights someone-elses"):
         PoseEstimator(network, {objects[0].name: db.open(objects[0].name)})
+
+
+def test_occlusion_aware_location_beats_the_papers_on_half_hidden_objects(scene):
+    import trimesh
+
+    network, objects, codebooks, _ = scene
+    wall = trimesh.creation.box((0.2, 0.3, 0.01))  # a board 10 cm in front of the target
+    errors = {"paper": [], "occlusion-aware": []}
+    rng = np.random.default_rng(5)
+    for obj in objects:
+        with MeshRenderer([obj.mesh, wall]) as renderer:
+            for R in random_rotations(rng, 3):
+                t = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.04, 0.04),
+                              rng.uniform(0.6, 0.8)])
+                t_wall = t + [-0.1, 0.0, -0.1]  # its edge crosses the target: hides about half
+                frame = renderer.render(CAMERA, np.stack([R, np.eye(3)]), np.stack([t, t_wall]))
+                mask = frame.mask(0)
+                whole = renderer.render(CAMERA, R[None], t[None], [0]).mask(0)
+                assert 0.2 < mask.sum() / whole.sum() < 0.8
+                for location in errors:
+                    config = EstimatorConfig(icp="off", location=location)
+                    with PoseEstimator(network, codebooks, config) as estimator:
+                        result = estimator.estimate_one(frame.depth_m, CAMERA, obj.name, mask)
+                    errors[location].append(translation_error(result.t_obj2cam_m, t)
+                                            / obj.diameter_m)
+    assert np.median(errors["occlusion-aware"]) < 0.7 * np.median(errors["paper"]), errors
