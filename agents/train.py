@@ -217,6 +217,7 @@ def train(config: TrainConfig) -> dict:
     save_file({k: v.contiguous() for k, v in model.policy.state_dict().items()},
               str(out / "policy.safetensors"))
     save_checkpoint(model, out)
+    model.logger.close()  # SB3 keeps progress.csv (and TensorBoard files) open otherwise
     env.close()
     summary = {"config": asdict(config), "policy_kwargs": config.policy_kwargs, "env": GRASP_ENV,
                "episodes": int(model.num_timesteps), "resumed_at": done, "seconds": seconds,
