@@ -16,7 +16,7 @@ from dataclasses import replace
 import gymnasium as gym
 
 import envs  # noqa: F401  (registers the environments)
-from envs.scene import clutter_preset
+from envs.scene import clutter_config
 from envs.wrappers import PoseEstimationConfig, PoseEstimationWrapper
 
 ENV_IDS = ("OVE6D/ClutterGrasp-v0", "OVE6D/ClutterPick-v0")
@@ -43,7 +43,7 @@ def make_env(env_id: str, poses: str, views: int | None = None, objects_max: int
     caps them (from half of it up)."""
     if env_id not in ENV_IDS:
         raise ValueError(f"env_id must be one of {ENV_IDS}, got {env_id!r}")
-    scene = clutter_preset(clutter)
+    scene = clutter_config(clutter)
     if objects_max is not None:
         if objects_max < 1:
             raise ValueError(f"objects_max must be >= 1, got {objects_max}")

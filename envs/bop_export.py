@@ -90,7 +90,7 @@ def export_bop(config: ExportConfig) -> dict:
 
 def _write_dataset(config: ExportConfig, root: Path) -> dict:
     scene_config = clutter_config(config.clutter, config.objects_min, config.objects_max)
-    per_family = config.per_family or per_family_for(config.objects, scene_config.objects_max)
+    per_family = per_family_for(config.objects, scene_config.objects_max, config.per_family)
     pool = [make_object(f, s) for f, s in split_keys(config.objects, per_family)]
     obj_ids = {o.name: i + 1 for i, o in enumerate(pool)}
     camera = Camera.linemod()

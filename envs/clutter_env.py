@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.gripper import MAX_OPENING_M, narrowest_width
-from envs.scene import ClutterLevel, ClutterScene, SceneConfig, clutter_preset, posed_hull_points
+from envs.scene import ClutterLevel, ClutterScene, SceneConfig, clutter_config, posed_hull_points
 from ove6d.camera import Camera
 from ove6d.objects.library import SPLITS, TabletopObject, make_object, per_family_for, split_keys
 from ove6d.transforms import quat_wxyz_from_matrix
@@ -83,10 +83,9 @@ class ClutterEnv(gym.Env):
         self.reward_type = reward_type
         self.image_observations = image_observations
         self.target_min_visible = target_min_visible
-        scene_config = scene_config or clutter_preset(clutter)
-        if pool_per_family is None:
-            pool_per_family = per_family_for(objects if isinstance(objects, str) else "test",
-                                             scene_config.objects_max)
+        scene_config = scene_config or clutter_config(clutter)
+        pool_per_family = per_family_for(objects if isinstance(objects, str) else "test",
+                                         scene_config.objects_max, pool_per_family or 0)
         self.scene = ClutterScene(object_pool(objects, pool_per_family), scene_config,
                                   camera or default_camera())
         self.gripper = self.scene.gripper

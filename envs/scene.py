@@ -9,8 +9,8 @@ origin = mesh origin; MuJoCo's internal mesh recentring is undone by the geom of
 Objects of the pool that are not in the current scene are *parked*: hidden, collision-free,
 gravity-compensated, far from the table.
 
-Clutter presets (:data:`CLUTTER_PRESETS`, :func:`clutter_preset`): ``light`` (6-10 objects
-spread out: most are more than 90 % visible), ``dense`` (12-20 objects dropped onto a small
+Clutter presets (:data:`CLUTTER_PRESETS`, :func:`clutter_config`): ``light`` (6-10 objects
+spread out: most are more than 90 % visible), ``dense`` (14-20 objects dropped onto a small
 area, so that they lean on, stack on and hide each other) and ``bin`` (15-25 objects in a
 tote with walls, the camera looking in from above).
 """
@@ -98,22 +98,17 @@ CLUTTER_PRESETS: dict[str, SceneConfig] = {
 """Named clutter levels (see the module docstring)."""
 
 
-def clutter_preset(name: str) -> SceneConfig:
-    """The :class:`SceneConfig` of a named clutter level.
+def clutter_config(name: str, objects_min: int = 0, objects_max: int = 0,
+                   pool_size: int | None = None) -> SceneConfig:
+    """The :class:`SceneConfig` of a named clutter level, its object counts overridden (0
+    keeps the preset's) and capped at ``pool_size`` objects.
 
     Raises:
-        ValueError: an unknown name.
+        ValueError: an unknown name, or counts with objects_min > objects_max.
     """
     if name not in CLUTTER_PRESETS:
         raise ValueError(f"unknown clutter preset {name!r}; choose from {list(CLUTTER_PRESETS)}")
-    return CLUTTER_PRESETS[name]
-
-
-def clutter_config(name: str, objects_min: int = 0, objects_max: int = 0,
-                   pool_size: int | None = None) -> SceneConfig:
-    """A clutter preset with its object counts overridden (0 keeps the preset's) and capped
-    at ``pool_size`` objects."""
-    preset = clutter_preset(name)
+    preset = CLUTTER_PRESETS[name]
     low, high = objects_min or preset.objects_min, objects_max or preset.objects_max
     if pool_size is not None:
         low, high = min(low, pool_size), min(high, pool_size)

@@ -7,6 +7,7 @@ answer without loading torch, MuJoCo or Gymnasium.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import logging
 import sys
@@ -53,11 +54,18 @@ def _top_parser() -> argparse.ArgumentParser:
 
 
 # ---------------------------------------------------------------------- command parsers
-def _demo_parser(parser: argparse.ArgumentParser) -> Handler:
-    from ove6d.apps.demo import DemoConfig
+def _config_parser(config: str, handler: Handler) -> Callable[[argparse.ArgumentParser], Handler]:
+    """A parser builder adding the options of the config class ``"module:Class"``, imported
+    only when the command runs."""
+    def build(parser: argparse.ArgumentParser) -> Handler:
+        module, name = config.split(":")
+        add_config_arguments(parser, getattr(importlib.import_module(module), name))
+        return handler
+    return build
 
-    add_config_arguments(parser, DemoConfig)
-    return _demo
+
+def _add_db_dir(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--db-dir", required=True, help="codebook database folder")
 
 
 def _train_parser(parser: argparse.ArgumentParser) -> Handler:
@@ -75,13 +83,6 @@ def _datagen_parser(parser: argparse.ArgumentParser) -> Handler:
     return _datagen
 
 
-def _eval_net_parser(parser: argparse.ArgumentParser) -> Handler:
-    from ove6d.apps.eval_net import EvalNetConfig
-
-    add_config_arguments(parser, EvalNetConfig)
-    return _eval_net
-
-
 def _export_weights_parser(parser: argparse.ArgumentParser) -> Handler:
     parser.add_argument("--run", required=True, help="training run folder")
     parser.add_argument("--name", required=True, help="weights name, e.g. ove6d-cpu")
@@ -92,7 +93,7 @@ def _export_weights_parser(parser: argparse.ArgumentParser) -> Handler:
 def _codebook_parser(parser: argparse.ArgumentParser) -> Handler:
     actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     add = actions.add_parser("add", help="build the codebook of a mesh or procedural object")
-    add.add_argument("--db-dir", required=True, help="codebook database folder")
+    _add_db_dir(add)
     add.add_argument("--mesh", help="mesh file (OBJ/PLY/STL/GLB/OFF)")
     add.add_argument("--units", default="mm", choices=["m", "cm", "mm"], help="mesh file units")
     add.add_argument("--object-id", help="id in the database (default: file stem)")
@@ -103,33 +104,19 @@ def _codebook_parser(parser: argparse.ArgumentParser) -> Handler:
     add.add_argument("--overwrite", action="store_true", help="replace an existing codebook")
     add.set_defaults(handler=_codebook_add)
     listing = actions.add_parser("list", help="objects in a database")
-    listing.add_argument("--db-dir", required=True, help="codebook database folder")
+    _add_db_dir(listing)
     listing.set_defaults(handler=_codebook_list)
     remove = actions.add_parser("remove", help="delete one object's codebook")
-    remove.add_argument("--db-dir", required=True, help="codebook database folder")
+    _add_db_dir(remove)
     remove.add_argument("--object-id", required=True, help="id to remove")
     remove.set_defaults(handler=_codebook_remove)
     return lambda args: args.handler(args)
 
 
-def _bench_parser(parser: argparse.ArgumentParser) -> Handler:
-    from ove6d.apps.clutter_bench.config import BenchConfig
-
-    add_config_arguments(parser, BenchConfig)
-    return _bench
-
-
-def _export_bop_parser(parser: argparse.ArgumentParser) -> Handler:
-    from envs.bop_export import ExportConfig
-
-    add_config_arguments(parser, ExportConfig)
-    return _export_bop
-
-
 def _estimate_parser(parser: argparse.ArgumentParser) -> Handler:
     from ove6d.estimator import EstimatorConfig
 
-    parser.add_argument("--db-dir", required=True, help="codebook database folder")
+    _add_db_dir(parser)
     parser.add_argument("--object-id", required=True, help="object id in the database")
     parser.add_argument("--depth", required=True, help="depth image: uint16 PNG or .npy")
     parser.add_argument("--depth-scale", type=float, default=None,
@@ -161,32 +148,6 @@ def _objects_parser(parser: argparse.ArgumentParser) -> Handler:
     export.add_argument("--units", default="mm", choices=["m", "cm", "mm"], help="file units")
     export.set_defaults(handler=_objects_export)
     return lambda args: args.handler(args)
-
-
-COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Handler]]] = {
-    "demo": ("estimate poses of unseen objects in physical clutter on a MuJoCo table; the main "
-             "job on embedded defaults (shipped weights, procedural objects, no downloads), "
-             "see ove6d/apps/demo.py", _demo_parser),
-    "estimate": ("pose of one object from a depth image, a mask and K (JSON out); metres, "
-                 "object-to-camera, OpenCV axes, timings on stderr", _estimate_parser),
-    "codebook": ("add, list or remove object codebooks", _codebook_parser),
-    "objects": ("list or export procedural objects", _objects_parser),
-    "bench": ("the clutter stress benchmark, methods side by side; seeded clutter scenes or a "
-              "BOP dataset, BOP'19 metrics per visible-fraction bin, see "
-              "ove6d/apps/clutter_bench/", _bench_parser),
-    "export-bop": ("write seeded clutter scenes as a BOP dataset; the scenes ove6d bench draws "
-                   "with the same seed, see envs/bop_export.py", _export_bop_parser),
-    "train": ("train the OVE6D network on MuJoCo renders; resumes a run folder, see "
-              "ove6d/training", _train_parser),
-    "datagen": ("write training batches to disk as .npz shards; see ove6d/training/datagen.py",
-                _datagen_parser),
-    "eval-net": ("score network weights against baselines; viewpoint retrieval, in-plane and "
-                 "verification accuracy on unseen objects, see ove6d/apps/eval_net.py",
-                 _eval_net_parser),
-    "export-weights": ("copy a training run's weights into a folder (default: the package)",
-                       _export_weights_parser),
-}
-"""name → (description: its first clause is the one-line help; parser builder → handler)."""
 
 
 # ---------------------------------------------------------------------- handlers
@@ -374,6 +335,34 @@ def _objects_export(args: argparse.Namespace) -> int:
     (out / f"{obj.name}.json").write_text(json.dumps(meta, indent=2))
     print(f"wrote {out / obj.name}.obj, .ply and .json ({args.units})")
     return 0
+
+
+COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Handler]]] = {
+    "demo": ("estimate poses of unseen objects in physical clutter on a MuJoCo table; the main "
+             "job on embedded defaults (shipped weights, procedural objects, no downloads), "
+             "see ove6d/apps/demo.py", _config_parser("ove6d.apps.demo:DemoConfig", _demo)),
+    "estimate": ("pose of one object from a depth image, a mask and K (JSON out); metres, "
+                 "object-to-camera, OpenCV axes, timings on stderr", _estimate_parser),
+    "codebook": ("add, list or remove object codebooks", _codebook_parser),
+    "objects": ("list or export procedural objects", _objects_parser),
+    "bench": ("the clutter stress benchmark, methods side by side; seeded clutter scenes or a "
+              "BOP dataset, BOP'19 metrics per visible-fraction bin, see "
+              "ove6d/apps/clutter_bench/",
+              _config_parser("ove6d.apps.clutter_bench.config:BenchConfig", _bench)),
+    "export-bop": ("write seeded clutter scenes as a BOP dataset; the scenes ove6d bench draws "
+                   "with the same seed, see envs/bop_export.py",
+                   _config_parser("envs.bop_export:ExportConfig", _export_bop)),
+    "train": ("train the OVE6D network on MuJoCo renders; resumes a run folder, see "
+              "ove6d/training", _train_parser),
+    "datagen": ("write training batches to disk as .npz shards; see ove6d/training/datagen.py",
+                _datagen_parser),
+    "eval-net": ("score network weights against baselines; viewpoint retrieval, in-plane and "
+                 "verification accuracy on unseen objects, see ove6d/apps/eval_net.py",
+                 _config_parser("ove6d.apps.eval_net:EvalNetConfig", _eval_net)),
+    "export-weights": ("copy a training run's weights into a folder (default: the package)",
+                       _export_weights_parser),
+}
+"""name → (description: its first clause is the one-line help; parser builder → handler)."""
 
 
 if __name__ == "__main__":

@@ -88,9 +88,11 @@ def split_of(family: str, seed: int) -> str:
     return {8: "val", 9: "test"}.get(seed % 10, "train")
 
 
-def per_family_for(split: str, objects: int, least: int = 2) -> int:
-    """Objects per family (at least ``least``) for a pool of ``split`` that holds ``objects``
-    objects or more: enough for scenes of that many."""
+def per_family_for(split: str, objects: int, given: int = 0, least: int = 2) -> int:
+    """Objects per family of a pool of ``split``: ``given`` when it is > 0, else the fewest
+    (at least ``least``) that make ``objects`` objects, enough for scenes of that many."""
+    if given > 0:
+        return given
     families = len(HELDOUT_FAMILIES if split == "heldout" else TRAIN_FAMILIES)
     return max(least, -(-objects // families))
 

@@ -112,10 +112,10 @@ def test_an_object_cut_by_the_border_counts_its_whole_silhouette():
 
 @pytest.mark.parametrize("name, scenes", [("dense", 3), ("bin", 2)])
 def test_occluding_presets_fill_every_visibility_bin_without_interpenetration(name, scenes):
-    from envs.scene import clutter_preset
+    from envs.scene import clutter_config
     from ove6d.objects.library import per_family_for
 
-    config = clutter_preset(name)
+    config = clutter_config(name)
     pool = [make_object(f, s) for f, s in split_keys("test", per_family_for("test",
                                                                             config.objects_max))]
     scene = ClutterScene(pool, config, Camera.linemod())

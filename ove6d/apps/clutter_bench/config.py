@@ -91,7 +91,7 @@ class BenchConfig:
     def pool_per_family(self) -> int:
         """Objects per family of a procedural pool: as set, or enough for the scenes."""
         split = self.objects if self.objects in SPLITS else "test"
-        return self.per_family or per_family_for(split, self.scene_config().objects_max)
+        return per_family_for(split, self.scene_config().objects_max, self.per_family)
 
     def method_estimator(self, method: str) -> EstimatorConfig:
         """The cascade settings of one of OVE6D's methods (ICP and retrieval from its name)."""
