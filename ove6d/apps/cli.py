@@ -75,7 +75,7 @@ def _train_parser(parser: argparse.ArgumentParser) -> Handler:
 
 
 def _datagen_parser(parser: argparse.ArgumentParser) -> Handler:
-    from ove6d.training.datagen import DatagenConfig
+    from ove6d.apps.datagen import DatagenConfig
 
     add_config_arguments(parser, DatagenConfig)
     for config_cls in _train_configs()[1:]:
@@ -197,7 +197,7 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _datagen(args: argparse.Namespace) -> int:
-    from ove6d.training.datagen import DatagenConfig, generate
+    from ove6d.apps.datagen import DatagenConfig, generate
 
     _, triplet_cls, augment_cls = _train_configs()
     out = generate(config_from_args(DatagenConfig, args), config_from_args(triplet_cls, args),
@@ -354,7 +354,7 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Handler]]] = 
                    _config_parser("envs.bop_export:ExportConfig", _export_bop)),
     "train": ("train the OVE6D network on MuJoCo renders; resumes a run folder, see "
               "ove6d/training", _train_parser),
-    "datagen": ("write training batches to disk as .npz shards; see ove6d/training/datagen.py",
+    "datagen": ("write training batches (object views, clutter scenes or both) as .npz shards",
                 _datagen_parser),
     "eval-net": ("score network weights against baselines; viewpoint retrieval, in-plane and "
                  "verification accuracy on unseen objects, see ove6d/apps/eval_net.py",

@@ -1,63 +1,69 @@
-"""``ove6d datagen``: write training batches to disk as shards, one ``.npz`` per batch.
+"""Training batches on disk: shards, one ``.npz`` per batch, and the folder's ``dataset.json``.
 
 Each shard holds the arrays of one :class:`ove6d.training.triplets.TripletBatch` (crops,
-in-plane angles, rotations, object indices, negatives, the ignore mask); ``dataset.json`` lists
-the objects (name, family, seed, diameter, symmetry) and the configs. Shards load with
+in-plane angles, rotations, object indices, negatives, the ignore mask); ``dataset.json``
+describes how they were made (the writer's configs and the objects). Shards load with
 ``np.load(allow_pickle=False)``; ``ove6d train --data DIR`` trains from them instead of
-rendering on the fly (batch k reads shard k mod count).
+rendering on the fly (batch k reads shard k mod count). ``ove6d datagen``
+(:mod:`ove6d.apps.datagen`) chooses the samplers: object-centred views, clutter scenes or both.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 from tqdm import tqdm
 
-from ove6d.training.augment import AugmentConfig
-from ove6d.training.triplets import TripletConfig, TripletSampler
+from ove6d.training.triplets import TripletBatch
 
 SHARD_KEYS = ("anchors", "queries", "theta_rad", "R_anchor", "object_index", "negative", "ignore")
 
 
-@dataclass(frozen=True)
-class DatagenConfig:
-    out_dir: str = field(default="data/triplets", metadata={"help": "output folder"})
-    batches: int = field(default=100, metadata={"help": "number of shards (batches)"})
-    input_size: int = field(default=64, metadata={"help": "crop side (the network's)"})
-    per_family: int = field(default=30, metadata={"help": "train-split objects a family"})
-    seed: int = field(default=0, metadata={"help": "batch k uses default_rng([seed, k])"})
+class BatchSampler(Protocol):
+    def sample(self, rng: np.random.Generator) -> TripletBatch: ...
 
 
-def generate(config: DatagenConfig, triplets: TripletConfig | None = None,
-             augment: AugmentConfig | None = None) -> Path:
-    """Write ``config.batches`` shards and ``dataset.json``; existing shards are kept."""
-    from ove6d.training.trainer import training_objects
+def write_shards(out_dir: str | Path, samplers: Sequence[BatchSampler], batches: int, seed: int,
+                 meta: dict) -> Path:
+    """Write shards ``0 .. batches-1``: shard k is ``samplers[k % len(samplers)]``'s batch for
+    ``default_rng([seed, k])``, written atomically; shards already there are kept, so an
+    interrupted run resumes. ``meta`` (JSON-able, with ``meta["datagen"]["input_size"]``) goes
+    to ``dataset.json``.
 
-    triplets = triplets or TripletConfig()
-    augment = augment or AugmentConfig()
-    out = Path(config.out_dir)
+    Raises:
+        ValueError: the folder holds shards made with other settings (``meta`` differs in
+            anything but the number of batches).
+    """
+    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    objects = training_objects(config.per_family)
-    meta = {"datagen": asdict(config), "triplets": asdict(triplets), "augment": asdict(augment),
-            "objects": [{"name": o.name, "family": o.family, "seed": o.seed,
-                         "diameter_m": o.diameter_m, "symmetry": o.symmetry.to_json()}
-                        for o in objects]}
-    (out / "dataset.json").write_text(json.dumps(meta, indent=2))
-    sampler = TripletSampler(objects, config.input_size, triplets, augment)
-    for k in tqdm(range(config.batches), desc="datagen", unit="batch"):
+    meta_path = out / "dataset.json"
+    meta = json.loads(json.dumps(meta))  # as it reads back (tuples become lists)
+    if meta_path.is_file():
+        old = json.loads(meta_path.read_text())
+        if _without_batches(old) != _without_batches(meta):
+            raise ValueError(f"{out} holds shards made with other settings; use a new folder")
+    tmp_meta = meta_path.with_name("dataset.json.tmp")
+    tmp_meta.write_text(json.dumps(meta, indent=2))
+    os.replace(tmp_meta, meta_path)
+    for k in tqdm(range(batches), desc="datagen", unit="batch"):
         path = out / f"shard_{k:06d}.npz"
         if path.exists():
             continue
-        arrays = sampler.sample(np.random.default_rng([config.seed, k])).to_arrays()
+        arrays = samplers[k % len(samplers)].sample(np.random.default_rng([seed, k])).to_arrays()
         tmp = path.with_name(path.stem + ".tmp.npz")
         np.savez_compressed(tmp, **arrays)
         os.replace(tmp, path)
-    sampler.close()
     return out
+
+
+def _without_batches(meta: dict) -> dict:
+    return {**meta, "datagen": {k: v for k, v in meta.get("datagen", {}).items()
+                                if k not in ("batches", "out_dir")}}
 
 
 def shard_paths(data_dir: str | Path, input_size: int) -> list[Path]:

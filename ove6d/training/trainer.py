@@ -29,6 +29,7 @@ from tqdm import tqdm
 from ove6d.config import check_choices
 from ove6d.network import PRESETS, NetworkConfig, OVE6DNet, angle_to_cos_sin, rotate_images
 from ove6d.objects.library import make_object, split_keys
+from ove6d.pretrained import load_network, weights_path
 from ove6d.training.augment import AugmentConfig
 from ove6d.training.datagen import load_shard, shard_paths
 from ove6d.training.losses import (
@@ -63,6 +64,8 @@ class TrainConfig:
     margin: float = field(default=0.1, metadata={"help": "ranking margins"})
     per_family: int = field(default=30, metadata={"help": "train-split objects a family"})
     data: str = field(default="", metadata={"help": "'ove6d datagen' folder (default: render)"})
+    init: str = field(default="", metadata={
+        "help": "start from these weights (shipped name or .safetensors): fine-tuning"})
     bf16: bool = field(default=True, metadata={"help": "bfloat16 autocast (CPU AMX)"})
     workers: int = field(default=1, metadata={"help": "render processes (0: in the trainer)"})
     threads: int = field(default=0, metadata={"help": "torch threads (0: all cores)"})
@@ -166,6 +169,8 @@ def train(config: TrainConfig, triplets: TripletConfig | None = None,
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
                                  weight_decay=config.weight_decay)
     step = _resume(out, model, optimizer, config, net_config, triplets, augment)
+    if step == 0 and config.init:
+        _initialise(model, config.init, net_config)
     if step >= config.steps:
         _log.info("%s: already trained for %d steps", out, step)
         return out
@@ -278,6 +283,20 @@ def _atomic(path: Path, write) -> None:
 def _previous_wall(out: Path) -> float:
     state = out / "state.json"
     return float(json.loads(state.read_text()).get("wall_s", 0.0)) if state.exists() else 0.0
+
+
+def _initialise(model: OVE6DNet, weights: str, net_config: NetworkConfig) -> None:
+    """Copy the weights ``weights`` (a shipped name or a ``.safetensors`` path) into ``model``.
+
+    Raises:
+        ValueError: the weights belong to another network preset.
+    """
+    source = load_network(weights_path(weights))
+    if source.config != net_config:
+        raise ValueError(f"--init {weights}: a {source.config} network, this run trains "
+                         f"{net_config}")
+    model.load_state_dict(source.state_dict())
+    _log.info("initialised from %s", weights)
 
 
 def _resume(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer, config: TrainConfig,

@@ -13,6 +13,7 @@ Symmetric objects: pairs whose viewpoints coincide up to a symmetry (and pairs w
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -93,42 +94,69 @@ class TripletSampler:
         cfg = self.config
         chosen = rng.choice(len(self.objects), size=cfg.objects_per_batch,
                             replace=len(self.objects) < cfg.objects_per_batch)
-        anchors, queries, thetas, rotations, owners, negatives = [], [], [], [], [], []
-        ignore_blocks = []
-        for slot, index in enumerate(chosen):
+        blocks = []
+        for index in chosen:
             R = _anchor_rotations(rng, cfg.views_per_object, cfg.hard_fraction)
             theta = rng.uniform(-np.pi, np.pi, size=len(R))
             distance = rng.uniform(*cfg.distance_factors) * self.views.diameters[index]
             V, R_virtual = self.render_crops(index, R, distance)
             Q, _ = self.render_crops(index, inplane_rotation(theta) @ R, distance, rng)
-            angles = self.objects[index].symmetry.viewpoint_angles(R_virtual, R_virtual)
-            same = angles < np.deg2rad(cfg.same_view_deg)
-            ignore_blocks.append(same & ~np.eye(len(R), dtype=bool))
-            masked = np.where(same, np.inf, angles)
-            nearest = masked.argmin(axis=1)
-            alike = ~np.isfinite(masked.min(axis=1))  # every other view alike: take any
-            nearest[alike] = (np.flatnonzero(alike) + 1) % len(R)
-            anchors.append(V)
-            queries.append(Q)
-            thetas.append(theta)
-            rotations.append(R_virtual)
-            owners.append(np.full(len(R), index))
-            negatives.append(nearest + slot * len(R))
-        n = cfg.objects_per_batch * cfg.views_per_object
-        ignore = np.zeros((n, n), dtype=bool)
-        for slot, block in enumerate(ignore_blocks):
-            s = slice(slot * cfg.views_per_object, (slot + 1) * cfg.views_per_object)
-            ignore[s, s] = block
-        # The same object drawn twice in one batch: its anchors across slots are not negatives.
-        owner = np.concatenate(owners)
-        slot_of = np.repeat(np.arange(cfg.objects_per_batch), cfg.views_per_object)
-        ignore |= (owner[:, None] == owner[None, :]) & (slot_of[:, None] != slot_of[None, :])
-        return TripletBatch(np.concatenate(anchors), np.concatenate(queries),
-                            np.concatenate(thetas).astype(np.float32), np.concatenate(rotations),
-                            owner, np.concatenate(negatives), ignore)
+            blocks.append(ViewBlock(int(index), V, Q, theta, R_virtual))
+        return assemble_batch(blocks, self.objects, cfg.same_view_deg)
 
     def close(self) -> None:
         self.views.close()
+
+
+@dataclass(frozen=True)
+class ViewBlock:
+    """The pairs of one object in a batch: anchors (B, S, S), queries (B, S, S) with
+    ``query ≈ rotate(anchor, θ)``, θ (B,) and the anchors' virtual-camera rotations (B, 3, 3)."""
+
+    index: int
+    anchors: np.ndarray
+    queries: np.ndarray
+    theta_rad: np.ndarray
+    R_anchor: np.ndarray
+
+
+def assemble_batch(blocks: Sequence[ViewBlock], objects: Sequence[ObjectModel],
+                   same_view_deg: float) -> TripletBatch:
+    """One :class:`TripletBatch` from per-object blocks of any sizes (each ≥ 2 pairs).
+
+    Each anchor's negative ``V_γ`` is the nearest other anchor of its block that is not the same
+    viewpoint up to the object's symmetry (or within ``same_view_deg``); such pairs, and anchors
+    of the same object in different blocks, are flagged in ``ignore``.
+
+    Raises:
+        ValueError: a block with fewer than 2 pairs (it would have no negative).
+    """
+    sizes = [len(b.anchors) for b in blocks]
+    if not blocks or min(sizes) < 2:
+        raise ValueError(f"every block needs at least 2 pairs, got sizes {sizes}")
+    starts = np.cumsum([0, *sizes])
+    n = int(starts[-1])
+    ignore = np.zeros((n, n), dtype=bool)
+    negatives = []
+    for block, start in zip(blocks, starts):
+        angles = objects[block.index].symmetry.viewpoint_angles(block.R_anchor, block.R_anchor)
+        same = angles < np.deg2rad(same_view_deg)
+        size = len(block.anchors)
+        ignore[start : start + size, start : start + size] = same & ~np.eye(size, dtype=bool)
+        masked = np.where(same, np.inf, angles)
+        nearest = masked.argmin(axis=1)
+        alike = ~np.isfinite(masked.min(axis=1))  # every other view alike: take any
+        nearest[alike] = (np.flatnonzero(alike) + 1) % size
+        negatives.append(nearest + start)
+    # The same object in two blocks: its anchors across blocks are not negatives.
+    owner = np.concatenate([np.full(len(b.anchors), b.index) for b in blocks])
+    block_of = np.repeat(np.arange(len(blocks)), sizes)
+    ignore |= (owner[:, None] == owner[None, :]) & (block_of[:, None] != block_of[None, :])
+    return TripletBatch(np.concatenate([b.anchors for b in blocks]).astype(np.float32),
+                        np.concatenate([b.queries for b in blocks]).astype(np.float32),
+                        np.concatenate([b.theta_rad for b in blocks]).astype(np.float32),
+                        np.concatenate([b.R_anchor for b in blocks]), owner,
+                        np.concatenate(negatives), ignore)
 
 
 def _anchor_rotations(rng: np.random.Generator, count: int, hard_fraction: float) -> np.ndarray:

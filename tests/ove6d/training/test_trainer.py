@@ -69,8 +69,24 @@ def test_bad_train_options():
     assert info.value.code == 2
 
 
+def test_fine_tuning_starts_from_the_given_weights(tmp_path):
+    base = export_run(train(_config(tmp_path / "base", 2), SMALL), "base", tmp_path / "w")
+    frozen = {"lr": 0.0, "lr_min": 0.0, "weight_decay": 0.0}  # one step that moves nothing
+    tuned = train(_config(tmp_path / "tuned", 1, init=str(base), **frozen), SMALL)
+    fresh = train(_config(tmp_path / "fresh", 1, seed=1, **frozen), SMALL)
+    parameters = {name for name, _ in load_network(base).named_parameters()}
+    a, b, c = (load_file(p) for p in (base, tuned / "model.safetensors",
+                                      fresh / "model.safetensors"))
+    for key in parameters:
+        torch.testing.assert_close(a[key], b[key])
+    assert any(not torch.equal(a[key], c[key]) for key in parameters)
+    with pytest.raises(ValueError, match="network"):
+        train(_config(tmp_path / "other", 1, init=str(base), preset="cpu"), SMALL)
+
+
 def test_datagen_shards_train_like_rendered_batches(tmp_path):
-    from ove6d.training.datagen import DatagenConfig, generate, load_shard
+    from ove6d.apps.datagen import DatagenConfig, generate
+    from ove6d.training.datagen import load_shard
 
     data = generate(DatagenConfig(out_dir=str(tmp_path / "data"), batches=2, input_size=32,
                                   per_family=1, seed=0), SMALL)
@@ -88,6 +104,9 @@ def test_datagen_shards_train_like_rendered_batches(tmp_path):
         torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="px"):
         train(_config(tmp_path / "bad", 2, data=str(data), preset="cpu"), SMALL)
+    with pytest.raises(ValueError, match="other settings"):  # no mixing into an old folder
+        generate(DatagenConfig(out_dir=str(data), batches=3, input_size=32, per_family=1,
+                               seed=1), SMALL)
 
 
 def test_the_preset_choices_are_the_network_presets():
