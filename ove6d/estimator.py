@@ -5,7 +5,10 @@ centroid, ``t_init``, zoomed crop) → encode → top-K viewpoint retrieval from
 codebook → in-plane regression for all K in one batch → verification, keep top-P → location
 refinement by rendering each hypothesis at ``[R_p | t_init]`` (``t_p = 2·t_init − t_syn``) →
 selection by the depth outlier ratio at ``0.1·diameter`` → optional point-to-plane ICP
-(Open3D), on every hypothesis before selection or on the winner after it.
+(Open3D), on every hypothesis before selection or on the winner after it. When none of the P
+fits (best outlier ratio above ``more_above_ratio``: typically a heavily occluded target whose
+crop misleads verification), the next hypotheses of the verification ranking, up to
+``top_p_more``, are refined and scored too.
 
 Convention: poses are object-to-camera, OpenCV camera axes (x right, y down, z forward),
 metres. Depth is z-depth in metres; 0, NaN and inf mean "no reading". The outlier ratio is
@@ -46,7 +49,9 @@ STAGES = ("preprocess", "encode", "retrieve", "inplane", "verify", "refine", "se
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """Cascade settings; the defaults are the paper's (K=50, P=5, no ICP). The codebook's
+    """Cascade settings; the defaults are the paper's (K=50, P=5, no ICP) but for the location
+    refinement, occlusion-aware by default (``location="paper"`` is the paper's: measured in
+    the README, it loses 2 points of ADD(-S) on dense clutter and on light). The codebook's
     size N is the codebook's own (:meth:`CodebookDatabase.ensure`)."""
 
     topk: int = field(default=50, metadata={"help": "retrieved viewpoints K"})
@@ -67,11 +72,15 @@ class EstimatorConfig:
     render_size: int = field(default=96, metadata={"help": "side of hypothesis renders, px"})
     render_margin: float = field(default=1.6, metadata={
         "help": "hypothesis render window as a multiple of the diameter"})
-    location: LocationMode = field(default="paper", metadata={
+    location: LocationMode = field(default="occlusion-aware", metadata={
         "help": "location refinement: the paper's t = 2·t_init − t_syn, or that corrected by "
                 "renders that hide what the scene occludes (occlusion-aware)"})
     location_iterations: int = field(default=2, metadata={
         "help": "corrections of the occlusion-aware location refinement"})
+    top_p_more: int = field(default=50, metadata={
+        "help": "verified hypotheses tried in all when none of the P fits (P..this; <= P: off)"})
+    more_above_ratio: float = field(default=0.1, metadata={
+        "help": "the P 'fit' when the best outlier ratio is at most this"})
 
     def __post_init__(self) -> None:
         check_choices(self)
@@ -87,6 +96,10 @@ class EstimatorConfig:
             raise ValueError(f"inplane_search_deg must be >= 0, got {self.inplane_search_deg}")
         if self.render_margin < 1:
             raise ValueError(f"render_margin must be >= 1, got {self.render_margin}")
+        if self.top_p_more < 0:
+            raise ValueError(f"top_p_more must be >= 0, got {self.top_p_more}")
+        if not 0 <= self.more_above_ratio <= 1:
+            raise ValueError(f"more_above_ratio must lie in [0, 1], got {self.more_above_ratio}")
 
 
 @dataclass(frozen=True)
@@ -321,26 +334,23 @@ class PoseEstimator:
             verification = verification.numpy()
         else:
             verification = alignment
+        order = np.argsort(-verification, kind="stable")
         p = min(cfg.top_p, k)
-        kept = np.argsort(-verification, kind="stable")[:p]
-        R_p = crop.R_ray @ R_virtual[kept]
+        kept = order[:p]
         clock.lap("verify")
 
         window = self._window(depth, camera, mask, crop.t_init_m, codebook.diameter_m)
         index = self._renderer_ids.index(codebook.object_id)
-        t_p = self._refine_location(window, index, R_p, crop.t_init_m, codebook.diameter_m)
-        clock.lap("refine")
-
-        if cfg.icp == "before":  # refine every hypothesis; keep what the depth agrees with more
-            refined = [self._icp(window, codebook, R, t) for R, t in zip(R_p, t_p)]
-            R_p = np.concatenate([R_p, [R for R, _ in refined]])
-            t_p = np.concatenate([t_p, [t for _, t in refined]])
-            clock.lap("icp")
-        ratios = self._outlier_ratios(window, index, R_p, t_p, codebook.diameter_m)
-        if cfg.icp == "before":
-            use_icp = ratios[p:] <= ratios[:p]
-            pick = np.where(use_icp, np.arange(p, 2 * p), np.arange(p))
-            R_p, t_p, ratios = R_p[pick], t_p[pick], ratios[pick]
+        R_p, t_p, ratios = self._located_and_scored(window, index, codebook,
+                                                    crop.R_ray @ R_virtual[kept], crop.t_init_m,
+                                                    clock)
+        more = order[p : max(p, min(cfg.top_p_more, k))]
+        if len(more) and ratios.min() > cfg.more_above_ratio:  # none fits: try the next ones
+            R_m, t_m, ratios_m = self._located_and_scored(
+                window, index, codebook, crop.R_ray @ R_virtual[more], crop.t_init_m, clock)
+            kept = np.concatenate([kept, more])
+            R_p, t_p = np.concatenate([R_p, R_m]), np.concatenate([t_p, t_m])
+            ratios = np.concatenate([ratios, ratios_m])
         ranked = np.argsort(ratios, kind="stable")
         clock.lap("select")
 
@@ -369,6 +379,27 @@ class PoseEstimator:
         window_depth = crop_image(depth, center_uv, size_px, size)
         window_mask = crop_image(mask, center_uv, size_px, size) & (window_depth > 0)
         return _Window(crop_camera, window_depth, window_mask)
+
+    def _located_and_scored(self, window: _Window, index: int, codebook: Codebook,
+                            R_p: np.ndarray, t_init: np.ndarray, clock: _Clock
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Hypotheses' rotations (M, 3, 3) → refined locations (M, 3) and outlier ratios (M,);
+        with ``icp="before"`` each is replaced by its ICP result where that agrees better."""
+        t_p = self._refine_location(window, index, R_p, t_init, codebook.diameter_m)
+        clock.lap("refine")
+        if self.config.icp == "before":
+            refined = [self._icp(window, codebook, R, t) for R, t in zip(R_p, t_p)]
+            R_icp = np.array([R for R, _ in refined])
+            t_icp = np.array([t for _, t in refined])
+            clock.lap("icp")
+        ratios = self._outlier_ratios(window, index, R_p, t_p, codebook.diameter_m)
+        if self.config.icp == "before":
+            ratios_icp = self._outlier_ratios(window, index, R_icp, t_icp, codebook.diameter_m)
+            use = ratios_icp <= ratios
+            R_p, t_p = np.where(use[:, None, None], R_icp, R_p), np.where(use[:, None], t_icp, t_p)
+            ratios = np.minimum(ratios, ratios_icp)
+        clock.lap("select")
+        return R_p, t_p, ratios
 
     def _refine_location(self, window: _Window, index: int, R_p: np.ndarray,
                          t_init: np.ndarray, diameter_m: float) -> np.ndarray:

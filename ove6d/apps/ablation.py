@@ -25,14 +25,15 @@ LABELS = {"views": "N (codebook viewpoints)", "topk": "K (retrieved)", "top_p": 
 
 
 def run_ablation(base: BenchConfig, db_root: str, parameters: tuple[str, ...]) -> str:
-    """Run every grid value of ``parameters``; return the markdown tables."""
+    """Run every grid value of ``parameters``; return the markdown tables. The cascade keeps
+    exactly P hypotheses here (``top_p_more=0``), so that P means what it does in the paper."""
     sections = []
     for parameter in parameters:
         lines = [f"### {LABELS[parameter]}", "",
                  "| value | targets | ADD(-S) recall | ≥30 % visible | AR_MSSD | rotation median ° "
                  "| ms per object |", "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
         for value in GRID[parameter]:
-            estimator, views = base.estimator, base.views
+            estimator, views = replace(base.estimator, top_p_more=0), base.views
             if parameter == "views":
                 views = value
             elif parameter == "topk":  # P ≤ K

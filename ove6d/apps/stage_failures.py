@@ -25,20 +25,23 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from envs.scene import ClutterLevel
 from ove6d.apps.clutter_bench.config import BenchConfig
 from ove6d.apps.clutter_bench.frames import object_pool, sim_frames
 from ove6d.apps.clutter_bench.scoring import VISIBILITY_BINS, bin_label
 from ove6d.apps.reports import command_line, write_report
+from ove6d.cache import default_codebook_dir
 from ove6d.codebook import CodebookDatabase
+from ove6d.config import add_config_arguments, config_from_args
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.metrics import add_or_adds_error, rotation_error
-from ove6d.pretrained import load_network, weights_path
+from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 
 CORRECT_ROTATION_DEG = 15.0
 COLUMNS = ("t_in_p", "rot_in_p", "best_of_p", "selected", "icp")
@@ -51,7 +54,7 @@ def target_row(estimate: PoseEstimate, obj, R_gt: np.ndarray, t_gt: np.ndarray,
     row = {"object": obj.name, "visible_fraction": visible, "status": estimate.status}
     if not estimate.ok:
         return {**row, **dict.fromkeys(COLUMNS, False), "t_init_error_d": float("nan"),
-                "t_selected_error_d": float("nan")}
+                "t_selected_error_d": float("nan"), "outlier_ratio": float("nan")}
 
     def correct(R: np.ndarray, t: np.ndarray) -> bool:
         return add_or_adds_error(R, t, R_gt, t_gt, obj.mesh.vertices, obj.symmetry) < 0.1 * d
@@ -60,6 +63,7 @@ def target_row(estimate: PoseEstimate, obj, R_gt: np.ndarray, t_gt: np.ndarray,
     t_init_error = float(np.linalg.norm(estimate.t_init_m - t_gt)) / d
     t_errors = [float(np.linalg.norm(h.t_obj2cam_m - t_gt)) / d for h in hypotheses]
     return {**row, "t_init_error_d": t_init_error, "t_selected_error_d": t_errors[0],
+            "outlier_ratio": hypotheses[0].outlier_ratio,
             "t_in_p": min(t_errors) < 0.1,
             "rot_in_p": any(np.rad2deg(rotation_error(h.R_obj2cam, R_gt, obj.symmetry))
                             <= CORRECT_ROTATION_DEG for h in hypotheses),
@@ -112,29 +116,40 @@ def _median(values) -> str:
     return f"{np.median(finite):.3f}" if finite else "—"
 
 
+@dataclass(frozen=True)
+class StageFailuresConfig:
+    clutter: ClutterLevel = field(default="dense", metadata={"help": "clutter preset"})
+    scenes: int = field(default=20, metadata={"help": "the benchmark's first N scenes"})
+    views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
+    seed: int = field(default=0, metadata={"help": "seed of the scenes"})
+    weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or file"})
+    db_dir: str = field(default_factory=default_codebook_dir, metadata={
+        "help": "codebook database (default: the user cache)"})
+    out_dir: str = field(default="outputs/stage-failures", metadata={"help": "output folder"})
+    doc: str = field(default="", metadata={"help": "also write the table to this file"})
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig, metadata={
+        "hide": ("icp",)})  # always ICP after selection
+    """The cascade's settings (``--top-p 50`` with K = 50 shows what the whole top-K holds)."""
+
+    def bench(self) -> BenchConfig:
+        return BenchConfig(clutter=self.clutter, scenes=self.scenes, views=self.views,
+                           seed=self.seed, weights=self.weights, db_dir=self.db_dir,
+                           estimator=self.estimator)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ove6d.apps.stage_failures",
                                      description=__doc__.split("\n\n")[0])
-    parser.add_argument("--clutter", default="dense", choices=["light", "dense", "bin"])
-    parser.add_argument("--scenes", type=int, default=20)
-    parser.add_argument("--views", type=int, default=4000, help="codebook viewpoints N")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--location", default="paper", choices=["paper", "occlusion-aware"],
-                        help="the estimator's location refinement")
-    parser.add_argument("--db-dir", default=None, help="codebook database (default: cache)")
-    parser.add_argument("--out-dir", default="outputs/stage-failures")
-    parser.add_argument("--doc", default="", help="also write the table to this file")
-    args = parser.parse_args(argv)
-    config = BenchConfig(clutter=args.clutter, scenes=args.scenes, views=args.views,
-                         seed=args.seed, estimator=EstimatorConfig(location=args.location),
-                         **({"db_dir": args.db_dir} if args.db_dir else {}))
+    add_config_arguments(parser, StageFailuresConfig)
+    args = config_from_args(StageFailuresConfig, parser.parse_args(argv))
+    config, estimator = args.bench(), args.estimator
     rows = run(config)
     command = command_line("ove6d.apps.stage_failures", argv)
     text = (f"# Where the cascade fails under occlusion\n\n{args.scenes} seeded "
             f"`{args.clutter}` scenes (the benchmark's, seed {args.seed}), GT visible masks, "
             f"clean depth, targets at least 10 % visible, OVE6D with ICP after selection "
-            f"(N={args.views}, K={config.estimator.topk}, P={config.estimator.top_p}, "
-            f"location refinement {args.location}). "
+            f"(N={args.views}, K={estimator.topk}, P={estimator.top_p}, "
+            f"location refinement {estimator.location}, weights `{args.weights}`). "
             f"Shares (%) of targets that pass each stage (see "
             f"`ove6d/apps/stage_failures.py`). Made by:\n\n```text\n{command}\n```\n\n"
             f"{format_table(rows)}")

@@ -179,16 +179,16 @@ def test_codebooks_of_other_weights_are_refused(scene, tmp_path):
         PoseEstimator(network, {objects[0].name: db.open(objects[0].name)})
 
 
-def test_occlusion_aware_location_beats_the_papers_on_half_hidden_objects(scene):
+def _half_hidden(objects, seed, count=3):
+    """Renders (obj, depth, mask, R, t) of each object about half hidden behind a board
+    10 cm in front of it."""
     import trimesh
 
-    network, objects, codebooks, _ = scene
-    wall = trimesh.creation.box((0.2, 0.3, 0.01))  # a board 10 cm in front of the target
-    errors = {"paper": [], "occlusion-aware": []}
-    rng = np.random.default_rng(5)
+    wall = trimesh.creation.box((0.2, 0.3, 0.01))
+    rng = np.random.default_rng(seed)
     for obj in objects:
         with MeshRenderer([obj.mesh, wall]) as renderer:
-            for R in random_rotations(rng, 3):
+            for R in random_rotations(rng, count):
                 t = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.04, 0.04),
                               rng.uniform(0.6, 0.8)])
                 t_wall = t + [-0.1, 0.0, -0.1]  # its edge crosses the target: hides about half
@@ -196,10 +196,35 @@ def test_occlusion_aware_location_beats_the_papers_on_half_hidden_objects(scene)
                 mask = frame.mask(0)
                 whole = renderer.render(CAMERA, R[None], t[None], [0]).mask(0)
                 assert 0.2 < mask.sum() / whole.sum() < 0.8
-                for location in errors:
-                    config = EstimatorConfig(icp="off", location=location)
-                    with PoseEstimator(network, codebooks, config) as estimator:
-                        result = estimator.estimate_one(frame.depth_m, CAMERA, obj.name, mask)
-                    errors[location].append(translation_error(result.t_obj2cam_m, t)
-                                            / obj.diameter_m)
+                yield obj, frame.depth_m, mask, R, t
+
+
+def test_occlusion_aware_location_beats_the_papers_on_half_hidden_objects(scene):
+    network, objects, codebooks, _ = scene
+    errors = {"paper": [], "occlusion-aware": []}
+    for obj, depth, mask, _, t in _half_hidden(objects, seed=5):
+        for location in errors:
+            config = EstimatorConfig(icp="off", location=location)
+            with PoseEstimator(network, codebooks, config) as estimator:
+                result = estimator.estimate_one(depth, CAMERA, obj.name, mask)
+            errors[location].append(translation_error(result.t_obj2cam_m, t) / obj.diameter_m)
     assert np.median(errors["occlusion-aware"]) < 0.7 * np.median(errors["paper"]), errors
+
+
+def test_more_hypotheses_are_tried_only_when_none_of_the_p_fits(scene):
+    network, objects, codebooks, _ = scene
+    plain = EstimatorConfig(icp="off", top_p_more=0)
+    more = EstimatorConfig(icp="off", top_p_more=20, more_above_ratio=0.1)
+    tried = []
+    with PoseEstimator(network, codebooks, plain) as a, PoseEstimator(network, codebooks,
+                                                                      more) as b:
+        for obj, depth, mask, _, _ in _half_hidden(objects, seed=6, count=2):
+            first = a.estimate_one(depth, CAMERA, obj.name, mask)
+            second = b.estimate_one(depth, CAMERA, obj.name, mask)
+            assert len(first.hypotheses) == 5
+            fits = first.hypotheses[0].outlier_ratio <= 0.1
+            assert len(second.hypotheses) == (5 if fits else 20)
+            # The first P are the same hypotheses; the extra ones can only lower the best ratio.
+            assert second.hypotheses[0].outlier_ratio <= first.hypotheses[0].outlier_ratio + 1e-12
+            tried.append(not fits)
+    assert any(tried)  # the board makes some targets need more than the P

@@ -28,3 +28,16 @@ def test_a_right_hypothesis_the_selection_missed_is_counted_as_best_of_p_only():
     assert not any(failed[c] for c in ("t_in_p", "rot_in_p", "best_of_p", "selected", "icp"))
     table = format_table([row, failed])
     assert "| all | 2 |" in table and "| 0.3-0.5 | 1 |" in table and "| 0.1-0.3 | 1 |" in table
+
+
+def test_cli_takes_the_cascade_settings_but_not_icp():
+    import pytest
+
+    from ove6d.apps.stage_failures import main
+
+    with pytest.raises(SystemExit) as info:
+        main(["--icp", "off"])  # always ICP after selection: no option that would do nothing
+    assert info.value.code == 2
+    with pytest.raises(SystemExit) as info:
+        main(["--location", "nowhere"])
+    assert info.value.code == 2
