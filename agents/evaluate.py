@@ -16,6 +16,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import get_args
 
 import gymnasium as gym
 import numpy as np
@@ -25,6 +26,7 @@ from agents.common import ENV_IDS, POSE_SOURCES, make_env
 from agents.grasp_frame import GraspFrameWrapper
 from agents.scripted import ScriptedGraspPolicy, ScriptedPickPolicy, episode_inputs
 from agents.train import GRASP_ENV, load_policy
+from envs.scene import ClutterLevel
 
 SCRIPTED = "scripted"
 
@@ -44,10 +46,11 @@ class Agent:
 
 
 def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int = 10_000,
-                 views: int | None = None, objects_max: int = 10, objects: str = "test",
-                 progress: bool = True) -> dict:
+                 views: int | None = None, objects_max: int | None = None,
+                 objects: str = "test", clutter: str = "light", progress: bool = True) -> dict:
     """Play ``episodes`` seeded episodes (seeds ``seed``, ``seed + 1``, …); success and the
-    pose estimate's statistics at the start of each episode."""
+    pose estimate's statistics at the start of each episode. Scenes of the ``clutter`` preset,
+    their object count capped by ``objects_max`` (None: the preset's)."""
     if agent.learned and env_id != GRASP_ENV:
         raise ValueError(f"learned policies act in {GRASP_ENV}, not {env_id}")
     if agent.learned:
@@ -55,7 +58,7 @@ def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int
     else:
         policy = ScriptedGraspPolicy() if env_id == GRASP_ENV else ScriptedPickPolicy()
     env: gym.Env = make_env(env_id, poses, views=views, objects_max=objects_max,
-                            objects=objects, progress=progress)
+                            clutter=clutter, objects=objects, progress=progress)
     if agent.learned:
         env = GraspFrameWrapper(env)
     log, start = [], time.perf_counter()
@@ -78,7 +81,8 @@ def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int
                                                     "translation_error_m",
                                                     "rotation_error_deg", "time_ms")}})
     env.close()
-    return {"policy": agent.name, "env": env_id, "poses": poses, "episodes": episodes,
+    return {"policy": agent.name, "env": env_id, "poses": poses, "clutter": clutter,
+            "episodes": episodes,
             "success_rate": float(np.mean([e["success"] for e in log])),
             "diverged": sum(e["divergence"] is not None for e in log),
             "pose_errors": pose_statistics(log), "seconds": time.perf_counter() - start,
@@ -155,7 +159,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=10_000, help="first episode seed")
     parser.add_argument("--views", type=int, default=None, help="codebook viewpoints N")
-    parser.add_argument("--objects-max", type=int, default=10, help="objects per scene at most")
+    parser.add_argument("--clutter", choices=get_args(ClutterLevel), default="light",
+                        help="clutter preset of the scenes")
+    parser.add_argument("--objects-max", type=int, default=None,
+                        help="objects per scene at most (default: the preset's)")
     parser.add_argument("--out-dir", default="outputs/evaluate")
     args = parser.parse_args(argv)
     if args.episodes < 1:
@@ -168,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
             for env_id in env_ids:
                 for poses in args.poses:
                     results.append(run_episodes(agent, env_id, poses, args.episodes, args.seed,
-                                                args.views, args.objects_max))
+                                                args.views, args.objects_max,
+                                                clutter=args.clutter))
     except ValueError as error:
         parser.error(str(error))
     out = Path(args.out_dir)
