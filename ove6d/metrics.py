@@ -111,8 +111,12 @@ def mspd_error(R_est: np.ndarray, t_est: np.ndarray, R_gt: np.ndarray, t_gt: np.
 
 
 def _project(points_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Pixel coordinates (..., 2) of camera-frame points; inf for points not in front of the
+    camera (a pose that puts the model behind the camera is infinitely far off in MSPD)."""
     uvw = points_cam @ np.asarray(K, dtype=np.float64).T
-    return uvw[..., :2] / uvw[..., 2:3]
+    z = uvw[..., 2:3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(z > 0, uvw[..., :2] / z, np.inf)
 
 
 def distance_image(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:

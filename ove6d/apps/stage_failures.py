@@ -16,6 +16,9 @@ per target, follows its pose through the cascade:
 - ``ICP``: the returned pose after ICP is within 0.1·d; ``ICP broke`` counts targets whose
   selected pose was right and the returned one is not.
 
+"P" is the hypotheses the cascade kept for selection: the P verified ones, or up to
+``top_p_more`` when none of them fit (``--top-p-more 0``: always P).
+
 Prints the table and writes it to ``OUT_DIR/stage_failures.md`` (and ``--doc FILE``) with
 ``results.json`` (one row per target).
 """
@@ -148,8 +151,10 @@ def main(argv: list[str] | None = None) -> int:
     text = (f"# Where the cascade fails under occlusion\n\n{args.scenes} seeded "
             f"`{args.clutter}` scenes (the benchmark's, seed {args.seed}), GT visible masks, "
             f"clean depth, targets at least 10 % visible, OVE6D with ICP after selection "
-            f"(N={args.views}, K={estimator.topk}, P={estimator.top_p}, "
-            f"location refinement {estimator.location}, weights `{args.weights}`). "
+            f"(N={args.views}, K={estimator.topk}, P={estimator.top_p}, up to "
+            f"{estimator.top_p_more} when none fits at outlier ratio "
+            f"{estimator.more_above_ratio}; location refinement {estimator.location}, "
+            f"weights `{args.weights}`). "
             f"Shares (%) of targets that pass each stage (see "
             f"`ove6d/apps/stage_failures.py`). Made by:\n\n```text\n{command}\n```\n\n"
             f"{format_table(rows)}")

@@ -1,3 +1,5 @@
+import warnings
+
 import numpy as np
 import pytest
 
@@ -57,6 +59,9 @@ def test_mssd_and_mspd_of_known_offsets():
     four_fold = Symmetry.cyclic(np.array([0.0, 0.0, 1.0]), 4)
     assert mssd_error(R_sym, t, np.eye(3), t, SQUARE, four_fold) == pytest.approx(0.0, abs=1e-12)
     assert mssd_error(R_sym, t, np.eye(3), t, SQUARE) == pytest.approx(0.05 * np.sqrt(2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no division warnings: points behind are infinitely off
+        assert mspd_error(np.eye(3), -t, np.eye(3), t, SQUARE, K) == np.inf
 
 
 def test_vsd_compares_distances_not_z_depths():
