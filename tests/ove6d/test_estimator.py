@@ -89,7 +89,7 @@ def test_several_objects_in_one_call_keep_their_order(scene):
 def test_paper_cascade_without_search_and_with_icp_before_selection_runs(scene):
     network, objects, codebooks, renderer = scene
     config = EstimatorConfig(inplane_search_deg=0, verification="network", icp="before",
-                             topk=10, top_p=3)
+                             topk=10, top_p=3, top_p_more=0, location="paper")
     obj, depth, mask, _, _ = next(_queries(objects, renderer, seed=4, count=1))
     with PoseEstimator(network, codebooks, config) as estimator:
         result = estimator.estimate_one(depth, CAMERA, obj.name, mask)
