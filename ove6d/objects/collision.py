@@ -7,13 +7,13 @@ by the hash of the mesh and the parameters, as ``.npz`` files loaded without pic
 from __future__ import annotations
 
 import hashlib
-import os
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
 from ove6d.cache import cache_dir
+from ove6d.files import write_atomically
 from ove6d.mesh import mesh_hash
 
 
@@ -59,9 +59,8 @@ def _save_parts(path: Path, parts: list[trimesh.Trimesh]) -> None:
     for i, part in enumerate(parts):
         arrays[f"v{i}"] = np.asarray(part.vertices, dtype=np.float64)
         arrays[f"f{i}"] = np.asarray(part.faces, dtype=np.int64)
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, count=np.array(len(parts)), **arrays)
-    os.replace(tmp, path)  # atomic: a concurrent reader never sees half a file
+    # atomic: a concurrent reader never sees half a file
+    write_atomically(path, lambda p: np.savez_compressed(p, count=np.array(len(parts)), **arrays))
 
 
 def _load_parts(path: Path) -> list[trimesh.Trimesh]:

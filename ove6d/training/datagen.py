@@ -11,14 +11,15 @@ rendering on the fly (batch k reads shard k mod count). ``ove6d datagen``
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 from tqdm import tqdm
 
+from ove6d.files import write_atomically
 from ove6d.training.triplets import TripletBatch
 
 SHARD_KEYS = ("anchors", "queries", "theta_rad", "R_anchor", "object_index", "negative", "ignore")
@@ -47,17 +48,13 @@ def write_shards(out_dir: str | Path, samplers: Sequence[BatchSampler], batches:
         old = json.loads(meta_path.read_text())
         if _without_batches(old) != _without_batches(meta):
             raise ValueError(f"{out} holds shards made with other settings; use a new folder")
-    tmp_meta = meta_path.with_name("dataset.json.tmp")
-    tmp_meta.write_text(json.dumps(meta, indent=2))
-    os.replace(tmp_meta, meta_path)
+    write_atomically(meta_path, lambda p: Path(p).write_text(json.dumps(meta, indent=2)))
     for k in tqdm(range(batches), desc="datagen", unit="batch"):
         path = out / f"shard_{k:06d}.npz"
         if path.exists():
             continue
         arrays = samplers[k % len(samplers)].sample(np.random.default_rng([seed, k])).to_arrays()
-        tmp = path.with_name(path.stem + ".tmp.npz")
-        np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, path)
+        write_atomically(path, partial(np.savez_compressed, **arrays))
     return out
 
 

@@ -14,7 +14,6 @@ import csv
 import json
 import logging
 import math
-import os
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
@@ -27,6 +26,7 @@ from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from ove6d.config import check_choices
+from ove6d.files import write_atomically
 from ove6d.network import PRESETS, NetworkConfig, OVE6DNet, angle_to_cos_sin, rotate_images
 from ove6d.objects.library import make_object, split_keys
 from ove6d.pretrained import load_network, weights_path
@@ -264,20 +264,14 @@ def save_checkpoint(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer
                     augment: AugmentConfig, wall_s: float) -> None:
     """Write model, optimizer and state atomically (temporary files, then rename)."""
     state = {k: v.contiguous() for k, v in model.state_dict().items()}
-    _atomic(out / "model.safetensors", lambda p: save_file(state, p))
+    write_atomically(out / "model.safetensors", lambda p: save_file(state, p))
     opt = optimizer.state_dict()
     tensors = {f"{pid}.{name}": value.contiguous() for pid, entry in opt["state"].items()
                for name, value in entry.items() if isinstance(value, torch.Tensor)}
-    _atomic(out / "optimizer.safetensors", lambda p: save_file(tensors, p))
+    write_atomically(out / "optimizer.safetensors", lambda p: save_file(tensors, p))
     meta = {"step": step, "wall_s": wall_s, "train": asdict(config), "network": asdict(net_config),
             "triplets": asdict(triplets), "augment": asdict(augment)}
-    _atomic(out / "state.json", lambda p: Path(p).write_text(json.dumps(meta, indent=2)))
-
-
-def _atomic(path: Path, write) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    write(str(tmp))
-    os.replace(tmp, path)
+    write_atomically(out / "state.json", lambda p: Path(p).write_text(json.dumps(meta, indent=2)))
 
 
 def _previous_wall(out: Path) -> float:
