@@ -171,6 +171,12 @@ class _Window:
     depth_m: np.ndarray  # (S, S) scene depth, 0 = none
     mask: np.ndarray  # (S, S) bool target mask with valid depth
 
+    def occluded(self, render_m: np.ndarray, threshold_m: float) -> np.ndarray:
+        """(S, S) bool: pixels of a hypothesis render the scene hides, where the scene is more
+        than ``threshold_m`` in front of it outside the target mask."""
+        scene = self.depth_m
+        return (render_m > 0) & ~self.mask & (scene > 0) & (scene < render_m - threshold_m)
+
 
 class PoseEstimator:
     """Estimate poses of objects whose codebooks are in a database (or given directly).
@@ -423,13 +429,11 @@ class PoseEstimator:
         if observed is None:
             return t_p
         threshold = self.config.outlier_factor * diameter_m
-        scene = window.depth_m
         for _ in range(self.config.location_iterations):
             renders = self._renderer.render_depth_batch(window.camera, R_p, t_p, index)
             for j, render in enumerate(renders):
-                drawn = render > 0
-                hidden = drawn & ~window.mask & (scene > 0) & (scene < render - threshold)
-                located = initial_location(render, drawn & ~hidden, window.camera)
+                seen = (render > 0) & ~window.occluded(render, threshold)
+                located = initial_location(render, seen, window.camera)
                 if located is not None:
                     t_p[j] = t_p[j] + observed[0] - located[0]
         return t_p
@@ -444,8 +448,7 @@ class PoseEstimator:
         for j, render in enumerate(renders):
             drawn = render > 0
             inlier = drawn & mask & (np.abs(render - scene) <= threshold)
-            in_front = drawn & ~mask & (scene > 0) & (scene < render - threshold)  # occluded
-            considered = (drawn & ~in_front) | mask
+            considered = (drawn & ~window.occluded(render, threshold)) | mask
             count = int(considered.sum())
             if count:
                 ratios[j] = 1.0 - inlier.sum() / count
