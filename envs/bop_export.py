@@ -17,7 +17,6 @@ import shutil
 import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Literal
 
 import cv2
 import numpy as np
@@ -28,7 +27,7 @@ from ove6d.bop import TARGETS_FILE, bbox_xywh, image_name, model_name, models_in
 from ove6d.camera import Camera
 from ove6d.config import check_choices
 from ove6d.mesh import export_mesh
-from ove6d.objects.library import make_object, per_family_for, split_keys
+from ove6d.objects.library import Split, make_object, per_family_for, split_keys
 
 
 @dataclass(frozen=True)
@@ -37,7 +36,7 @@ class ExportConfig:
         "help": "dataset folder to create (its name is the dataset name: no '_' or '-')"})
     scenes: int = field(default=10, metadata={"help": "clutter scenes (one image each)"})
     seed: int = field(default=0, metadata={"help": "seed of the scenes (as ove6d bench)"})
-    objects: Literal["train", "val", "test", "heldout"] = field(default="test", metadata={
+    objects: Split = field(default="test", metadata={
         "help": "object split"})
     clutter: ClutterLevel = field(default="light", metadata={"help": "clutter preset"})
     per_family: int = field(default=0, metadata={

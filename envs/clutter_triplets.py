@@ -112,18 +112,19 @@ class ClutterTripletSampler:
         for k in rng.permutation(len(indices)):
             if len(blocks) == wanted:
                 break
-            block = self._object_block(rng, indices[k], [frame.mask_visible(k) for frame in
-                                                         frames], frames, int(k))
+            block = self._object_block(rng, indices[k], frames, int(k))
             if block is not None:
                 blocks.append(block)
         return blocks
 
-    def _object_block(self, rng: np.random.Generator, index: int, masks: list[np.ndarray],
-                      frames: list[SceneFrame], k: int) -> ViewBlock | None:
-        """Scene object ``k``'s pairs over the frames where it is seen enough, or None."""
+    def _object_block(self, rng: np.random.Generator, index: int, frames: list[SceneFrame],
+                      k: int) -> ViewBlock | None:
+        """Scene object ``k`` (object ``index``)'s pairs over the frames where it is seen
+        enough, or None."""
         diameter = float(self.views.diameters[index])
         crops, pixels, rotations, distances = [], [], [], []
-        for frame, mask in zip(frames, masks):
+        for frame in frames:
+            mask = frame.mask_visible(k)
             if not mask.any():
                 continue
             depth = np.where(mask, frame.depth_m, 0.0).astype(np.float32)

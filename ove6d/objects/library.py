@@ -10,6 +10,7 @@ import zlib
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import Literal, get_args
 
 import numpy as np
 import trimesh
@@ -22,7 +23,8 @@ from ove6d.symmetry import Symmetry
 HELDOUT_FAMILIES = ("mug", "bracket")
 """Never used for training: the "unseen category" test objects."""
 TRAIN_FAMILIES = tuple(f for f in FAMILIES if f not in HELDOUT_FAMILIES)
-SPLITS = ("train", "val", "test", "heldout")
+Split = Literal["train", "val", "test", "heldout"]
+SPLITS: tuple[str, ...] = get_args(Split)
 DEFAULT_DENSITY_KG_M3 = 800.0
 
 
