@@ -40,7 +40,7 @@ from agents.common import make_env, pose_config
 from agents.grasp_frame import GraspFrameWrapper, frame_spaces
 from envs.clutter_env import object_pool
 from envs.wrappers import ensure_codebooks
-from ove6d.config import add_config_arguments, check_choices, config_from_args
+from ove6d.config import add_config_arguments, check_fields, config_from_args
 
 ALGOS = {"sac": SAC, "ppo": PPO}
 GRASP_ENV = "OVE6D/ClutterGrasp-v0"
@@ -74,7 +74,7 @@ class TrainConfig:
         "help": "also log TensorBoard events (needs: pip install tensorboard)"})
 
     def __post_init__(self) -> None:
-        check_choices(self)
+        check_fields(self)
         for name in ("steps", "n_envs", "views", "batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")

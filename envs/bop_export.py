@@ -25,7 +25,7 @@ from tqdm import tqdm
 from envs.scene import ClutterLevel, ClutterScene, clutter_config
 from ove6d.bop import TARGETS_FILE, bbox_xywh, image_name, model_name, models_info_entry
 from ove6d.camera import Camera
-from ove6d.config import check_choices
+from ove6d.config import check_fields
 from ove6d.mesh import export_mesh
 from ove6d.objects.library import Split, make_object, per_family_for, split_keys
 
@@ -54,7 +54,7 @@ class ExportConfig:
         "help": "replace an existing dataset folder (once the new one is complete)"})
 
     def __post_init__(self) -> None:
-        check_choices(self)
+        check_fields(self)
         if self.scenes < 1 or min(self.per_family, self.objects_min, self.objects_max) < 0:
             raise ValueError("scenes must be >= 1 and per_family, objects_min, objects_max >= 0")
         clutter_config(self.clutter, self.objects_min, self.objects_max)  # min <= max

@@ -22,7 +22,7 @@ import numpy as np
 
 from envs.scene import ClutterLevel, ClutterScene, SceneFrame, clutter_config
 from ove6d.camera import Camera
-from ove6d.config import check_choices
+from ove6d.config import check_fields
 from ove6d.objects.library import TabletopObject
 from ove6d.preprocess import preprocess
 from ove6d.training.augment import AugmentConfig, augment_depth
@@ -41,7 +41,7 @@ class ClutterTripletConfig:
         "help": "scenes a batch may settle to gather its objects"})
 
     def __post_init__(self) -> None:
-        check_choices(self)
+        check_fields(self)
         if self.cameras < 2:
             raise ValueError(f"cameras must be >= 2 (an object needs two views), got "
                              f"{self.cameras}")

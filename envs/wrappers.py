@@ -6,9 +6,10 @@ Convention: poses in observations are the target's object frame in the table fra
 position + quaternion w, x, y, z), as in :mod:`envs.clutter_env`; the estimator works in the
 camera frame and the wrapper converts with the camera's (known) pose on the table.
 
-Added observation entries: ``pose_valid`` (1,) 1 when ``target_pose`` holds an estimate, 0 when
-estimation failed (then ``target_pose`` is zeros with the identity quaternion, never a stale or
-NaN pose); ``pose_age_steps`` (1,) env steps since the pose was estimated (poses go stale as the
+Added observation entries: ``pose_valid`` (1,) 1 when ``target_pose`` holds an estimate the
+estimator stands behind (status "ok"), 0 when estimation failed or was "low_confidence" (then
+``target_pose`` is zeros with the identity quaternion, never a stale or NaN pose);
+``pose_age_steps`` (1,) env steps since the pose was estimated (poses go stale as the
 object moves). ``info["pose_estimate"]`` has the status, score and errors against the current
 ground truth of the pose in the observation, and ``time_ms`` in the reset or step that
 estimated it.
@@ -30,8 +31,8 @@ from envs.masks import MaskLevel, degrade_mask
 from envs.scene import SceneFrame
 from envs.sensor import DepthNoiseLevel, apply_depth_noise
 from ove6d.cache import default_codebook_dir
-from ove6d.codebook import CodebookDatabase
-from ove6d.config import check_choices
+from ove6d.codebook_db import CodebookDatabase
+from ove6d.config import check_fields
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.mesh import ObjectModel
 from ove6d.metrics import add_or_adds_error, rotation_error, translation_error
@@ -69,7 +70,7 @@ class PoseEstimationConfig:
     ``estimator.min_mask_pixels`` pixels are refused: pose_valid 0)."""
 
     def __post_init__(self) -> None:
-        check_choices(self)
+        check_fields(self)
         if self.every_k_steps < 1:
             raise ValueError(f"every_k_steps must be >= 1, got {self.every_k_steps}")
         if self.views < 1:

@@ -341,12 +341,25 @@ def write_results_csv(path: str | Path, estimates: list[dict]) -> Path:
 
 
 def read_results_csv(path: str | Path) -> list[dict]:
-    """Inverse of :func:`write_results_csv` (R (3, 3), t in metres)."""
+    """Inverse of :func:`write_results_csv` (R (3, 3), t in metres).
+
+    Raises:
+        ValueError: a malformed file (the file and row named).
+    """
     path = Path(path)
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    return [{"scene_id": int(r["scene_id"]), "im_id": int(r["im_id"]), "obj_id": int(r["obj_id"]),
-             "score": float(r["score"]),
-             "R": np.array(r["R"].split(), dtype=np.float64).reshape(3, 3),
-             "t_m": np.array(r["t"].split(), dtype=np.float64) * MM, "time_s": float(r["time"])}
-            for r in rows]
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+    except (UnicodeDecodeError, csv.Error) as error:
+        raise ValueError(f"{path}: not a BOP results CSV ({error})") from error
+    out = []
+    for n, r in enumerate(rows, start=2):
+        try:
+            out.append({"scene_id": int(r["scene_id"]), "im_id": int(r["im_id"]),
+                        "obj_id": int(r["obj_id"]), "score": float(r["score"]),
+                        "R": np.array(r["R"].split(), dtype=np.float64).reshape(3, 3),
+                        "t_m": np.array(r["t"].split(), dtype=np.float64).reshape(3) * MM,
+                        "time_s": float(r["time"])})
+        except (KeyError, TypeError, ValueError, AttributeError) as error:
+            raise ValueError(f"{path}: line {n} is not a BOP result ({error!r})") from error
+    return out

@@ -1,20 +1,21 @@
 """Viewpoint codebooks: per object, N views on a sphere of radius 5× the diameter, rendered,
-preprocessed exactly as queries are and encoded by the network; and a database folder of them.
+preprocessed exactly as queries are and encoded by the network.
 
-On disk, one folder per object (``DB/<object_id>/``): ``meta.json`` (object id, diameter,
-symmetry, mesh hash, weights id, settings), ``embeddings.npy`` (N, D) float32,
-``rotations.npy`` (N, 3, 3) virtual-camera rotations, ``features.npy`` (N, C, h, w) float16
-and ``images.npy`` (N, S, S) uint8 crops (both memory-mapped: a query reads only its top-K
-rows), ``histograms.npy`` (N, 40) non-learned descriptors, and ``mesh.ply`` (millimetres)
-for rendering hypotheses. Everything loads without pickle. A folder is written under a
-temporary name and renamed, so adding or removing an object never disturbs the others or leaves
-half a codebook.
+On disk, a codebook is one folder: ``meta.json`` (object id, diameter, symmetry, mesh hash,
+weights id, settings, and the shape, dtype and SHA-256 of every array and of the mesh file),
+``embeddings.npy`` (N, D) float32, ``rotations.npy`` (N, 3, 3) virtual-camera rotations,
+``features.npy`` (N, C, h, w) float16 and ``images.npy`` (N, S, S) uint8 crops (both
+memory-mapped: a query reads only its top-K rows), ``histograms.npy`` (N, 40) non-learned
+descriptors, and ``mesh.ply`` (millimetres) for rendering hypotheses. Everything loads without
+pickle, and is checked on opening (:func:`check_codebook`). A database of them, with atomic
+replacement, is :mod:`ove6d.codebook_db`.
 
 Convention: rotations are object-to-virtual-camera (see :mod:`ove6d.preprocess`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -32,8 +33,13 @@ from ove6d.symmetry import Symmetry
 from ove6d.transforms import fibonacci_sphere, viewpoint_rotations
 from ove6d.views import ViewRenderer
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 ARRAYS = ("embeddings", "rotations", "features", "images", "histograms")
+WHOLE = ("embeddings", "rotations", "histograms")
+"""Arrays read whole on opening (so checked whole then); the others are memory-mapped."""
+META_FIELDS = {"object_id": str, "diameter_m": (int, float), "views": int, "weights_id": str,
+               "mesh_hash": str, "input_size": int, "crop_margin": (int, float),
+               "symmetry": dict, "arrays": dict, "mesh_sha256": str}
 IMAGE_SCALE = 127.5  # uint8 crop = round(normalised depth × scale), 0 = background
 
 
@@ -111,114 +117,147 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
 
 
 def save_codebook(codebook: Codebook, folder: str | Path) -> Path:
-    """Write ``codebook`` to ``folder`` atomically (a temporary sibling, then a rename)."""
+    """Write ``codebook`` to the new folder ``folder``, atomically: a temporary sibling, then a
+    rename (a killed writer leaves only the temporary, which
+    :class:`~ove6d.codebook_db.CodebookDatabase` cleans up).
+
+    Raises:
+        ValueError: ``folder`` exists (replace codebooks through a database).
+    """
     folder = Path(folder)
+    if folder.exists():
+        raise ValueError(f"{folder} exists; a codebook is written to a new folder")
     tmp = folder.with_name(f".{folder.name}.tmp-{os.getpid()}")
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
-    for name in ARRAYS:
-        np.save(tmp / f"{name}.npy", getattr(codebook, name))
-    export_mesh(codebook.model.mesh, tmp / "mesh.ply", units="mm")
-    (tmp / "meta.json").write_text(json.dumps(codebook.meta, indent=2))
-    if folder.exists():
-        shutil.rmtree(folder)
-    os.replace(tmp, folder)
+    try:
+        arrays = {}
+        for name in ARRAYS:
+            array = np.ascontiguousarray(getattr(codebook, name))
+            np.save(tmp / f"{name}.npy", array)
+            arrays[name] = {"shape": list(array.shape), "dtype": array.dtype.str,
+                            "sha256": _sha256(array)}
+        export_mesh(codebook.model.mesh, tmp / "mesh.ply", units="mm")
+        meta = {**codebook.meta, "arrays": arrays,
+                "mesh_sha256": hashlib.sha256((tmp / "mesh.ply").read_bytes()).hexdigest()}
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=2, allow_nan=False))
+        os.replace(tmp, folder)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     return folder
 
 
-def load_codebook(folder: str | Path, weights_id: str | None = None) -> Codebook:
-    """Open a saved codebook, features memory-mapped.
+def load_codebook(folder: str | Path, weights_id: str | None = None,
+                  full_check: bool = False) -> Codebook:
+    """Open a saved codebook, features and crops memory-mapped, after :func:`check_codebook`
+    (``full_check``: also the checksums of the memory-mapped arrays).
 
     Raises:
-        FileNotFoundError: no codebook there. ValueError: a corrupt or foreign file (named), or
-            a codebook made by other weights than ``weights_id``.
+        FileNotFoundError: no codebook there. ValueError: a corrupt, partial or foreign codebook
+            (the file and the problem named), or one made by other weights than ``weights_id``.
     """
     folder = Path(folder)
-    meta_path = folder / "meta.json"
-    if not meta_path.is_file():
-        raise FileNotFoundError(f"no codebook in {folder} (meta.json missing)")
-    try:
-        meta = json.loads(meta_path.read_text())
-        if meta.get("format") != FORMAT_VERSION:
-            raise ValueError(f"format {meta.get('format')!r}, expected {FORMAT_VERSION}")
-        symmetry = Symmetry.from_json(meta["symmetry"])
-        views = int(meta["views"])
-    except (ValueError, KeyError, TypeError) as exc:
-        raise ValueError(f"{meta_path}: not an OVE6D codebook ({exc})") from exc
+    meta, arrays = check_codebook(folder, full_check)
     if weights_id is not None and meta["weights_id"] != weights_id:
         raise ValueError(
             f"{folder}: codebook of {meta['object_id']!r} was made with weights "
             f"{meta['weights_id']}, the estimator uses {weights_id}; rebuild it "
             f"(ove6d codebook add) with the current weights")
-    arrays = {}
-    for name in ARRAYS:
-        path = folder / f"{name}.npy"
-        try:
-            arrays[name] = np.load(path, mmap_mode="r", allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise ValueError(f"{path}: unreadable codebook array ({exc})") from exc
-        if len(arrays[name]) != views:
-            raise ValueError(f"{path}: {len(arrays[name])} rows, meta.json says {views}")
     mesh = load_mesh(folder / "mesh.ply", units="mm", center=False)
-    model = ObjectModel(meta["object_id"], mesh, symmetry)
+    model = ObjectModel(meta["object_id"], mesh, Symmetry.from_json(meta["symmetry"]))
     return Codebook(meta, np.asarray(arrays["embeddings"]), np.asarray(arrays["rotations"]),
                     arrays["features"], arrays["images"], np.asarray(arrays["histograms"]), model)
 
 
-class CodebookDatabase:
-    """A folder of codebooks, one sub-folder per object id."""
+def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, dict]:
+    """Check a codebook folder; returns ``(meta, arrays)`` (arrays memory-mapped).
 
-    def __init__(self, root: str | Path) -> None:
-        self.root = Path(root)
+    Always: ``meta.json`` (format, fields and their types, a finite positive diameter), every
+    array's shape and dtype against ``meta.json`` and the number of views, the SHA-256 and
+    finiteness of the arrays read whole (embeddings, rotations, histograms), and the mesh file's
+    SHA-256. ``full_check``: also the SHA-256 of the features and crops, and the features'
+    finiteness (reads every byte: about 0.1 s for N = 4000).
 
-    def folder(self, object_id: str) -> Path:
-        if not object_id or "/" in object_id or object_id.startswith("."):
-            raise ValueError(f"invalid object id {object_id!r}")
-        return self.root / object_id
+    Raises:
+        FileNotFoundError: a file is missing (a partial codebook, or one deleted while being
+            read). ValueError: the first problem found, naming the file.
+    """
+    folder = Path(folder)
+    meta_path = folder / "meta.json"
+    if not meta_path.is_file():
+        raise FileNotFoundError(f"no codebook in {folder} (meta.json missing)")
+    meta = _read_meta(meta_path)
+    arrays = {}
+    for name in ARRAYS:
+        path = folder / f"{name}.npy"
+        try:
+            array = np.load(path, mmap_mode="r", allow_pickle=False)
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{path}: missing (a partial codebook?)") from None
+        except Exception as exc:  # numpy: ValueError, EOFError, SyntaxError, TokenError...
+            raise ValueError(f"{path}: unreadable codebook array ({exc!r})") from exc
+        expected = meta["arrays"][name]
+        if list(array.shape) != expected["shape"] or array.dtype.str != expected["dtype"]:
+            raise ValueError(f"{path}: {array.dtype.str} {list(array.shape)}, meta.json says "
+                             f"{expected['dtype']} {expected['shape']}")
+        if len(array) != meta["views"]:
+            raise ValueError(f"{path}: {len(array)} rows, meta.json says {meta['views']} views")
+        if name in WHOLE or full_check:
+            if _sha256(array) != expected["sha256"]:
+                raise ValueError(f"{path}: checksum mismatch (the file was changed or damaged)")
+            if array.dtype.kind == "f" and not np.isfinite(array).all():
+                raise ValueError(f"{path}: holds NaN or inf")
+        arrays[name] = array
+    mesh_path = folder / "mesh.ply"
+    try:
+        mesh_sha256 = hashlib.sha256(mesh_path.read_bytes()).hexdigest()
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{mesh_path}: missing (a partial codebook?)") from None
+    if mesh_sha256 != meta["mesh_sha256"]:
+        raise ValueError(f"{mesh_path}: checksum mismatch (the file was changed or damaged)")
+    return meta, arrays
 
-    def add(self, network: OVE6DNet, obj: ObjectModel, views: int = 4000,
-            overwrite: bool = False, progress: bool = False) -> Codebook:
-        """Build and store the codebook of ``obj`` under its name."""
-        folder = self.folder(obj.name)
-        if folder.exists() and not overwrite:
-            raise ValueError(f"{obj.name!r} is already in {self.root}; remove it or overwrite")
-        codebook = build_codebook(network, obj, views, progress=progress)
-        save_codebook(codebook, folder)
-        return codebook
 
-    def ensure(self, network: OVE6DNet, obj: ObjectModel, views: int = 4000,
-               progress: bool = False) -> bool:
-        """Build the codebook of ``obj`` unless one made from the same mesh, weights and number
-        of views is stored; returns whether it was (re)built."""
-        meta_path = self.folder(obj.name) / "meta.json"
-        if meta_path.is_file():
-            meta = json.loads(meta_path.read_text())
-            if (meta.get("format"), meta.get("weights_id"), meta.get("views"),
-                    meta.get("mesh_hash")) == (FORMAT_VERSION, getattr(network, "weights_id",
-                                                                       "untrained"),
-                                               views, obj.mesh_hash):
-                return False
-        self.add(network, obj, views, overwrite=True, progress=progress)
-        return True
+def _read_meta(path: Path) -> dict:
+    """``meta.json`` with its fields' types checked (ValueError naming the file and field)."""
+    try:
+        meta = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not an OVE6D codebook (unreadable JSON: {exc})") from exc
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: not an OVE6D codebook (not a JSON object)")
+    if meta.get("format") != FORMAT_VERSION:
+        raise ValueError(f"{path}: not an OVE6D codebook of format {FORMAT_VERSION} (format "
+                         f"{meta.get('format')!r}); rebuild it (ove6d codebook add --overwrite)")
+    for key, kind in META_FIELDS.items():
+        value = meta.get(key)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise ValueError(f"{path}: not an OVE6D codebook (field {key!r} is {value!r})")
+    if not (np.isfinite(meta["diameter_m"]) and meta["diameter_m"] > 0 and meta["views"] >= 1
+            and np.isfinite(meta["crop_margin"]) and meta["crop_margin"] > 0):
+        raise ValueError(f"{path}: not an OVE6D codebook (diameter_m {meta['diameter_m']!r}, "
+                         f"views {meta['views']!r}, crop_margin {meta['crop_margin']!r})")
+    for name in ARRAYS:
+        entry = meta["arrays"].get(name)
+        if not (isinstance(entry, dict) and isinstance(entry.get("shape"), list)
+                and isinstance(entry.get("dtype"), str) and isinstance(entry.get("sha256"), str)):
+            raise ValueError(f"{path}: not an OVE6D codebook (arrays.{name} is {entry!r})")
+    try:
+        Symmetry.from_json(meta["symmetry"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not an OVE6D codebook (symmetry: {exc})") from exc
+    return meta
 
-    def list(self) -> list[dict]:
-        """``meta.json`` of every object, sorted by id."""
-        if not self.root.is_dir():
-            return []
-        return [json.loads((p / "meta.json").read_text())
-                for p in sorted(self.root.iterdir())
-                if p.is_dir() and not p.name.startswith(".") and (p / "meta.json").is_file()]
 
-    def remove(self, object_id: str) -> None:
-        folder = self.folder(object_id)
-        if not folder.is_dir():
-            raise ValueError(f"unknown object id {object_id!r} in {self.root}")
-        shutil.rmtree(folder)
-
-    def open(self, object_id: str, weights_id: str | None = None) -> Codebook:
-        folder = self.folder(object_id)
-        if not folder.is_dir():
-            known = [m["object_id"] for m in self.list()]
-            raise ValueError(f"unknown object id {object_id!r}; the database has {known}")
-        return load_codebook(folder, weights_id)
+def _sha256(array: np.ndarray) -> str:
+    """SHA-256 of an array's bytes (C order), read in bounded chunks."""
+    h = hashlib.sha256()
+    flat = array.reshape(len(array), -1) if array.ndim else array.reshape(1, -1)
+    rows = max(1, (1 << 24) // max(flat[0].nbytes if len(flat) else 1, 1))
+    for start in range(0, len(flat), rows):
+        h.update(np.ascontiguousarray(flat[start : start + rows]).tobytes())
+    return h.hexdigest()

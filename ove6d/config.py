@@ -1,20 +1,24 @@
-"""Frozen-dataclass configurations: checks of their typed choices, and their command-line form.
+"""Frozen-dataclass configurations: checks of their fields, and their command-line form.
 
-Convention: a field typed ``Literal[...]`` (or ``tuple[Literal[...], ...]``) may only hold one
-of the listed values; :func:`check_choices` enforces it (every config calls it in
-``__post_init__``) and :func:`add_config_arguments` shows the values as argparse ``choices``.
-Every field becomes ``--field-name`` with its default and ``metadata["help"]``; booleans
-become ``--flag`` / ``--no-flag``; tuples take several values; a field that is itself a config
-dataclass (a nested ``EstimatorConfig``, say) contributes its own fields as options at the
-same level, so ``ove6d bench --topk 30`` sets ``BenchConfig.estimator.topk``; the nested
-field's ``metadata["hide"]`` names options the outer config sets itself (they keep their
-defaults).
+Convention: every config calls :func:`check_fields` in ``__post_init__``, which refuses a field
+whose value does not match its annotation: ``int`` (not bool, not float), ``float`` (a finite
+real number: NaN and inf are refused), ``bool``, ``str``, ``tuple[X, ...]``, a nested config,
+and ``Literal[...]`` (one of the listed values); ranges are each config's own checks
+(:func:`check_range` words them alike). :func:`add_config_arguments` shows ``Literal`` values
+as argparse ``choices``. Every field becomes ``--field-name`` with its default and
+``metadata["help"]``; booleans become ``--flag`` / ``--no-flag``; tuples take several values; a
+field that is itself a config dataclass (a nested ``EstimatorConfig``, say) contributes its own
+fields as options at the same level, so ``ove6d bench --topk 30`` sets
+``BenchConfig.estimator.topk``; the nested field's ``metadata["hide"]`` names options the outer
+config sets itself (they keep their defaults).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
+import numbers
 import typing
 from typing import Any, Literal, TypeVar
 
@@ -28,20 +32,56 @@ def literal_choices(kind: Any) -> tuple | None:
     return typing.get_args(kind) if typing.get_origin(kind) is Literal else None
 
 
-def check_choices(config: Any) -> None:
-    """Raise ``ValueError`` naming the field when a ``Literal`` field of the dataclass
-    instance ``config`` holds a value outside its choices."""
+def check_fields(config: Any) -> None:
+    """Raise ``TypeError`` (wrong type) or ``ValueError`` (NaN/inf, a value outside a
+    ``Literal``'s choices) naming the field of the dataclass instance ``config``."""
     hints = typing.get_type_hints(type(config))
     for f in dataclasses.fields(config):
-        allowed = literal_choices(hints[f.name])
-        if allowed is None:
-            continue
-        value = getattr(config, f.name)
-        values = value if typing.get_origin(hints[f.name]) is tuple else (value,)
-        bad = [v for v in values if v not in allowed]
-        if bad:
-            raise ValueError(f"{type(config).__name__}.{f.name} must be one of {allowed}, "
-                             f"got {bad[0]!r}")
+        problem = _mismatch(getattr(config, f.name), hints[f.name])
+        if problem is not None:
+            error, text = problem
+            raise error(f"{type(config).__name__}.{f.name} {text}")
+
+
+def check_range(config: Any, name: str, low: float | None = None, high: float | None = None,
+                low_open: bool = False) -> None:
+    """Raise ``ValueError`` unless ``low <= config.name <= high`` (``low <`` when ``low_open``);
+    None: no bound on that side."""
+    value = getattr(config, name)
+    below = low is not None and (value <= low if low_open else value < low)
+    if below or (high is not None and value > high):
+        lo = "" if low is None else f"{'(' if low_open else '['}{low}, "
+        hi = "" if high is None else f"{high}]"
+        where = f"{lo or '(-inf, '}{hi or 'inf)'}"
+        raise ValueError(f"{type(config).__name__}.{name} must lie in {where}, got {value!r}")
+
+
+def _mismatch(value: Any, kind: Any) -> tuple[type[Exception], str] | None:
+    """Why ``value`` does not fit the annotation ``kind`` (error class, text), or None."""
+    origin = typing.get_origin(kind)
+    if origin is Literal:
+        allowed = typing.get_args(kind)
+        return None if value in allowed else (ValueError, f"must be one of {allowed}, got "
+                                               f"{value!r}")
+    if origin is tuple:
+        if not isinstance(value, tuple):
+            return TypeError, f"must be a tuple, got {type(value).__name__} {value!r}"
+        problems = (_mismatch(item, typing.get_args(kind)[0]) for item in value)
+        return next((p for p in problems if p is not None), None)
+    if kind is bool:
+        ok = isinstance(value, bool)
+    elif kind is int:
+        ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+    elif kind is float:
+        if not isinstance(value, numbers.Real) or isinstance(value, bool):
+            return TypeError, f"must be a number, got {type(value).__name__} {value!r}"
+        return None if math.isfinite(value) else (ValueError, f"must be finite, got {value!r}")
+    elif kind is str or dataclasses.is_dataclass(kind):
+        ok = isinstance(value, kind)
+    else:
+        return None  # other annotations are the config's own business
+    name = getattr(kind, "__name__", str(kind))
+    return None if ok else (TypeError, f"must be {name}, got {type(value).__name__} {value!r}")
 
 
 def _default(f: dataclasses.Field) -> Any:

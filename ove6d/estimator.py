@@ -14,7 +14,8 @@ Convention: poses are object-to-camera, OpenCV camera axes (x right, y down, z f
 metres. Depth is z-depth in metres; 0, NaN and inf mean "no reading". The outlier ratio is
 visibility-aware: a rendered pixel where the scene is nearer than the hypothesis and outside
 the mask is an occlusion, not evidence against it; a rendered pixel where the scene is *behind*
-the hypothesis, and a mask pixel the hypothesis does not cover, are outliers.
+the hypothesis, and a mask pixel the hypothesis does not cover, are outliers; a mask pixel
+without a depth reading counts neither way.
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ import numpy as np
 import torch
 
 from ove6d.camera import Camera, crop_image
-from ove6d.codebook import Codebook, CodebookDatabase, dequantize_crops
-from ove6d.config import check_choices
+from ove6d.codebook import Codebook, dequantize_crops
+from ove6d.codebook_db import CodebookDatabase
+from ove6d.config import check_fields, check_range
 from ove6d.descriptors import histogram_descriptor
 from ove6d.inplane import alignment_scores, search_inplane
 from ove6d.mesh import surface_samples
@@ -44,6 +46,9 @@ RetrievalMode = Literal["learned", "histogram"]
 VerificationMode = Literal["depth", "network"]
 LocationMode = Literal["paper", "occlusion-aware"]
 ICP_MODES: tuple[str, ...] = get_args(IcpMode)
+MIN_INPLANE_STEP_DEG = 0.5
+MIN_SCORE = 0.8
+"""Default ``min_score``: calibrated on the dense bench (README, "When the answer is ok")."""
 STAGES = ("preprocess", "encode", "retrieve", "inplane", "verify", "refine", "select", "icp")
 
 
@@ -59,7 +64,8 @@ class EstimatorConfig:
     outlier_factor: float = field(default=0.1, metadata={
         "help": "depth outlier threshold as a fraction of the diameter"})
     inplane_search_deg: float = field(default=10.0, metadata={
-        "help": "coarse step of the crop-space in-plane search after regression (0 = off)"})
+        "help": "coarse step of the crop-space in-plane search after regression, degrees "
+                "(0.5..90; 0 = off)"})
     verification: VerificationMode = field(default="depth", metadata={
         "help": "rank the K in-plane hypotheses by crop depth agreement (depth) or by the "
                 "network's verification head (network, the paper's)"})
@@ -81,25 +87,24 @@ class EstimatorConfig:
         "help": "verified hypotheses tried in all when none of the P fits (P..this; <= P: off)"})
     more_above_ratio: float = field(default=0.1, metadata={
         "help": "the P 'fit' when the best outlier ratio is at most this"})
+    min_score: float = field(default=MIN_SCORE, metadata={
+        "help": "poses scoring less (1 - outlier ratio) are 'low_confidence', not 'ok'"})
 
     def __post_init__(self) -> None:
-        check_choices(self)
-        for name in ("topk", "top_p", "icp_iterations", "icp_points",
-                     "min_mask_pixels", "render_size", "location_iterations"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"EstimatorConfig.{name} must be >= 1, got {getattr(self, name)}")
+        check_fields(self)
+        for name, high in (("topk", 1000), ("top_p", 1000), ("icp_iterations", 1000),
+                           ("icp_points", 100_000), ("min_mask_pixels", None),
+                           ("render_size", 512), ("location_iterations", 20),
+                           ("top_p_more", 1000)):
+            check_range(self, name, 0 if name == "top_p_more" else 1, high)
         if self.top_p > self.topk:
             raise ValueError(f"top_p ({self.top_p}) cannot exceed topk ({self.topk})")
-        if not 0 < self.outlier_factor < 1:
-            raise ValueError(f"outlier_factor must lie in (0, 1), got {self.outlier_factor}")
-        if self.inplane_search_deg < 0:
-            raise ValueError(f"inplane_search_deg must be >= 0, got {self.inplane_search_deg}")
-        if self.render_margin < 1:
-            raise ValueError(f"render_margin must be >= 1, got {self.render_margin}")
-        if self.top_p_more < 0:
-            raise ValueError(f"top_p_more must be >= 0, got {self.top_p_more}")
-        if not 0 <= self.more_above_ratio <= 1:
-            raise ValueError(f"more_above_ratio must lie in [0, 1], got {self.more_above_ratio}")
+        check_range(self, "outlier_factor", 0, 1, low_open=True)
+        if self.inplane_search_deg != 0:  # 0 = off; finer than half a degree is noise
+            check_range(self, "inplane_search_deg", MIN_INPLANE_STEP_DEG, 90)
+        check_range(self, "render_margin", 1, 10)
+        check_range(self, "more_above_ratio", 0, 1)
+        check_range(self, "min_score", 0, 1)
 
 
 @dataclass(frozen=True)
@@ -127,12 +132,17 @@ class PoseEstimate:
 
     Attributes:
         object_id: the codebook it was matched against.
-        status: "ok", or why there is no pose: "empty_mask", "mask_too_small", "no_valid_depth".
-        R_obj2cam, t_obj2cam_m: the selected pose (after ICP when enabled); None unless ok.
-        score: ``1 − outlier_ratio`` of the returned pose in [0, 1]; 0 unless ok.
+        status: "ok"; "low_confidence": a pose whose score is below the configured
+            ``min_score`` (returned, but not to be trusted); or why there is no pose:
+            "empty_mask", "mask_too_small", "no_valid_depth", "implausible_depth" (the depth
+            under the mask lies outside the camera's range: units?), "implausible_pose" (the
+            cascade's answer is not finite or not in front of the camera).
+        R_obj2cam, t_obj2cam_m: the selected pose (after ICP when enabled); None without one.
+        score: ``1 − outlier_ratio`` of the returned pose in [0, 1]; 0 without a pose.
         hypotheses: the P hypotheses, ranked by outlier ratio (best first).
         t_init_m: (3,) initial location from the mask and median depth, or None.
         timings_ms: milliseconds per stage (see ``STAGES``) and "total".
+        message: why, in words, when the status is not "ok".
     """
 
     object_id: str
@@ -143,24 +153,32 @@ class PoseEstimate:
     hypotheses: tuple[Hypothesis, ...] = ()
     t_init_m: np.ndarray | None = None
     timings_ms: dict = field(default_factory=dict)
+    message: str = ""
 
     @property
     def ok(self) -> bool:
+        """A pose we stand behind."""
         return self.status == "ok"
 
+    @property
+    def has_pose(self) -> bool:
+        """A pose is returned ("ok" or "low_confidence")."""
+        return self.R_obj2cam is not None
+
     def to_json(self) -> dict:
-        """JSON-ready dict (lists, floats)."""
+        """JSON-ready dict (lists, floats; a non-finite number becomes null)."""
         def arr(x):
             return None if x is None else np.asarray(x).tolist()
 
-        return {"object_id": self.object_id, "status": self.status,
+        return _finite_or_none({
+                "object_id": self.object_id, "status": self.status, "message": self.message,
                 "R_obj2cam": arr(self.R_obj2cam), "t_obj2cam_m": arr(self.t_obj2cam_m),
                 "score": self.score, "t_init_m": arr(self.t_init_m),
                 "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()},
                 "hypotheses": [{"R_obj2cam": arr(h.R_obj2cam), "t_obj2cam_m": arr(h.t_obj2cam_m),
                                 "view_index": h.view_index, "similarity": h.similarity,
                                 "verification": h.verification,
-                                "outlier_ratio": h.outlier_ratio} for h in self.hypotheses]}
+                                "outlier_ratio": h.outlier_ratio} for h in self.hypotheses]})
 
 
 @dataclass
@@ -170,6 +188,7 @@ class _Window:
     camera: Camera
     depth_m: np.ndarray  # (S, S) scene depth, 0 = none
     mask: np.ndarray  # (S, S) bool target mask with valid depth
+    holes: np.ndarray  # (S, S) bool target mask without a reading: no evidence either way
 
     def occluded(self, render_m: np.ndarray, threshold_m: float) -> np.ndarray:
         """(S, S) bool: pixels of a hypothesis render the scene hides, where the scene is more
@@ -224,10 +243,11 @@ class PoseEstimator:
         crops: list[tuple[int, Crop, float]] = []
         for i, (codebook, mask) in enumerate(zip(codebooks, masks)):
             start = time.perf_counter()
-            status, crop = self._preprocess(depth, mask, camera, codebook)
+            status, message, crop = self._preprocess(depth, mask, camera, codebook)
             if crop is None:
                 results[i] = PoseEstimate(codebook.object_id, status,
-                                          timings_ms={"total": _ms_since(start)})
+                                          timings_ms={"total": _ms_since(start)},
+                                          message=message)
             else:
                 crops.append((i, crop, _ms_since(start)))
         if crops:
@@ -289,15 +309,25 @@ class PoseEstimator:
         return codebook
 
     def _preprocess(self, depth: np.ndarray, mask: np.ndarray, camera: Camera,
-                    codebook: Codebook) -> tuple[str, Crop | None]:
+                    codebook: Codebook) -> tuple[str, str, Crop | None]:
+        """(status, message, crop); the crop is None when there is no pose to look for."""
         pixels = int(mask.sum())
         if pixels == 0:
-            return "empty_mask", None
+            return "empty_mask", "", None
         if pixels < self.config.min_mask_pixels:
-            return "mask_too_small", None
+            return "mask_too_small", "", None
+        readings = depth[mask]
+        readings = readings[readings > 0]
+        if len(readings) == 0:
+            return "no_valid_depth", "no depth reading under the mask", None
+        median = float(np.median(readings))
+        if not camera.znear_m <= median <= camera.zfar_m:
+            return "implausible_depth", _depth_hint(median, camera), None
         crop = preprocess(depth, mask, camera, codebook.diameter_m,
                           self.network.config.input_size, codebook.meta["crop_margin"])
-        return ("ok", crop) if crop is not None else ("no_valid_depth", None)
+        if crop is None:
+            return "no_valid_depth", "too few depth readings under the mask", None
+        return "ok", "", crop
 
     @torch.no_grad()
     def _encode(self, images: np.ndarray) -> tuple[torch.Tensor, np.ndarray]:
@@ -374,8 +404,18 @@ class PoseEstimator:
                 R, t, ratio = R_icp, t_icp, ratio_icp
             clock.lap("icp")
         timings["total"] = sum(timings.values())
-        return PoseEstimate(codebook.object_id, "ok", R, t, 1.0 - ratio, hypotheses,
-                            crop.t_init_m, timings)
+        if not (np.isfinite(R).all() and np.isfinite(t).all() and np.isfinite(ratio)
+                and camera.znear_m <= t[2] <= camera.zfar_m):
+            return PoseEstimate(codebook.object_id, "implausible_pose", t_init_m=crop.t_init_m,
+                                timings_ms=timings, message=f"the cascade's answer t = {t} m is "
+                                "not finite or not in front of the camera")
+        score = 1.0 - ratio
+        if score < cfg.min_score:
+            return PoseEstimate(codebook.object_id, "low_confidence", R, t, score, hypotheses,
+                                crop.t_init_m, timings, f"score {score:.3f} < min_score "
+                                f"{cfg.min_score}: the depth disagrees with every hypothesis")
+        return PoseEstimate(codebook.object_id, "ok", R, t, score, hypotheses, crop.t_init_m,
+                            timings)
 
     def _window(self, depth: np.ndarray, camera: Camera, mask: np.ndarray, t_init: np.ndarray,
                 diameter_m: float) -> _Window:
@@ -383,8 +423,9 @@ class PoseEstimator:
         crop_camera, center_uv, size_px = camera.object_crop(t_init, diameter_m, size,
                                                              self.config.render_margin)
         window_depth = crop_image(depth, center_uv, size_px, size)
-        window_mask = crop_image(mask, center_uv, size_px, size) & (window_depth > 0)
-        return _Window(crop_camera, window_depth, window_mask)
+        inside = crop_image(mask, center_uv, size_px, size)
+        return _Window(crop_camera, window_depth, inside & (window_depth > 0),
+                       inside & ~(window_depth > 0))
 
     def _located_and_scored(self, window: _Window, index: int, codebook: Codebook,
                             R_p: np.ndarray, t_init: np.ndarray, clock: _Clock
@@ -448,7 +489,7 @@ class PoseEstimator:
         for j, render in enumerate(renders):
             drawn = render > 0
             inlier = drawn & mask & (np.abs(render - scene) <= threshold)
-            considered = (drawn & ~window.occluded(render, threshold)) | mask
+            considered = ((drawn & ~window.occluded(render, threshold)) | mask) & ~window.holes
             count = int(considered.sum())
             if count:
                 ratios[j] = 1.0 - inlier.sum() / count
@@ -503,8 +544,30 @@ def _read_rows(array: np.ndarray, rows: np.ndarray, dtype: type) -> np.ndarray:
     return out
 
 
+def _finite_or_none(value):
+    """``value`` (nested dicts, lists, numbers) with NaN and inf replaced by None (JSON null)."""
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite_or_none(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
 def _ms_since(start: float) -> float:
     return 1000.0 * (time.perf_counter() - start)
+
+
+def _depth_hint(median_m: float, camera: Camera) -> str:
+    """Why a median depth outside the camera's range is implausible, and what to check."""
+    text = (f"median depth under the mask is {median_m:.4g} m, outside the camera's range "
+            f"[{camera.znear_m}, {camera.zfar_m}] m")
+    if camera.znear_m <= median_m * 0.001 <= camera.zfar_m:
+        return text + "; millimetres read as metres? (a depth scale of 0.001 m per unit)"
+    if camera.znear_m <= median_m * 1000 <= camera.zfar_m:
+        return text + "; metres scaled as millimetres? (a depth scale of 1 m per unit)"
+    return text + "; check the depth image's units and scale"
 
 
 def _check_depth(depth_m: np.ndarray, camera: Camera) -> np.ndarray:

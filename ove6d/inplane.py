@@ -17,6 +17,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+MAX_RESAMPLED = 1 << 22
+"""Most resampled pixels the coarse search holds at once (each a few bytes in several arrays)."""
+
 
 def rotation_indices(size: int, theta_rad: np.ndarray, pixels: np.ndarray | None = None
                      ) -> np.ndarray:
@@ -88,9 +91,12 @@ def search_inplane(query: np.ndarray, views: np.ndarray, theta_rad: np.ndarray,
     k = len(views)
     grid = np.deg2rad(np.arange(0.0, 360.0, coarse_step_deg))
     small_query, small_views = query[::2, ::2], views[:, ::2, ::2]
-    coarse = np.concatenate([alignment_scores(small_query, small_views, theta_rad[:, None],
-                                              tolerance),
-                             alignment_scores(small_query, small_views, grid, tolerance)], 1)
+    per_angle = k * max(int((small_query > 0).sum()), 1)  # resampled pixels per angle
+    step = max(1, MAX_RESAMPLED // per_angle)  # angles per chunk: bounded memory at any step
+    coarse = np.concatenate(
+        [alignment_scores(small_query, small_views, theta_rad[:, None], tolerance)]
+        + [alignment_scores(small_query, small_views, grid[s : s + step], tolerance)
+           for s in range(0, len(grid), step)], 1)
     candidates = np.concatenate([theta_rad[:, None], np.broadcast_to(grid, (k, len(grid)))], 1)
     best = candidates[np.arange(k), coarse.argmax(axis=1)]
     score = alignment_scores(query, views, best[:, None], tolerance)[:, 0]

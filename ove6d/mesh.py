@@ -15,11 +15,16 @@ import numpy as np
 import trimesh
 
 from ove6d.symmetry import Symmetry
+from ove6d.transforms import fibonacci_sphere
 
 UNIT_SCALE_TO_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
 MIN_DIAMETER_M = 0.005
 MAX_DIAMETER_M = 5.0
+DIAMETER_EXACT_MAX = 4096
+MAX_FACES = 5_000_000
+MAX_FILE_BYTES = 1 << 30
+DIAMETER_DIRECTIONS = 500
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,18 +58,52 @@ class ObjectModel:
 
 
 def mesh_diameter(mesh: trimesh.Trimesh) -> float:
-    """Largest vertex-to-vertex distance in the mesh's units (exact, over hull vertices)."""
+    """Largest vertex-to-vertex distance in the mesh's units: exact up to
+    :data:`DIAMETER_EXACT_MAX` vertices; beyond, over the extreme vertices along
+    :data:`DIAMETER_DIRECTIONS` directions and their opposites (at most 0.3 % below the exact
+    value), then along the best pair's own direction. Time O(N), memory bounded for any mesh
+    (no convex hull: qhull on a million cospherical vertices takes minutes and gigabytes)."""
     points = np.asarray(mesh.vertices, dtype=np.float64)
-    try:
-        points = np.asarray(mesh.convex_hull.vertices, dtype=np.float64)
-    except Exception:  # qhull fails on flat or degenerate input: use every vertex
-        pass
-    best = 0.0
-    for start in range(0, len(points), 2048):  # bounded memory for large hulls
-        chunk = points[start : start + 2048]
-        d2 = ((chunk[:, None, :] - points[None, :, :]) ** 2).sum(-1)
-        best = max(best, float(d2.max()))
-    return best**0.5
+    if len(points) <= DIAMETER_EXACT_MAX:
+        return _farthest_pair(points)[0]
+    # The diameter's ends are the extremes along its own direction; along a direction within
+    # angle a of it, the extremes lie at least cos(a)·diameter apart.
+    directions = fibonacci_sphere(DIAMETER_DIRECTIONS).astype(np.float32)
+    ends = _extremes(points, directions)
+    diameter, (i, j) = _farthest_pair(points[ends])
+    axis = (points[ends[i]] - points[ends[j]]) / max(diameter, 1e-12)
+    return max(diameter, _farthest_pair(points[_extremes(points, axis[None])])[0])
+
+
+def _extremes(points: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Indices of the vertices (N, 3) lowest and highest along each direction (D, 3), in
+    chunks of bounded memory."""
+    best_low = np.full(len(directions), np.inf)
+    best_high = np.full(len(directions), -np.inf)
+    at_low = np.zeros(len(directions), np.int64)
+    at_high = np.zeros(len(directions), np.int64)
+    rows = max(1, (1 << 23) // len(directions))
+    for start in range(0, len(points), rows):
+        heights = directions @ points[start : start + rows].T.astype(np.float32)  # (D, rows)
+        for best, at, pick in ((best_low, at_low, np.argmin), (best_high, at_high, np.argmax)):
+            index = pick(heights, axis=1)
+            value = heights[np.arange(len(directions)), index]
+            better = value < best if pick is np.argmin else value > best
+            best[better], at[better] = value[better], start + index[better]
+    return np.unique(np.concatenate([at_low, at_high]))
+
+
+def _farthest_pair(points: np.ndarray) -> tuple[float, tuple[int, int]]:
+    """The largest distance among ``points`` (M, 3) and its pair of indices, O(M²) time in
+    chunks of bounded memory."""
+    best, pair = 0.0, (0, 0)
+    rows = max(1, (1 << 22) // len(points))  # about 100 MB of float64 at a time
+    for start in range(0, len(points), rows):
+        d2 = ((points[start : start + rows, None, :] - points[None, :, :]) ** 2).sum(-1)
+        k = int(d2.argmax())
+        if d2.flat[k] > best:
+            best, pair = float(d2.flat[k]), (start + k // len(points), k % len(points))
+    return best**0.5, pair
 
 
 def mesh_hash(mesh: trimesh.Trimesh) -> str:
@@ -85,8 +124,9 @@ def recenter(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
 def validate_mesh(mesh: trimesh.Trimesh, source: str) -> None:
     """Raise ``ValueError`` naming ``source`` if the mesh cannot serve as an object (in metres).
 
-    Checks: has vertices and faces, all finite, non-degenerate (non-zero area, not flat), and a diameter
-    between 5 mm and 5 m (outside that the ``units`` are almost surely wrong).
+    Checks: has vertices and faces, all finite, non-degenerate (non-zero area, not flat), and a
+    size (bounding-box diagonal) between 5 mm and 5 m (outside that the ``units`` are almost
+    surely wrong).
     """
     if not isinstance(mesh, trimesh.Trimesh):
         raise TypeError(f"{source}: expected a triangle mesh, got {type(mesh).__name__}")
@@ -101,11 +141,12 @@ def validate_mesh(mesh: trimesh.Trimesh, source: str) -> None:
     if float(np.min(mesh.extents)) < 1e-4:
         raise ValueError(f"{source}: mesh is flat (zero volume: bounding box "
                          f"{np.round(mesh.extents, 6).tolist()} m)")
-    diameter = mesh_diameter(mesh)
-    if not MIN_DIAMETER_M <= diameter <= MAX_DIAMETER_M:
+    size = float(np.linalg.norm(mesh.extents))  # within sqrt(3) of the diameter, in O(N)
+    if not MIN_DIAMETER_M <= size <= MAX_DIAMETER_M:
         raise ValueError(
-            f"{source}: object diameter is {diameter:.4g} m after unit conversion, outside "
-            f"[{MIN_DIAMETER_M}, {MAX_DIAMETER_M}] m; check the units option (m, cm, mm)")
+            f"{source}: object size (bounding-box diagonal) is {size:.4g} m after unit "
+            f"conversion, outside [{MIN_DIAMETER_M}, {MAX_DIAMETER_M}] m; check the units "
+            f"option (m, cm, mm)")
 
 
 def load_mesh(path: str | Path, units: str = "m", center: bool = True) -> trimesh.Trimesh:
@@ -128,6 +169,8 @@ def load_mesh(path: str | Path, units: str = "m", center: bool = True) -> trimes
         raise FileNotFoundError(f"mesh file not found: {path}")
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise ValueError(f"{path}: unsupported mesh format {path.suffix!r}; use {MESH_SUFFIXES}")
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise ValueError(f"{path}: larger than {MAX_FILE_BYTES >> 20} MB; simplify the mesh")
     try:
         loaded = trimesh.load(path, process=False)  # processing would silently drop NaN rows
     except Exception as exc:
@@ -143,8 +186,17 @@ def load_mesh(path: str | Path, units: str = "m", center: bool = True) -> trimes
         raise ValueError(f"{path}: file holds no triangle mesh ({type(loaded).__name__})")
     if not np.all(np.isfinite(loaded.vertices)):
         raise ValueError(f"{path}: mesh has non-finite (NaN or inf) vertex coordinates")
-    mesh = trimesh.Trimesh(np.asarray(loaded.vertices, dtype=np.float64) * UNIT_SCALE_TO_M[units],
-                           np.asarray(loaded.faces), process=True)
+    faces = np.asarray(loaded.faces)
+    if faces.ndim != 2 or faces.shape[1] != 3 or (len(faces) and (
+            faces.min() < 0 or faces.max() >= len(loaded.vertices))):
+        raise ValueError(f"{path}: faces index vertices that do not exist (a damaged file)")
+    if len(faces) > MAX_FACES:
+        raise ValueError(f"{path}: {len(faces)} faces, more than {MAX_FACES}; simplify the mesh")
+    try:
+        mesh = trimesh.Trimesh(np.asarray(loaded.vertices, dtype=np.float64)
+                               * UNIT_SCALE_TO_M[units], faces, process=True)
+    except Exception as exc:  # trimesh's processing of absurd coordinates (overflows)
+        raise ValueError(f"{path}: could not process the mesh ({exc!r})") from exc
     validate_mesh(mesh, str(path))
     return recenter(mesh) if center else mesh
 

@@ -20,6 +20,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ove6d.config import check_fields
+
 
 @dataclass(frozen=True)
 class NetworkConfig:
@@ -31,6 +33,7 @@ class NetworkConfig:
     ior_hidden: int = field(default=256, metadata={"help": "hidden FC size of the in-plane head"})
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if self.input_size % 16 or self.input_size < 32:
             raise ValueError(f"input_size must be a multiple of 16 and >= 32, got {self.input_size}")
         if self.width < 4:

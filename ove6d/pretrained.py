@@ -49,14 +49,20 @@ def load_network(path: str | Path) -> OVE6DNet:
     try:
         meta = json.loads(meta_path.read_text())
         config = NetworkConfig(**meta["network"])
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{meta_path}: not a network config ({exc})") from exc
     model = OVE6DNet(config)
     try:
-        model.load_state_dict(load_file(path))
-    except (RuntimeError, OSError) as exc:
+        tensors = load_file(path)
+    except Exception as exc:  # safetensors' own error type: truncated, not safetensors
+        raise ValueError(f"{path}: not a readable .safetensors file ({exc})") from exc
+    try:
+        model.load_state_dict(tensors)
+    except RuntimeError as exc:
         raise ValueError(f"{path}: weights do not fit the network in {meta_path.name} ({exc})") \
             from exc
+    if not all(bool(t.isfinite().all()) for t in tensors.values() if t.is_floating_point()):
+        raise ValueError(f"{path}: weights hold NaN or inf")
     model.eval()
     model.weights_id = weights_id(path)
     return model

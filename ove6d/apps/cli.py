@@ -11,6 +11,7 @@ import importlib
 import json
 import logging
 import sys
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 
@@ -18,10 +19,12 @@ from ove6d import __version__
 from ove6d.config import add_config_arguments, config_from_args
 
 Handler = Callable[[argparse.Namespace], int]
+EXIT_NO_ANSWER, EXIT_INPUT, EXIT_INTERNAL = 1, 2, 3
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``ove6d COMMAND [OPTIONS]``; return the exit status (2: usage or input error)."""
+    """Run ``ove6d COMMAND [OPTIONS]``; return the exit status: 0 done, 1 no answer (no pose,
+    damaged codebooks found), 2 usage or input error, 3 internal error."""
     argv = sys.argv[1:] if argv is None else list(argv)
     top = _top_parser().parse_args(argv)
     if top.command is None:
@@ -35,9 +38,14 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")  # the library's reports
     try:
         return int(handler(args) or 0)
-    except (ValueError, FileNotFoundError, TypeError) as exc:
+    except (ValueError, TypeError, OSError) as exc:  # bad input, missing or unreadable files
         print(f"ove6d {top.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_INPUT
+    except Exception:  # a defect of ours: the traceback, and an exit status of its own
+        traceback.print_exc()
+        print(f"ove6d {top.command}: internal error (a bug; please report it with the "
+              f"traceback above)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 def _top_parser() -> argparse.ArgumentParser:
@@ -103,9 +111,13 @@ def _codebook_parser(parser: argparse.ArgumentParser) -> Handler:
     add.add_argument("--weights", default=None, help="network weights (default: shipped)")
     add.add_argument("--overwrite", action="store_true", help="replace an existing codebook")
     add.set_defaults(handler=_codebook_add)
-    listing = actions.add_parser("list", help="objects in a database")
+    listing = actions.add_parser("list", help="objects in a database (and unusable entries)")
     _add_db_dir(listing)
     listing.set_defaults(handler=_codebook_list)
+    check = actions.add_parser("check", help="verify every byte of codebooks (exit 1: damage)")
+    _add_db_dir(check)
+    check.add_argument("--object-id", default=None, help="one object (default: all)")
+    check.set_defaults(handler=_codebook_check)
     remove = actions.add_parser("remove", help="delete one object's codebook")
     _add_db_dir(remove)
     remove.add_argument("--object-id", required=True, help="id to remove")
@@ -225,7 +237,7 @@ def _export_weights(args: argparse.Namespace) -> int:
 
 
 def _codebook_add(args: argparse.Namespace) -> int:
-    from ove6d.codebook import CodebookDatabase
+    from ove6d.codebook_db import CodebookDatabase
     from ove6d.mesh import load_object_model
     from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 
@@ -247,16 +259,40 @@ def _codebook_add(args: argparse.Namespace) -> int:
 
 
 def _codebook_list(args: argparse.Namespace) -> int:
-    from ove6d.codebook import CodebookDatabase
+    from ove6d.codebook_db import CodebookDatabase
 
-    for meta in CodebookDatabase(args.db_dir).list():
+    db = CodebookDatabase(args.db_dir)
+    for meta in db.list():
         print(f"{meta['object_id']:24s} {meta['views']:6d} views  diameter "
               f"{1000 * meta['diameter_m']:7.1f} mm  weights {meta['weights_id']}")
+    _print_problems(db.problems())
     return 0
 
 
+def _codebook_check(args: argparse.Namespace) -> int:
+    from ove6d.codebook_db import CodebookDatabase
+
+    db = CodebookDatabase(args.db_dir)
+    ids = [args.object_id] if args.object_id else db.ids()
+    problems = {}
+    for object_id in ids:
+        try:
+            db.verify(object_id)
+            print(f"{object_id:24s} ok")
+        except (ValueError, FileNotFoundError) as exc:
+            problems[object_id] = str(exc)
+    _print_problems(problems)
+    return EXIT_NO_ANSWER if problems else 0
+
+
+def _print_problems(problems: dict[str, str]) -> None:
+    for object_id, text in problems.items():
+        print(f"{object_id:24s} UNUSABLE: {text} (rebuild: ove6d codebook add --overwrite; or "
+              f"ove6d codebook remove)", file=sys.stderr)
+
+
 def _codebook_remove(args: argparse.Namespace) -> int:
-    from ove6d.codebook import CodebookDatabase
+    from ove6d.codebook_db import CodebookDatabase
 
     CodebookDatabase(args.db_dir).remove(args.object_id)
     print(f"removed {args.object_id} from {args.db_dir}")
@@ -289,11 +325,14 @@ def _export_bop(args: argparse.Namespace) -> int:
 
 def _estimate(args: argparse.Namespace) -> int:
     from ove6d.camera import Camera
-    from ove6d.codebook import CodebookDatabase
+    from ove6d.codebook_db import CodebookDatabase
     from ove6d.estimator import EstimatorConfig, PoseEstimator
     from ove6d.inout import load_depth, load_mask, parse_intrinsics
     from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 
+    out_file = Path(args.out_file) if args.out_file else None
+    if out_file is not None and (out_file.is_dir() or not out_file.parent.is_dir()):
+        raise ValueError(f"--out-file {out_file}: must be a file in an existing folder")
     K, camera_info = parse_intrinsics(args.intrinsics)
     scale = args.depth_scale
     if "depth_scale" in camera_info:  # BOP: millimetres per unit
@@ -305,14 +344,14 @@ def _estimate(args: argparse.Namespace) -> int:
     config = config_from_args(EstimatorConfig, args)
     with PoseEstimator(network, CodebookDatabase(args.db_dir), config) as estimator:
         result = estimator.estimate_one(depth, camera, args.object_id, mask)
-    text = json.dumps(result.to_json(), indent=2)
+    text = json.dumps(result.to_json(), indent=2, allow_nan=False)
     print(text)
-    if args.out_file:
-        Path(args.out_file).write_text(text)
+    if out_file is not None:
+        out_file.write_text(text)
     stages = ", ".join(f"{k} {v:.1f}" for k, v in result.timings_ms.items())
     print(f"{result.object_id}: {result.status}, score {result.score:.3f}; ms: {stages}",
           file=sys.stderr)
-    return 0 if result.ok else 1
+    return 0 if result.ok else EXIT_NO_ANSWER
 
 
 def _objects_list(args: argparse.Namespace) -> int:

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Literal
 
 from envs.clutter_triplets import ClutterTripletConfig, ClutterTripletSampler
-from ove6d.config import check_choices
+from ove6d.config import check_fields
 from ove6d.training.augment import AugmentConfig
 from ove6d.training.datagen import write_shards
 from ove6d.training.trainer import training_objects
@@ -36,7 +36,7 @@ class DatagenConfig:
     scenes: ClutterTripletConfig = field(default_factory=ClutterTripletConfig)
 
     def __post_init__(self) -> None:
-        check_choices(self)
+        check_fields(self)
         if self.batches < 1:
             raise ValueError(f"batches must be >= 1, got {self.batches}")
 

@@ -21,8 +21,8 @@ from tqdm import tqdm
 from envs.scene import ClutterLevel, ClutterScene, clutter_config
 from ove6d.cache import default_codebook_dir
 from ove6d.camera import Camera
-from ove6d.codebook import CodebookDatabase
-from ove6d.config import check_choices
+from ove6d.codebook_db import CodebookDatabase
+from ove6d.config import check_fields
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.metrics import add_or_adds_error, rotation_error, translation_error
 from ove6d.objects.library import make_object, split_keys
@@ -51,7 +51,7 @@ class DemoConfig:
     """The cascade's settings (ICP after selection by default)."""
 
     def __post_init__(self) -> None:
-        check_choices(self)
+        check_fields(self)
         for name in ("views", "objects_max"):
             if getattr(self, name) < 1:
                 raise ValueError(f"DemoConfig.{name} must be >= 1, got {getattr(self, name)}")
@@ -114,7 +114,7 @@ def _score(obj, result: PoseEstimate | None, frame, k: int) -> dict:
     if result is None:
         return row
     row.update(score=result.score, timings_ms=result.timings_ms)
-    if not result.ok:
+    if not result.has_pose:
         return row
     points = obj.mesh.vertices
     cascade = result.hypotheses[0]

@@ -29,7 +29,7 @@ from tqdm import tqdm
 from envs.scene import ClutterScene, SceneConfig
 from ove6d.cache import default_codebook_dir
 from ove6d.camera import Camera
-from ove6d.codebook import CodebookDatabase
+from ove6d.codebook_db import CodebookDatabase
 from ove6d.estimator import STAGES, EstimatorConfig, PoseEstimator
 from ove6d.metrics import add_or_adds_error
 from ove6d.objects.library import make_object, split_keys
@@ -45,7 +45,7 @@ VARIANTS = {
 
 _RSS_PROBE = """
 import json, sys
-from ove6d.codebook import CodebookDatabase
+from ove6d.codebook_db import CodebookDatabase
 from ove6d.estimator import PoseEstimator
 from ove6d.pretrained import load_pretrained
 
@@ -121,7 +121,7 @@ def bench_estimation(db: CodebookDatabase, objects: list, scenes: int, per_scene
                     obj = by_name[estimate.object_id]
                     for stage in timings:
                         timings[stage].append(estimate.timings_ms.get(stage, 0.0))
-                    hits.append(estimate.ok and add_or_adds_error(
+                    hits.append(estimate.has_pose and add_or_adds_error(
                         estimate.R_obj2cam, estimate.t_obj2cam_m, R[i], t[i], obj.mesh.vertices,
                         obj.symmetry) < 0.1 * obj.diameter_m)
         results[name] = {"targets": len(hits), "add_recall": float(np.mean(hits)),

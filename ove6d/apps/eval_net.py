@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from ove6d.config import check_fields
 from ove6d.descriptors import histogram_descriptor
 from ove6d.network import OVE6DNet, build_network, cos_sin_to_angle, encode, rotate_images
 from ove6d.objects.library import make_object, split_keys
@@ -53,6 +54,9 @@ class EvalNetConfig:
     heldout_per_family: int = field(default=5, metadata={"help": "objects a held-out family"})
     topk: int = field(default=10, metadata={"help": "retrieved views for top-k and verification"})
     seed: int = field(default=0, metadata={"help": "seed of queries and the untrained network"})
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass

@@ -40,8 +40,8 @@ from ove6d.apps.clutter_bench.frames import object_pool, sim_frames
 from ove6d.apps.clutter_bench.scoring import VISIBILITY_BINS, bin_label
 from ove6d.apps.reports import command_line, write_report
 from ove6d.cache import default_codebook_dir
-from ove6d.codebook import CodebookDatabase
-from ove6d.config import add_config_arguments, config_from_args
+from ove6d.codebook_db import CodebookDatabase
+from ove6d.config import add_config_arguments, check_fields, config_from_args
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.metrics import add_or_adds_error, rotation_error
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
@@ -55,7 +55,7 @@ def target_row(estimate: PoseEstimate, obj, R_gt: np.ndarray, t_gt: np.ndarray,
     """One target's path through the cascade (see the module docstring)."""
     d = obj.diameter_m
     row = {"object": obj.name, "visible_fraction": visible, "status": estimate.status}
-    if not estimate.ok:
+    if not estimate.has_pose:
         return {**row, **dict.fromkeys(COLUMNS, False), "t_init_error_d": float("nan"),
                 "t_selected_error_d": float("nan"), "outlier_ratio": float("nan")}
 
@@ -133,6 +133,9 @@ class StageFailuresConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig, metadata={
         "hide": ("icp",)})  # always ICP after selection
     """The cascade's settings (``--top-p 50`` with K = 50 shows what the whole top-K holds)."""
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
     def bench(self) -> BenchConfig:
         return BenchConfig(clutter=self.clutter, scenes=self.scenes, views=self.views,

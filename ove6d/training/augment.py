@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from ove6d.config import check_fields
+
 
 @dataclass(frozen=True)
 class AugmentConfig:
@@ -31,6 +33,7 @@ class AugmentConfig:
     erode_max_px: int = field(default=1, metadata={"help": "max mask erosion in pixels"})
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for name in ("occlusion_prob", "rescale_prob", "blur_prob", "cutout_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"AugmentConfig.{name} must lie in [0, 1], "

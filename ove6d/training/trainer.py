@@ -25,7 +25,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-from ove6d.config import check_choices
+from ove6d.config import check_fields
 from ove6d.files import write_atomically
 from ove6d.network import PRESETS, NetworkConfig, OVE6DNet, angle_to_cos_sin, rotate_images
 from ove6d.objects.library import make_object, split_keys
@@ -74,7 +74,7 @@ class TrainConfig:
     val_every: int = field(default=200, metadata={"help": "steps between validations"})
 
     def __post_init__(self) -> None:
-        check_choices(self)
+        check_fields(self)
         if self.steps < 1:
             raise ValueError(f"steps must be >= 1, got {self.steps}")
 

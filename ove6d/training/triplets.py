@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ove6d.config import check_fields
 from ove6d.mesh import ObjectModel
 from ove6d.training.augment import AugmentConfig
 from ove6d.transforms import axis_angle_matrix, inplane_rotation, random_rotations
@@ -34,6 +35,9 @@ class TripletConfig:
     crop_margin: float = field(default=1.3, metadata={"help": "crop side / diameter"})
     canvas_scale: float = field(default=1.5, metadata={"help": "render canvas side / crop side"})
     same_view_deg: float = field(default=8.0, metadata={"help": "closer pairs are not negatives"})
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,10 @@
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
 from ove6d.codebook import (
-    CodebookDatabase,
     build_codebook,
     dequantize_crops,
     load_codebook,
@@ -61,22 +61,64 @@ def test_foreign_and_corrupt_codebooks_are_refused(tmp_path, network):
         load_codebook(tmp_path / "nothing")
 
 
-def test_database_add_remove_leaves_others_intact(tmp_path, network):
-    db = CodebookDatabase(tmp_path / "db")
-    db.add(network, make_object("can", 3), views=12)
-    db.add(network, make_object("mug", 3), views=12)
-    before = np.array(db.open("mug-00003").embeddings)
-    db.add(network, make_object("box", 3), views=12)
-    db.remove("can-00003")
-    assert [m["object_id"] for m in db.list()] == ["box-00003", "mug-00003"]
-    np.testing.assert_array_equal(db.open("mug-00003").embeddings, before)
-    with pytest.raises(ValueError, match="already"):
-        db.add(network, make_object("box", 3), views=12)
-    with pytest.raises(ValueError, match="unknown object id"):
-        db.open("can-00003")
-    with pytest.raises(ValueError, match="unknown object id"):
-        db.remove("can-00003")
-    assert not list((tmp_path / "db").glob(".*"))  # no temporary folders left behind
+def test_every_array_is_checked_against_its_checksum(tmp_path, network):
+    folder = save_codebook(build_codebook(network, make_object("box", 3), views=10),
+                           tmp_path / "box")
+    load_codebook(folder, full_check=True)
+    features = np.load(folder / "features.npy", mmap_mode="r+")
+    features[3, 0, 0, 0] += 1  # a flipped value in a memory-mapped array
+    features.flush()
+    del features
+    load_codebook(folder)  # the quick check reads only what opening reads
+    with pytest.raises(ValueError, match="features.npy: checksum mismatch"):
+        load_codebook(folder, full_check=True)
+    embeddings = np.load(folder / "embeddings.npy")
+    embeddings[0, 0] = 0.5
+    np.save(folder / "embeddings.npy", embeddings)
+    with pytest.raises(ValueError, match="embeddings.npy: checksum mismatch"):
+        load_codebook(folder)
+
+
+def test_non_finite_arrays_are_refused_even_with_a_matching_checksum(tmp_path, network):
+    codebook = build_codebook(network, make_object("box", 3), views=10)
+    embeddings = codebook.embeddings.copy()
+    embeddings[2] = np.nan
+    folder = save_codebook(dataclasses.replace(codebook, embeddings=embeddings),
+                           tmp_path / "box")
+    with pytest.raises(ValueError, match="embeddings.npy: holds NaN"):
+        load_codebook(folder)
+
+
+@pytest.mark.parametrize("text", ["", "{}", "[1, 2]", '{"format": 3}', "{bad json"])
+def test_damaged_meta_json_is_named(tmp_path, network, text):
+    folder = save_codebook(build_codebook(network, make_object("box", 3), views=10),
+                           tmp_path / "box")
+    (folder / "meta.json").write_text(text)
+    with pytest.raises(ValueError, match="meta.json: not an OVE6D codebook"):
+        load_codebook(folder)
+
+
+def test_truncated_arrays_and_a_changed_mesh_are_refused(tmp_path, network):
+    folder = save_codebook(build_codebook(network, make_object("box", 3), views=10),
+                           tmp_path / "box")
+    data = (folder / "features.npy").read_bytes()
+    (folder / "features.npy").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="features.npy"):
+        load_codebook(folder)
+    (folder / "features.npy").write_bytes(data)
+    load_codebook(folder)
+    with open(folder / "mesh.ply", "a") as f:
+        f.write("\n")
+    with pytest.raises(ValueError, match="mesh.ply: checksum mismatch"):
+        load_codebook(folder)
+
+
+def test_save_refuses_an_existing_folder(tmp_path, network):
+    codebook = build_codebook(network, make_object("box", 3), views=10)
+    save_codebook(codebook, tmp_path / "box")
+    with pytest.raises(ValueError, match="exists"):
+        save_codebook(codebook, tmp_path / "box")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["box"]
 
 
 def test_crop_quantisation_keeps_background_and_depth_to_half_a_step():
@@ -85,15 +127,3 @@ def test_crop_quantisation_keeps_background_and_depth_to_half_a_step():
     assert images.dtype == np.uint8
     np.testing.assert_array_equal(images == 0, crops == 0)
     np.testing.assert_allclose(dequantize_crops(images), crops, atol=0.5 / 127.5 + 1e-6)
-
-
-def test_ensure_builds_once_and_rebuilds_for_other_weights(tmp_path, network):
-    db = CodebookDatabase(tmp_path / "db")
-    obj = make_object("jar", 3)
-    assert db.ensure(network, obj, views=12)
-    assert not db.ensure(network, obj, views=12)
-    assert db.ensure(network, obj, views=16)  # other N
-    other = build_network("tiny")
-    other.weights_id = "other-weights"
-    assert db.ensure(other, obj, views=16)
-    assert db.open(obj.name, "other-weights").meta["views"] == 16

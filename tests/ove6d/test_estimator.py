@@ -1,9 +1,12 @@
+import json
+
 import numpy as np
 import pytest
 
 from ove6d.camera import Camera
-from ove6d.codebook import CodebookDatabase, build_codebook
-from ove6d.estimator import EstimatorConfig, PoseEstimator
+from ove6d.codebook import build_codebook
+from ove6d.codebook_db import CodebookDatabase
+from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.mesh import ObjectModel
 from ove6d.metrics import add_or_adds_error, translation_error
 from ove6d.network import build_network
@@ -143,6 +146,39 @@ def test_unusable_masks_give_a_status_not_a_pose(scene):
         assert not r.ok and r.R_obj2cam is None and r.t_obj2cam_m is None and r.score == 0.0
 
 
+@pytest.mark.parametrize("scale, hint", [(1000.0, "millimetres read as metres"),
+                                         (1e30, "check the depth"), (1e-3, "metres scaled")])
+def test_depth_in_the_wrong_units_is_implausible_not_ok(scene, scale, hint):
+    network, objects, codebooks, renderer = scene
+    obj, depth, mask, _, _ = next(_queries(objects, renderer, seed=5, count=1))
+    with PoseEstimator(network, codebooks) as estimator:
+        result = estimator.estimate_one(depth * scale, CAMERA, obj.name, mask)
+    assert result.status == "implausible_depth" and not result.ok and not result.has_pose
+    assert hint in result.message and "outside the camera's range" in result.message
+
+
+def test_poses_below_min_score_are_low_confidence_but_returned(scene):
+    network, objects, codebooks, renderer = scene
+    obj, depth, mask, R, t = next(_queries(objects, renderer, seed=1, count=1))
+    wrong = depth.copy()
+    wrong[mask] += np.random.default_rng(0).uniform(-0.3, 0.3, mask.sum()).astype(np.float32)
+    with PoseEstimator(network, codebooks, EstimatorConfig(min_score=0.5)) as estimator:
+        good = estimator.estimate_one(depth, CAMERA, obj.name, mask)
+        noisy = estimator.estimate_one(wrong, CAMERA, obj.name, mask)
+    assert good.ok and good.score >= 0.5
+    assert noisy.status == "low_confidence" and not noisy.ok and noisy.has_pose
+    assert noisy.score < 0.5 and "min_score" in noisy.message
+    text = json.dumps(noisy.to_json(), allow_nan=False)  # strict JSON
+    assert json.loads(text)["status"] == "low_confidence"
+
+
+def test_to_json_writes_null_for_non_finite_numbers():
+    result = PoseEstimate("x", "implausible_pose", t_init_m=np.array([0.0, np.nan, np.inf]),
+                          timings_ms={"total": float("nan")})
+    data = json.loads(json.dumps(result.to_json(), allow_nan=False))
+    assert data["t_init_m"] == [0.0, None, None] and data["timings_ms"]["total"] is None
+
+
 def test_bad_inputs_raise_clear_errors(scene):
     network, objects, codebooks, renderer = scene
     obj, depth, mask, _, _ = next(_queries(objects, renderer, seed=6, count=1))
@@ -165,6 +201,16 @@ def test_bad_inputs_raise_clear_errors(scene):
         EstimatorConfig(topk=3, top_p=5)
     with pytest.raises(ValueError, match="icp must be"):
         EstimatorConfig(icp="sometimes")
+    with pytest.raises(ValueError, match="inplane_search_deg must lie in"):
+        EstimatorConfig(inplane_search_deg=0.001)  # would score 360 000 angles per view
+    with pytest.raises(ValueError, match="inplane_search_deg must be finite"):
+        EstimatorConfig(inplane_search_deg=float("nan"))
+    with pytest.raises(ValueError, match="render_margin must be finite"):
+        EstimatorConfig(render_margin=float("inf"))
+    with pytest.raises(ValueError, match="render_size must lie in"):
+        EstimatorConfig(render_size=100_000)
+    with pytest.raises(TypeError, match="topk must be int"):
+        EstimatorConfig(topk=5.0)
 
 
 def test_codebooks_of_other_weights_are_refused(scene, tmp_path):

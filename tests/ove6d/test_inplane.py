@@ -53,3 +53,14 @@ def test_search_finds_the_in_plane_angle_from_a_wrong_start(true_deg):
 def test_search_rejects_mismatched_shapes():
     with pytest.raises(ValueError, match="do not match"):
         search_inplane(np.zeros((64, 64)), np.zeros((3, 32, 32)), np.zeros(3))
+
+
+def test_the_coarse_search_in_chunks_finds_what_one_pass_finds(monkeypatch):
+    image = _asymmetric_crop()
+    views = np.stack([_network_rotation(image, np.deg2rad(-a)) for a in (30.0, 95.0, 200.0)])
+    start = np.zeros(3)
+    whole = search_inplane(image, views, start, coarse_step_deg=5.0)
+    monkeypatch.setattr("ove6d.inplane.MAX_RESAMPLED", 1)  # one angle per chunk
+    chunked = search_inplane(image, views, start, coarse_step_deg=5.0)
+    np.testing.assert_array_equal(whole[0], chunked[0])
+    np.testing.assert_array_equal(whole[1], chunked[1])

@@ -44,6 +44,19 @@ def test_diameter_of_a_box_is_its_diagonal():
     assert mesh_diameter(box) == pytest.approx(1.3)
 
 
+def test_diameter_of_a_large_mesh_is_within_a_thousandth_and_takes_no_hull():
+    sphere = trimesh.creation.icosphere(subdivisions=6, radius=0.1)  # 40 962 cospherical vertices
+    assert len(sphere.vertices) > 10_000
+    assert mesh_diameter(sphere) == pytest.approx(0.2, rel=1e-3)
+    rng = np.random.default_rng(0)
+    for _ in range(5):  # clouds against the exact O(N²) value
+        points = rng.normal(size=(6000, 3)) * rng.uniform(0.1, 1.0, 3)
+        exact = max(np.sqrt(((points[i : i + 500, None] - points[None]) ** 2).sum(-1)).max()
+                    for i in range(0, len(points), 500))
+        cloud = trimesh.Trimesh(points, np.zeros((0, 3), int), process=False)
+        assert exact * 0.999 <= mesh_diameter(cloud) <= exact * (1 + 1e-12)
+
+
 def _write(path, text):
     path.write_text(text)
     return path

@@ -17,6 +17,29 @@ def test_shipped_weights_load_small_and_identified():
         load_pretrained("no-such-weights")
 
 
+def test_truncated_or_non_finite_weights_are_refused_naming_the_file(tmp_path):
+    import shutil
+
+    import torch
+    from safetensors.torch import load_file, save_file
+
+    from ove6d.pretrained import load_network
+
+    source = weights_path(DEFAULT_WEIGHTS)
+    shutil.copyfile(source.with_suffix(".json"), tmp_path / "w.json")
+    data = source.read_bytes()
+    for size in (0, 7, 1000, len(data) // 2):
+        (tmp_path / "w.safetensors").write_bytes(data[:size])
+        with pytest.raises(ValueError, match="w.safetensors: not a readable .safetensors"):
+            load_network(tmp_path / "w.safetensors")
+    tensors = load_file(source)
+    name = next(k for k, v in tensors.items() if v.is_floating_point())
+    tensors[name] = torch.full_like(tensors[name], float("nan"))
+    save_file(tensors, tmp_path / "w.safetensors")
+    with pytest.raises(ValueError, match="NaN or inf"):
+        load_network(tmp_path / "w.safetensors")
+
+
 def test_shipped_weights_retrieve_viewpoints_of_an_unseen_object():
     """A regression test of the weights themselves: clean views of a test-split object find a
     codebook view within 20° far more often than chance (~3 % for 20° on 300 views)."""

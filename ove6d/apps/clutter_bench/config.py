@@ -8,7 +8,7 @@ from typing import Literal, get_args
 from envs.scene import ClutterLevel, SceneConfig, clutter_config
 from envs.sensor import DepthNoiseLevel
 from ove6d.cache import default_codebook_dir
-from ove6d.config import check_choices
+from ove6d.config import check_fields
 from ove6d.estimator import EstimatorConfig
 from ove6d.objects.library import SPLITS, per_family_for
 from ove6d.pretrained import DEFAULT_WEIGHTS
@@ -66,7 +66,7 @@ class BenchConfig:
     """OVE6D's cascade settings (icp and retrieval follow the method)."""
 
     def __post_init__(self) -> None:
-        check_choices(self)
+        check_fields(self)
         for name in ("scenes", "views"):
             if getattr(self, name) < 1:
                 raise ValueError(f"BenchConfig.{name} must be >= 1, got {getattr(self, name)}")

@@ -97,6 +97,10 @@ def format_summary(results: dict) -> str:
                      f"{a['translation_median_mm']:.1f} | {a['ms_median']:.0f} |")
     methods = [m for m, agg in results["methods"].items() if agg["all"].get("targets")]
     if methods:
+        lines += ["", "Status ok (score >= min_score) — precision: share of ok answers that are "
+                  "right (ADD(-S) < 0.1·d); recall: share of right answers that are ok: " + ", ".join(
+                      f"{m} {100 * a['ok_precision']:.1f} / {100 * a['ok_recall']:.1f} %"
+                      for m in methods for a in [results["methods"][m]["all"]])]
         first = results["methods"][methods[0]]["bins"]
         total = max(sum(b["targets"] for b in first.values()), 1)
         lines += ["", "Visible fractions of the targets: " + ", ".join(

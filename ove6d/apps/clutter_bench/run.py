@@ -18,7 +18,7 @@ from ove6d.apps.clutter_bench.report import write_outputs
 from ove6d.apps.clutter_bench.scoring import aggregate, score_target
 from ove6d.bop import BopDataset, results_csv_name, write_results_csv
 from ove6d.camera import Camera
-from ove6d.codebook import CodebookDatabase
+from ove6d.codebook_db import CodebookDatabase
 from ove6d.pretrained import load_network, weights_path
 from ove6d.render import MeshRenderer
 from ove6d.visualize import pose_overlay
@@ -74,7 +74,7 @@ def run_bench(config: BenchConfig) -> dict:
                 estimates[method] += [{"scene_id": f.scene_id, "im_id": f.im_id,
                                        "obj_id": t.obj_id, "score": r.score, "R": r.R_obj2cam,
                                        "t_m": r.t_obj2cam_m, "time_s": time_s}
-                                      for t, r in zip(f.targets, results) if r.ok]
+                                      for t, r in zip(f.targets, results) if r.has_pose]
                 stages[method] += [r.timings_ms for r in results]
                 rows += [score_target(f, t, by_name[t.name], method, r, renderer,
                                       index[t.name], gt_depth[j])

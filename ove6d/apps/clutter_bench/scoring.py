@@ -37,8 +37,9 @@ def score_target(frame: Frame, target: Target, obj, method: str, estimate: PoseE
     the true pose). ``vsd_ar`` is the target's recall over the VSD τ × θ grid."""
     row = {"scene": frame.scene_id, "im_id": frame.im_id, "object": obj.name,
            "family": getattr(obj, "family", "user"), "visible_fraction": target.visible,
-           "method": method, "status": estimate.status, "ms": estimate.timings_ms["total"]}
-    if not estimate.ok:
+           "method": method, "status": estimate.status, "score": estimate.score,
+           "ms": estimate.timings_ms["total"]}
+    if not estimate.has_pose:
         return {**row, **dict.fromkeys(ERROR_COLUMNS, float("nan"))}
     R, t, camera = estimate.R_obj2cam, estimate.t_obj2cam_m, frame.camera
     points, d = obj.mesh.vertices, obj.diameter_m
@@ -66,7 +67,18 @@ def summarize(rows: list[dict]) -> dict:
             "ar": float(np.mean(list(ar.values()))), **ar,
             "rotation_median_deg": float(np.nanmedian(column["rotation_deg"])),
             "translation_median_mm": float(np.nanmedian(column["translation_mm"])),
-            "ms_median": float(np.median(column["ms"]))}
+            "ms_median": float(np.median(column["ms"])), **ok_flag_scores(rows)}
+
+
+def ok_flag_scores(rows: list[dict]) -> dict:
+    """How far status "ok" can be trusted: ``ok_precision``, the share of "ok" answers that
+    are right (ADD(-S) < 0.1·d), and ``ok_recall``, the share of right answers that are "ok"
+    (NaN when there are none); ``ok_share``, the share of targets answered "ok"."""
+    ok = np.array([r["status"] == "ok" for r in rows])
+    right = np.array([r["add_d"] < 0.1 for r in rows])  # NaN (no pose) compares False
+    return {"ok_share": float(ok.mean()),
+            "ok_precision": float(right[ok].mean()) if ok.any() else float("nan"),
+            "ok_recall": float(ok[right].mean()) if right.any() else float("nan")}
 
 
 def aggregate(rows: list[dict]) -> dict:

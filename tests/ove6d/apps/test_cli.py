@@ -8,6 +8,7 @@ import pytest
 import trimesh
 
 from ove6d.apps.cli import main
+from ove6d.codebook_db import CodebookDatabase
 
 
 def test_help_lists_subcommands(capsys):
@@ -72,7 +73,7 @@ def test_demo_estimates_poses_reuses_codebooks_and_is_deterministic(tmp_path, ca
     for key in ("t_obj2cam_m_gt", "t_obj2cam_m"):
         np.testing.assert_allclose([o[key] for o in a["objects"]], [o[key] for o in b["objects"]],
                                    atol=1e-9)
-    assert sorted(p.name for p in (tmp_path / "db").iterdir()) == sorted(
+    assert [m["object_id"] for m in CodebookDatabase(tmp_path / "db").list()] == sorted(
         o["name"] for o in a["objects"])
 
 
@@ -105,9 +106,58 @@ def test_codebook_add_then_estimate_from_files(tmp_path, capsys):
     assert error < 0.1 * obj.diameter_m
     assert main([*args, "--K", "0,573.6,325.3,242.0"]) == 2
     assert "singular" in capsys.readouterr().err
+    assert main([*args, "--K", K, "--depth-scale", "1"]) == 1  # millimetres read as metres
+    out = capsys.readouterr()
+    assert json.loads(out.out)["status"] == "implausible_depth"
+    assert "millimetres read as metres" in out.out and "implausible_depth" in out.err
+    assert main([*args, "--K", K, "--out-file", str(tmp_path)]) == 2
+    assert "--out-file" in capsys.readouterr().err
+    (tmp_path / "K.json").write_text(json.dumps({"fx": [572.4], "fy": 1, "cx": 1, "cy": 1}))
+    assert main([*args, "--K", str(tmp_path / "K.json")]) == 2
+    assert "K.json: field 'fx' must be a number" in capsys.readouterr().err
+    (tmp_path / "empty.npy").write_bytes(b"")
+    assert main([*args[:-4], "--mask", str(tmp_path / "empty.npy"), "--K", K]) == 2
+    assert "empty.npy: not a plain .npy array" in capsys.readouterr().err
     args[args.index(obj.name)] = "nope"
     assert main([*args, "--K", K]) == 2
     assert "unknown object id 'nope'" in capsys.readouterr().err
+    assert main([*args, "--K", K, "--db-dir", str(tmp_path / "missing")]) == 2
+    assert "missing does not exist" in capsys.readouterr().err
+
+
+def test_codebook_list_and_check_name_damaged_entries(tmp_path, capsys):
+    db = str(tmp_path / "db")
+    for family in ("blob", "box"):
+        assert main(["codebook", "add", "--db-dir", db, "--family", family, "--seed", "9",
+                     "--views", "20"]) == 0
+    assert main(["codebook", "check", "--db-dir", db]) == 0
+    features = next((tmp_path / "db" / "box-00009").glob("v-*")) / "features.npy"
+    features.write_bytes(features.read_bytes()[:-4] + b"\x00\x7c\x00\x7c")  # bytes changed
+    capsys.readouterr()
+    assert main(["codebook", "list", "--db-dir", db]) == 0  # the quick check reads no features
+    assert "blob-00009" in capsys.readouterr().out
+    assert main(["codebook", "check", "--db-dir", db]) == 1
+    out = capsys.readouterr()
+    assert "blob-00009               ok" in out.out
+    assert "box-00009" in out.err and "features.npy: checksum mismatch" in out.err
+    (next((tmp_path / "db" / "blob-00009").glob("v-*")) / "meta.json").write_text("{}")
+    assert main(["codebook", "list", "--db-dir", db]) == 0
+    out = capsys.readouterr()
+    assert "blob" not in out.out and "blob-00009               UNUSABLE: " in out.err
+    assert main(["codebook", "list", "--db-dir", str(tmp_path / "missing")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_an_uncaught_error_has_an_exit_status_of_its_own(monkeypatch, capsys):
+    import ove6d.apps.cli as cli
+
+    def broken(args):
+        raise RuntimeError("a defect")
+
+    monkeypatch.setitem(cli.COMMANDS, "objects", ("list", lambda parser: broken))
+    assert main(["objects"]) == cli.EXIT_INTERNAL == 3
+    err = capsys.readouterr().err
+    assert "RuntimeError: a defect" in err and "internal error" in err
 
 
 def test_demo_bad_option_is_a_clear_error(tmp_path, capsys):
