@@ -95,15 +95,19 @@ def _extremes(points: np.ndarray, directions: np.ndarray) -> np.ndarray:
 
 def _farthest_pair(points: np.ndarray) -> tuple[float, tuple[int, int]]:
     """The largest distance among ``points`` (M, 3) and its pair of indices, O(M²) time in
-    chunks of bounded memory."""
+    chunks of bounded memory (squared distances as ``|p|² + |q|² − 2 p·q``, by matrix
+    products)."""
     best, pair = 0.0, (0, 0)
-    rows = max(1, (1 << 22) // len(points))  # about 100 MB of float64 at a time
+    norms = (points**2).sum(axis=1)
+    rows = max(1, (1 << 22) // len(points))  # about 32 MB of float64 at a time
     for start in range(0, len(points), rows):
-        d2 = ((points[start : start + rows, None, :] - points[None, :, :]) ** 2).sum(-1)
+        chunk = points[start : start + rows]
+        d2 = norms[start : start + rows, None] + norms[None, :] - 2.0 * chunk @ points.T
         k = int(d2.argmax())
         if d2.flat[k] > best:
             best, pair = float(d2.flat[k]), (start + k // len(points), k % len(points))
-    return best**0.5, pair
+    i, j = pair  # the exact distance of the pair found (the product form rounds)
+    return float(np.linalg.norm(points[i] - points[j])), pair
 
 
 def mesh_hash(mesh: trimesh.Trimesh) -> str:

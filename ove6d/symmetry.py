@@ -160,6 +160,26 @@ class Symmetry:
         cos = (np.einsum("nji,ngjk->ngik", R_est, candidates).trace(axis1=2, axis2=3) - 1) / 2
         return np.arccos(np.clip(cos, -1.0, 1.0)).min(axis=1)
 
+    def equivalent(self, other: Symmetry, tolerance_deg: float = 2.0) -> bool:
+        """The same kind, continuous axis (up to sign) and discrete rotations as ``other``, each
+        within ``tolerance_deg`` (translations are not compared)."""
+        if self.kind != other.kind or len(self.discrete) != len(other.discrete):
+            return False
+        if self.kind == "continuous":
+            return abs(self.continuous_axis @ other.continuous_axis) > \
+                np.cos(np.deg2rad(tolerance_deg))
+        trace_min = 1 + 2 * np.cos(np.deg2rad(tolerance_deg))
+        return all(any(np.trace(a.T @ b) > trace_min for b in other.discrete)
+                   for a in self.discrete)
+
+    def shifted(self, shift_m: np.ndarray) -> Symmetry:
+        """The same symmetries in a frame moved by ``shift_m`` (``x' = x + shift``): ``(S, s)``
+        becomes ``(S, s + shift − S shift)``, an axis offset ``o`` becomes ``o + shift``."""
+        shift = np.asarray(shift_m, dtype=np.float64).reshape(3)
+        return Symmetry(self.discrete, self.continuous_axis,
+                        self.discrete_t_m + shift - self.discrete @ shift,
+                        self.continuous_offset_m + shift)
+
     def to_bop(self) -> dict:
         """BOP ``models_info.json`` fields: ``symmetries_discrete`` (row-major 4×4, translation
         in mm) and ``symmetries_continuous`` (axis and offset in mm); see :meth:`from_bop`."""

@@ -105,6 +105,9 @@ def _codebook_parser(parser: argparse.ArgumentParser) -> Handler:
     add.add_argument("--mesh", help="mesh file (OBJ/PLY/STL/GLB/OFF)")
     add.add_argument("--units", default="mm", choices=["m", "cm", "mm"], help="mesh file units")
     add.add_argument("--object-id", help="id in the database (default: file stem)")
+    add.add_argument("--symmetry", default="auto",
+                     help="auto (STEM.symmetry.json beside the mesh, else detected), none, or a "
+                          "BOP-style JSON with symmetries_discrete/continuous (mm)")
     add.add_argument("--family", help="procedural family instead of a mesh file")
     add.add_argument("--seed", type=int, default=0, help="procedural seed")
     add.add_argument("--views", type=int, default=4000, help="codebook viewpoints N")
@@ -159,6 +162,13 @@ def _objects_parser(parser: argparse.ArgumentParser) -> Handler:
     export.add_argument("--out-dir", required=True, help="output folder")
     export.add_argument("--units", default="mm", choices=["m", "cm", "mm"], help="file units")
     export.set_defaults(handler=_objects_export)
+    symmetry = actions.add_parser("symmetry", help="detect a mesh's symmetries (BOP JSON)")
+    symmetry.add_argument("mesh", help="mesh file (OBJ/PLY/STL/GLB/OFF)")
+    symmetry.add_argument("--units", default="mm", choices=["m", "cm", "mm"],
+                          help="mesh file units")
+    symmetry.add_argument("--tolerance-d", type=float, default=0.01,
+                          help="largest surface distance of a symmetry / diameter")
+    symmetry.set_defaults(handler=_objects_symmetry)
     return lambda args: args.handler(args)
 
 
@@ -238,7 +248,7 @@ def _export_weights(args: argparse.Namespace) -> int:
 
 def _codebook_add(args: argparse.Namespace) -> int:
     from ove6d.codebook_db import CodebookDatabase
-    from ove6d.mesh import load_object_model
+    from ove6d.mesh import ObjectModel, load_object_model
     from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 
     if bool(args.mesh) == bool(args.family):
@@ -246,6 +256,7 @@ def _codebook_add(args: argparse.Namespace) -> int:
     if args.mesh:
         # The file's own frame: estimated poses come back in it.
         obj = load_object_model(args.mesh, units=args.units, name=args.object_id, center=False)
+        obj = ObjectModel(obj.name, obj.mesh, _mesh_symmetry(args.symmetry, args.mesh, obj.mesh))
     else:
         from ove6d.objects.library import make_object
 
@@ -256,6 +267,24 @@ def _codebook_add(args: argparse.Namespace) -> int:
     print(f"added {obj.name} ({args.views} views, diameter {1000 * obj.diameter_m:.1f} mm) in "
           f"{codebook.meta['build_seconds']:.1f} s to {args.db_dir}")
     return 0
+
+
+def _mesh_symmetry(choice: str, mesh_path: str, mesh):
+    """``--symmetry``: auto (the file's, see ove6d.symmetry_detection), none, or a JSON file."""
+    from ove6d.symmetry import Symmetry
+    from ove6d.symmetry_detection import mesh_file_symmetry
+
+    if choice == "auto":
+        return mesh_file_symmetry(mesh_path, mesh)
+    if choice == "none":
+        return Symmetry.none()
+    path = Path(choice)
+    if not path.is_file():
+        raise FileNotFoundError(f"--symmetry {choice}: not auto, none or a JSON file")
+    try:
+        return Symmetry.from_bop(json.loads(path.read_text()))
+    except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
+        raise ValueError(f"{path}: not a BOP symmetry description ({exc})") from exc
 
 
 def _codebook_list(args: argparse.Namespace) -> int:
@@ -376,6 +405,22 @@ def _objects_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _objects_symmetry(args: argparse.Namespace) -> int:
+    import time
+
+    from ove6d.mesh import load_mesh
+    from ove6d.symmetry_detection import SymmetryDetectionConfig, detect_symmetry
+
+    mesh = load_mesh(args.mesh, units=args.units, center=False)  # the file's frame
+    start = time.perf_counter()
+    symmetry = detect_symmetry(mesh, SymmetryDetectionConfig(tolerance_d=args.tolerance_d))
+    print(json.dumps(symmetry.to_bop(), indent=2))
+    print(f"{args.mesh}: {symmetry.kind} ({len(symmetry.discrete)} discrete) in "
+          f"{time.perf_counter() - start:.2f} s; translations and offsets in mm, file frame",
+          file=sys.stderr)
+    return 0
+
+
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Handler]]] = {
     "demo": ("estimate poses of unseen objects in physical clutter on a MuJoCo table; the main "
              "job on embedded defaults (shipped weights, procedural objects, no downloads), "
@@ -383,7 +428,8 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Handler]]] = 
     "estimate": ("pose of one object from a depth image, a mask and K (JSON out); metres, "
                  "object-to-camera, OpenCV axes, timings on stderr", _estimate_parser),
     "codebook": ("add, list or remove object codebooks", _codebook_parser),
-    "objects": ("list or export procedural objects", _objects_parser),
+    "objects": ("list or export procedural objects, or detect a mesh's symmetries",
+                _objects_parser),
     "bench": ("the clutter stress benchmark, methods side by side; seeded clutter scenes or a "
               "BOP dataset, BOP'19 metrics per visible-fraction bin, see "
               "ove6d/apps/clutter_bench/",

@@ -19,6 +19,7 @@ from ove6d.mesh import ObjectModel, load_mesh, recenter
 from ove6d.objects.collision import convex_decomposition
 from ove6d.objects.families import FAMILIES
 from ove6d.symmetry import Symmetry
+from ove6d.symmetry_detection import mesh_file_symmetry
 
 HELDOUT_FAMILIES = ("mug", "bracket")
 """Never used for training: the "unseen category" test objects."""
@@ -121,10 +122,16 @@ def split_keys(split: str, per_family: int, families: tuple[str, ...] | None = N
 def load_user_object(path: str | Path, units: str = "m", name: str | None = None,
                      symmetry: Symmetry | None = None, density_kg_m3: float = DEFAULT_DENSITY_KG_M3,
                      cache_dir: str | Path | None = None) -> TabletopObject:
-    """A mesh file as a tabletop object; collision pieces from CoACD, cached by mesh hash."""
+    """A mesh file as a tabletop object (recentred); collision pieces from CoACD, cached by mesh
+    hash; the symmetry given, else the file's (:func:`~ove6d.symmetry_detection.mesh_file_symmetry`:
+    a ``STEM.symmetry.json`` beside it, or detected)."""
     path = Path(path)
-    mesh = load_mesh(path, units=units, center=True)
-    return TabletopObject(name=name or path.stem, mesh=mesh, symmetry=symmetry or Symmetry.none(),
+    raw = load_mesh(path, units=units, center=False)
+    mesh = recenter(raw)
+    if symmetry is None:
+        shift = np.asarray(mesh.bounds).mean(axis=0) - np.asarray(raw.bounds).mean(axis=0)
+        symmetry = mesh_file_symmetry(path, mesh, shift)
+    return TabletopObject(name=name or path.stem, mesh=mesh, symmetry=symmetry,
                           family="user", seed=-1,
                           collision_parts=convex_decomposition(mesh, cache_dir=cache_dir),
                           density_kg_m3=density_kg_m3)

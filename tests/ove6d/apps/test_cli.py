@@ -175,3 +175,23 @@ def test_objects_export(tmp_path):
     mesh = trimesh.load(tmp_path / "mug-00004.ply", force="mesh")
     np.testing.assert_allclose(mesh.extents, np.array(meta["extents_m"]) * 1000, rtol=1e-6)
     assert (tmp_path / "mug-00004.obj").is_file()
+
+
+def test_objects_symmetry_prints_bop_fields_and_codebook_add_uses_them(tmp_path, capsys,
+                                                                       monkeypatch):
+    monkeypatch.setenv("OVE6D_CACHE", str(tmp_path / "cache"))
+    assert main(["objects", "export", "--family", "tool", "--seed", "2",
+                 "--out-dir", str(tmp_path)]) == 0
+    capsys.readouterr()
+    mesh = str(tmp_path / "tool-00002.ply")
+    assert main(["objects", "symmetry", mesh]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert len(info["symmetries_discrete"]) == 1 and "symmetries_continuous" not in info
+    db = str(tmp_path / "db")
+    for choice, count in (("auto", 2), ("none", 1)):
+        assert main(["codebook", "add", "--db-dir", db, "--mesh", mesh, "--views", "20",
+                     "--object-id", f"tool-{choice}", "--symmetry", choice]) == 0
+        meta = CodebookDatabase(db).open(f"tool-{choice}").meta
+        assert len(meta["symmetry"]["discrete"]) == count
+    assert main(["codebook", "add", "--db-dir", db, "--mesh", mesh, "--symmetry", "maybe"]) == 2
+    assert "not auto, none or a JSON file" in capsys.readouterr().err
