@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from envs.masks import MASK_LEVELS, degrade_mask
 from envs.scene import ClutterScene
@@ -63,7 +64,9 @@ def object_pool(config: BenchConfig) -> list[ObjectModel]:
     files = sorted(p for p in folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES)
     if not files:
         raise ValueError(f"no mesh files ({', '.join(MESH_SUFFIXES)}) in {folder}")
-    return [load_user_object(p, units=config.units) for p in files]
+    # Collision pieces (CoACD, up to 30 s a mesh) and symmetries are cached by mesh hash.
+    return [load_user_object(p, units=config.units)
+            for p in tqdm(files, desc="user meshes", unit="mesh", leave=False)]
 
 
 def sim_frames(config: BenchConfig, pool: list, ids: dict[str, int]) -> Iterator[Frame]:
