@@ -8,15 +8,24 @@ by both pads with its lowest point at least ``LIFT_SUCCESS_M`` above the table.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
 from envs.gripper import MAX_OPENING_M, narrowest_width
-from envs.scene import ClutterLevel, ClutterScene, SceneConfig, clutter_config, posed_hull_points
+from envs.scene import (
+    CLUTTER_PRESETS,
+    ClutterLevel,
+    ClutterScene,
+    SceneConfig,
+    clutter_config,
+    posed_hull_points,
+)
 from ove6d.camera import Camera
 from ove6d.objects.library import SPLITS, TabletopObject, make_object, per_family_for, split_keys
 from ove6d.transforms import quat_wxyz_from_matrix
@@ -62,7 +71,18 @@ class ClutterEnv(gym.Env):
         camera: the depth camera's intrinsics (default :func:`default_camera`).
         reward_type: "sparse" (1 on success) or "dense" (shaped, see :meth:`_reward`).
         image_observations: add depth, segmentation and the target's label to observations.
-        target_min_visible: the target is drawn among graspable objects at least this visible.
+        target_min_visible: the target is drawn among graspable objects at least this visible,
+            a fraction in (0, 1].
+
+    Raises:
+        ValueError: a render mode, reward type or clutter preset not among the allowed ones,
+            ``pool_per_family`` < 1, ``target_min_visible`` outside (0, 1] (NaN included).
+        TypeError: an argument of the wrong type (``scene_config`` not a :class:`SceneConfig`,
+            ``camera`` not a :class:`~ove6d.camera.Camera`, a non-integer ``pool_per_family``,
+            a non-bool ``image_observations``, a non-number ``target_min_visible``).
+
+    :meth:`step` before the first :meth:`reset` (or after a reset that raised) raises
+    ``gymnasium.error.ResetNeeded``, as ``gym.make``'s order check does.
     """
 
     metadata = {"render_modes": ["rgb_array", "depth_array"], "render_fps": 25}
@@ -74,11 +94,9 @@ class ClutterEnv(gym.Env):
                  scene_config: SceneConfig | None = None, camera: Camera | None = None,
                  reward_type: str = "sparse", image_observations: bool = False,
                  target_min_visible: float = 0.3) -> None:
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode must be None or one of "
-                             f"{self.metadata['render_modes']}, got {render_mode!r}")
-        if reward_type not in REWARD_TYPES:
-            raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
+        _check_arguments(self.metadata["render_modes"], render_mode, pool_per_family, clutter,
+                         scene_config, camera, reward_type, image_observations,
+                         target_min_visible)
         self.render_mode = render_mode
         self.reward_type = reward_type
         self.image_observations = image_observations
@@ -93,10 +111,12 @@ class ClutterEnv(gym.Env):
         self.target = 0
         self._target_geoms: set[int] = set()
         self._reset_info: dict = {}
+        self._needs_reset = True  # until a reset has succeeded
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        self._needs_reset = True
         for _ in range(20):
             settle_steps = self.scene.reset(self.np_random)
             frame = self.scene.render(full_masks=True)
@@ -106,12 +126,15 @@ class ClutterEnv(gym.Env):
             if candidates:
                 break
         else:
-            raise RuntimeError("no graspable, visible target in 20 scenes; check the object pool")
+            raise RuntimeError(f"no object narrower than the gripper's opening and at least "
+                               f"{self.target_min_visible:.0%} visible (target_min_visible) in 20 "
+                               f"scenes; lower target_min_visible or check the object pool")
         self.target = int(candidates[self.np_random.integers(len(candidates))])
         self._target_geoms = self.scene.object_geoms(self.target)
         self._reset_info = {"settle_steps": settle_steps,
                             "visible_fraction": frame.visible_fraction.copy()}
         moved = self._start_episode()
+        self._needs_reset = False
         return self._observation(None if moved else frame), self._info(diverged=None)
 
     def render(self) -> np.ndarray | None:
@@ -135,6 +158,16 @@ class ClutterEnv(gym.Env):
         return False
 
     def _check_action(self, action: np.ndarray) -> np.ndarray:
+        """The action as float64, clipped to [-1, 1], once the env has been reset (every
+        :meth:`step` starts here).
+
+        Raises:
+            gymnasium.error.ResetNeeded: no successful :meth:`reset` yet.
+            ValueError: a wrongly shaped action, or one with NaN or inf.
+        """
+        if self._needs_reset:
+            raise ResetNeeded(f"{type(self).__name__}.step() called before reset(): call "
+                              f"reset() first (again after a reset that raised)")
         action = np.asarray(action, dtype=np.float64)
         if action.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {action.shape}")
@@ -232,6 +265,41 @@ class ClutterEnv(gym.Env):
                 "R_obj2table": _padded(R, rows), "t_obj2table_m": _padded(t, rows),
                 "settle_steps": self._reset_info["settle_steps"],
                 "visible_fraction": _padded(self._reset_info["visible_fraction"], rows)}
+
+
+def _check_arguments(render_modes: list[str], render_mode, pool_per_family, clutter,
+                     scene_config, camera, reward_type, image_observations,
+                     target_min_visible) -> None:
+    """Refuse constructor arguments a scene cannot be built or a target drawn from, before
+    any work (see :class:`ClutterEnv`'s Raises)."""
+    if render_mode is not None and not (isinstance(render_mode, str)
+                                        and render_mode in render_modes):
+        raise ValueError(f"render_mode must be None or one of {render_modes}, got "
+                         f"{render_mode!r}")
+    if not (isinstance(reward_type, str) and reward_type in REWARD_TYPES):
+        raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
+    if not (isinstance(clutter, str) and clutter in CLUTTER_PRESETS):
+        raise ValueError(f"clutter must be one of {tuple(CLUTTER_PRESETS)}, got {clutter!r}")
+    if pool_per_family is not None:
+        if isinstance(pool_per_family, bool) or not isinstance(pool_per_family, numbers.Integral):
+            raise TypeError(f"pool_per_family must be None or an int, got {pool_per_family!r}")
+        if pool_per_family < 1:
+            raise ValueError(f"pool_per_family must be >= 1 (None: the default), got "
+                             f"{pool_per_family!r}")
+    if scene_config is not None and not isinstance(scene_config, SceneConfig):
+        raise TypeError(f"scene_config must be None or a SceneConfig, got "
+                        f"{type(scene_config).__name__}")
+    if camera is not None and not isinstance(camera, Camera):
+        raise TypeError(f"camera must be None or a Camera, got {type(camera).__name__}")
+    if not isinstance(image_observations, (bool, np.bool_)):
+        raise TypeError(f"image_observations must be a bool, got {image_observations!r}")
+    if isinstance(target_min_visible, (bool, np.bool_)) or not isinstance(target_min_visible,
+                                                                          numbers.Real):
+        raise TypeError(f"target_min_visible must be a number in (0, 1], got "
+                        f"{target_min_visible!r}")
+    if not 0.0 < target_min_visible <= 1.0:  # NaN fails too
+        raise ValueError(f"target_min_visible must lie in (0, 1] (a visible fraction), got "
+                         f"{target_min_visible!r}")
 
 
 def _padded(values: np.ndarray, rows: int) -> np.ndarray:

@@ -28,6 +28,7 @@ import numpy as np
 from envs.gripper import Gripper
 from ove6d.bop import bbox_xywh
 from ove6d.camera import Camera, mujoco_camera_rotation
+from ove6d.config import check_fields
 from ove6d.objects.library import TabletopObject
 from ove6d.render import MeshRenderer, configure_camera, palette_rgba, render_depth
 from ove6d.transforms import look_at_rotation, quat_wxyz_from_matrix, random_rotations
@@ -37,6 +38,7 @@ _HIDDEN_GROUP = 5
 _COLLISION_GROUP = 3  # convex pieces: simulated, never drawn
 _PARK_Z_M = 3.0
 GRIPPER_PARK_M = (0.0, 0.6, 0.5)
+TABLE_HALF_M = 0.4  # half the asset's table top
 
 
 @dataclass(frozen=True)
@@ -64,11 +66,21 @@ class SceneConfig:
     tote_height_m: float = field(default=0.12, metadata={"help": "height of the tote's walls"})
 
     def __post_init__(self) -> None:
+        check_fields(self)
+        # Comparisons written so that NaN fails them too.
         if not 1 <= self.objects_min <= self.objects_max:
             raise ValueError(f"need 1 <= objects_min <= objects_max, got {self.objects_min}, "
                              f"{self.objects_max}")
-        if self.settle_max_steps < 0:
-            raise ValueError(f"settle_max_steps must be >= 0, got {self.settle_max_steps}")
+        for name in ("drop_spread_m", "drop_height_m", "settle_max_steps"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"SceneConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not self.settle_speed_m_s > 0:
+            raise ValueError(f"SceneConfig.settle_speed_m_s must be > 0, got "
+                             f"{self.settle_speed_m_s!r}")
+        if not self.workspace_half_m > TABLE_HALF_M:
+            raise ValueError(f"SceneConfig.workspace_half_m must exceed the table's half-width "
+                             f"{TABLE_HALF_M} m (objects on the table are inside the workspace), "
+                             f"got {self.workspace_half_m!r}")
         lo, hi = self.camera_distance_m
         if not 0 < lo <= hi:
             raise ValueError(f"camera_distance_m must be 0 < lo <= hi, got {self.camera_distance_m}")
@@ -76,7 +88,7 @@ class SceneConfig:
         if not 0 < lo <= hi < 90:
             raise ValueError(f"camera_elevation_deg must lie in (0, 90), got "
                              f"{self.camera_elevation_deg}")
-        if not 0.0 <= self.tote_half_m <= 0.35 or self.tote_height_m <= 0:
+        if not (0.0 <= self.tote_half_m <= 0.35 and self.tote_height_m > 0):
             raise ValueError(f"tote_half_m must lie in [0, 0.35] (the table is 0.4) and "
                              f"tote_height_m be > 0, got {self.tote_half_m}, "
                              f"{self.tote_height_m}")

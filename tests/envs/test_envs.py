@@ -6,10 +6,13 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import envs  # noqa: F401  (registers the ids)
+from envs.grasp_v0 import ClutterGraspEnv
+from envs.pick_v0 import ClutterPickEnv
 from envs.scene import SceneConfig
 
 SMALL = {"pool_per_family": 1,
@@ -165,3 +168,63 @@ def test_bad_arguments_raise():
         gym.make("OVE6D/ClutterGrasp-v0", reward_type="shaped", **SMALL)
     with pytest.raises(ValueError, match="objects must be a split"):
         gym.make("OVE6D/ClutterGrasp-v0", objects="kitchen")
+
+
+@pytest.mark.parametrize("env_class", [ClutterPickEnv, ClutterGraspEnv])
+def test_stepping_a_raw_env_before_reset_asks_for_reset(env_class):
+    env = env_class(**SMALL)  # not through gym.make: no OrderEnforcing wrapper
+    with pytest.raises(ResetNeeded, match=r"call reset\(\) first"):
+        env.step(env.action_space.sample())
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    env.close()
+
+
+def test_stepping_after_a_reset_that_raised_asks_for_reset_again():
+    env = ClutterPickEnv(**SMALL)
+    env.reset(seed=0)
+    env._graspable = lambda k: False  # no scene can offer a target
+    with pytest.raises(RuntimeError, match="target_min_visible"):
+        env.reset(seed=1)
+    with pytest.raises(ResetNeeded):
+        env.step(env.action_space.sample())
+    env.close()
+
+
+@pytest.mark.parametrize("render_mode", [3, "human", "rgb", ["rgb_array"],
+                                         np.array(["rgb_array", "depth_array"])])
+def test_unknown_render_modes_raise_naming_the_allowed_ones(render_mode):
+    with pytest.raises(ValueError, match=r"render_mode must be None or one of "
+                                         r"\['rgb_array', 'depth_array'\]"):
+        ClutterGraspEnv(render_mode=render_mode, **SMALL)
+
+
+@pytest.mark.filterwarnings("ignore:.*not in the possible render_modes")
+def test_an_unknown_render_mode_raises_through_gym_make_too():
+    with pytest.raises(ValueError, match="render_mode must be None or one of"):
+        gym.make("OVE6D/ClutterPick-v0", render_mode="rgb", **SMALL)
+
+
+BAD_ARGUMENTS = [
+    ("target_min_visible", 2.0, ValueError), ("target_min_visible", 1.01, ValueError),
+    ("target_min_visible", 0.0, ValueError), ("target_min_visible", -0.3, ValueError),
+    ("target_min_visible", float("nan"), ValueError), ("target_min_visible", "0.3", TypeError),
+    ("target_min_visible", None, TypeError), ("target_min_visible", True, TypeError),
+    ("pool_per_family", 0, ValueError), ("pool_per_family", -2, ValueError),
+    ("pool_per_family", 1.5, TypeError), ("pool_per_family", float("nan"), TypeError),
+    ("reward_type", np.array(["dense"]), ValueError), ("clutter", "heavy", ValueError),
+    ("scene_config", {"objects_max": 3}, TypeError), ("camera", (320, 240), TypeError),
+    ("image_observations", "no", TypeError),
+]
+
+
+@pytest.mark.parametrize("name, value, error", BAD_ARGUMENTS)
+def test_bad_constructor_arguments_raise_at_once_naming_the_argument(name, value, error,
+                                                                     monkeypatch):
+    def too_late(*args, **kwargs):
+        pytest.fail("the pool or scene was built before the arguments were checked")
+
+    monkeypatch.setattr("envs.clutter_env.object_pool", too_late)
+    monkeypatch.setattr("envs.clutter_env.ClutterScene", too_late)
+    with pytest.raises(error, match=name):
+        ClutterPickEnv(**{**SMALL, name: value})

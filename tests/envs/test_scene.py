@@ -81,6 +81,16 @@ def test_bad_configs_raise():
         ClutterScene([make_object("box", 9)], SceneConfig(objects_min=1, objects_max=3))
 
 
+@pytest.mark.parametrize("name, value", [
+    ("drop_spread_m", -0.1), ("drop_height_m", -0.2), ("settle_max_steps", -1),
+    ("settle_speed_m_s", 0.0), ("settle_speed_m_s", -1.0), ("workspace_half_m", 0.3),
+    ("tote_height_m", float("nan")), ("drop_spread_m", float("nan")),
+    ("workspace_half_m", float("nan")), ("settle_speed_m_s", float("nan"))])
+def test_out_of_range_or_nan_scene_configs_raise_naming_the_field(name, value):
+    with pytest.raises(ValueError, match=name):
+        SceneConfig(**{name: value})
+
+
 def test_an_object_cut_by_the_border_counts_its_whole_silhouette():
     """The same settled scene through two cameras that differ only in cx: in the second the
     object's image is shifted so that it straddles the left border (BOP's px_count_all and
