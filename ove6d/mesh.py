@@ -177,6 +177,8 @@ def load_mesh(path: str | Path, units: str = "m", center: bool = True) -> trimes
         raise ValueError(f"{path}: larger than {MAX_FILE_BYTES >> 20} MB; simplify the mesh")
     try:
         loaded = trimesh.load(path, process=False)  # processing would silently drop NaN rows
+    except FileNotFoundError:  # deleted since the check above
+        raise FileNotFoundError(f"mesh file not found: {path}") from None
     except Exception as exc:
         raise ValueError(f"{path}: could not read mesh ({exc})") from exc
     if isinstance(loaded, trimesh.Scene):

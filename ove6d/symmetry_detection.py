@@ -102,13 +102,7 @@ def mesh_file_symmetry(path: str | Path, mesh: trimesh.Trimesh, shift_m: np.ndar
     shift = np.zeros(3) if shift_m is None else np.asarray(shift_m, dtype=np.float64)
     sidecar = path.with_name(f"{path.stem}.symmetry.json")
     if sidecar.is_file():
-        try:
-            info = json.loads(sidecar.read_text())
-            if not isinstance(info, dict):
-                raise ValueError("not a JSON object")
-            return Symmetry.from_bop(info).shifted(shift)
-        except (ValueError, UnicodeDecodeError) as exc:
-            raise ValueError(f"{sidecar}: not a BOP symmetry description ({exc})") from exc
+        return read_bop_symmetry(sidecar).shifted(shift)
     config = config or SymmetryDetectionConfig()
     cached = cache_dir("symmetry") / f"{mesh_hash(mesh)[:32]}-{config.tolerance_d:g}.json"
     try:
@@ -119,6 +113,19 @@ def mesh_file_symmetry(path: str | Path, mesh: trimesh.Trimesh, shift_m: np.ndar
     cached.parent.mkdir(parents=True, exist_ok=True)
     write_atomically(cached, lambda tmp: Path(tmp).write_text(json.dumps(symmetry.to_json())))
     return symmetry
+
+
+def read_bop_symmetry(path: str | Path) -> Symmetry:
+    """A JSON file with BOP's ``symmetries_discrete`` / ``symmetries_continuous`` (mm); ValueError
+    naming the file when it is not one."""
+    path = Path(path)
+    try:
+        info = json.loads(path.read_text())
+        if not isinstance(info, dict):
+            raise ValueError("not a JSON object")
+        return Symmetry.from_bop(info)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not a BOP symmetry description ({exc})") from exc
 
 
 class _Checker:

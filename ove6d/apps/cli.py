@@ -272,19 +272,15 @@ def _codebook_add(args: argparse.Namespace) -> int:
 def _mesh_symmetry(choice: str, mesh_path: str, mesh):
     """``--symmetry``: auto (the file's, see ove6d.symmetry_detection), none, or a JSON file."""
     from ove6d.symmetry import Symmetry
-    from ove6d.symmetry_detection import mesh_file_symmetry
+    from ove6d.symmetry_detection import mesh_file_symmetry, read_bop_symmetry
 
     if choice == "auto":
         return mesh_file_symmetry(mesh_path, mesh)
     if choice == "none":
         return Symmetry.none()
-    path = Path(choice)
-    if not path.is_file():
+    if not Path(choice).is_file():
         raise FileNotFoundError(f"--symmetry {choice}: not auto, none or a JSON file")
-    try:
-        return Symmetry.from_bop(json.loads(path.read_text()))
-    except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
-        raise ValueError(f"{path}: not a BOP symmetry description ({exc})") from exc
+    return read_bop_symmetry(choice)
 
 
 def _codebook_list(args: argparse.Namespace) -> int:
