@@ -27,16 +27,22 @@ POSE_SOURCES: dict[str, PoseEstimationConfig] = {
 }
 
 
-def pose_config(poses: str, views: int | None = None) -> PoseEstimationConfig:
-    """The wrapper configuration of a pose source (``views`` overrides the codebook size)."""
+def pose_config(poses: str, views: int | None = None, min_score: float | None = None
+                ) -> PoseEstimationConfig:
+    """The wrapper configuration of a pose source (``views`` overrides the codebook size,
+    ``min_score`` the estimator's threshold of a valid pose)."""
     if poses not in POSE_SOURCES:
         raise ValueError(f"poses must be one of {tuple(POSE_SOURCES)}, got {poses!r}")
     config = POSE_SOURCES[poses]
-    return config if views is None else replace(config, views=views)
+    if views is not None:
+        config = replace(config, views=views)
+    if min_score is not None:
+        config = replace(config, estimator=replace(config.estimator, min_score=min_score))
+    return config
 
 
 def make_env(env_id: str, poses: str, views: int | None = None, objects_max: int | None = None,
-             clutter: str = "light", progress: bool = False,
+             clutter: str = "light", progress: bool = False, min_score: float | None = None,
              **env_kwargs) -> PoseEstimationWrapper:
     """``gym.make(env_id, clutter=clutter, **env_kwargs)`` behind the pose-estimation wrapper
     for ``poses``. Scenes hold the preset's object counts (light: 6-10); ``objects_max``
@@ -50,4 +56,4 @@ def make_env(env_id: str, poses: str, views: int | None = None, objects_max: int
         scene = replace(scene, objects_max=objects_max,
                         objects_min=min(scene.objects_min, max(1, objects_max // 2)))
     return PoseEstimationWrapper(gym.make(env_id, scene_config=scene, **env_kwargs),
-                                 pose_config(poses, views), progress=progress)
+                                 pose_config(poses, views, min_score), progress=progress)

@@ -47,10 +47,12 @@ class Agent:
 
 def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int = 10_000,
                  views: int | None = None, objects_max: int | None = None,
-                 objects: str = "test", clutter: str = "light", progress: bool = True) -> dict:
+                 objects: str = "test", clutter: str = "light", progress: bool = True,
+                 min_score: float | None = None) -> dict:
     """Play ``episodes`` seeded episodes (seeds ``seed``, ``seed + 1``, …); success and the
     pose estimate's statistics at the start of each episode. Scenes of the ``clutter`` preset,
-    their object count capped by ``objects_max`` (None: the preset's)."""
+    their object count capped by ``objects_max`` (None: the preset's); ``min_score`` overrides
+    the estimator's threshold of a valid pose (None: its default)."""
     if agent.learned and env_id != GRASP_ENV:
         raise ValueError(f"learned policies act in {GRASP_ENV}, not {env_id}")
     if agent.learned:
@@ -58,7 +60,8 @@ def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int
     else:
         policy = ScriptedGraspPolicy() if env_id == GRASP_ENV else ScriptedPickPolicy()
     env: gym.Env = make_env(env_id, poses, views=views, objects_max=objects_max,
-                            clutter=clutter, objects=objects, progress=progress)
+                            clutter=clutter, objects=objects, progress=progress,
+                            min_score=min_score)
     if agent.learned:
         env = GraspFrameWrapper(env)
     log, start = [], time.perf_counter()
@@ -163,6 +166,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="clutter preset of the scenes")
     parser.add_argument("--objects-max", type=int, default=None,
                         help="objects per scene at most (default: the preset's)")
+    parser.add_argument("--min-score", type=float, default=None,
+                        help="estimated poses scoring less are not valid (default: the "
+                             "estimator's, 0.8; 0: every estimate)")
     parser.add_argument("--out-dir", default="outputs/evaluate")
     args = parser.parse_args(argv)
     if args.episodes < 1:
@@ -176,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
                 for poses in args.poses:
                     results.append(run_episodes(agent, env_id, poses, args.episodes, args.seed,
                                                 args.views, args.objects_max,
-                                                clutter=args.clutter))
+                                                clutter=args.clutter, min_score=args.min_score))
     except ValueError as error:
         parser.error(str(error))
     out = Path(args.out_dir)

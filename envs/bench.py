@@ -48,6 +48,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--steps", type=int, default=50, help="steps per episode (Pick)")
     args = parser.parse_args(argv)
+    for name in ("episodes", "steps"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
     rows = [bench(env_id, args.episodes, args.steps, images)
             for env_id in ("OVE6D/ClutterPick-v0", "OVE6D/ClutterGrasp-v0")
             for images in (False, True)]

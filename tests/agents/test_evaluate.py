@@ -38,3 +38,14 @@ def test_cli_writes_results_and_plot(tmp_path):
 def test_learned_policies_only_in_the_grasp_mode(tmp_path):
     with pytest.raises(ValueError, match="learned policies"):
         run_episodes(Agent(str(tmp_path)), "OVE6D/ClutterPick-v0", "gt", episodes=1)
+
+
+def test_min_score_reaches_the_estimator_of_the_wrapper():
+    from agents.common import pose_config
+    from ove6d.estimator import MIN_SCORE
+
+    assert pose_config("estimated").estimator.min_score == MIN_SCORE
+    config = pose_config("estimated", min_score=0.0)
+    assert config.estimator.min_score == 0.0 and config.estimator.icp == "after"
+    with pytest.raises(ValueError, match="min_score must be finite"):
+        pose_config("estimated", min_score=float("nan"))

@@ -1,0 +1,10 @@
+import pytest
+
+from envs.bench import main
+
+
+@pytest.mark.parametrize("option", ["--episodes", "--steps"])
+def test_counts_below_one_are_usage_errors(option, capsys):
+    with pytest.raises(SystemExit) as info:
+        main([option, "0"])
+    assert info.value.code == 2 and f"{option} must be >= 1" in capsys.readouterr().err
