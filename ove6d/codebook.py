@@ -6,7 +6,8 @@ weights id, settings, and the shape, dtype and SHA-256 of every array and of the
 ``embeddings.npy`` (N, D) float32, ``rotations.npy`` (N, 3, 3) virtual-camera rotations,
 ``features.npy`` (N, C, h, w) float16 and ``images.npy`` (N, S, S) uint8 crops (both
 memory-mapped: a query reads only its top-K rows), ``histograms.npy`` (N, 40) non-learned
-descriptors, and ``mesh.ply`` (millimetres) for rendering hypotheses. Everything loads without
+descriptors, and ``mesh.ply`` (millimetres) for rendering hypotheses (meshes over
+:data:`RENDER_MAX_FACES` faces are rendered and stored decimated). Everything loads without
 pickle, and is checked on opening (:func:`check_codebook`). A database of them, with atomic
 replacement, is :mod:`ove6d.codebook_db`.
 
@@ -27,7 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ove6d.descriptors import histogram_descriptor
-from ove6d.mesh import ObjectModel, export_mesh, load_mesh
+from ove6d.mesh import ObjectModel, export_mesh, load_mesh, simplified
 from ove6d.network import OVE6DNet, encode
 from ove6d.symmetry import Symmetry
 from ove6d.transforms import fibonacci_sphere, viewpoint_rotations
@@ -40,6 +41,8 @@ WHOLE = ("embeddings", "rotations", "histograms")
 META_FIELDS = {"object_id": str, "diameter_m": (int, float), "views": int, "weights_id": str,
                "mesh_hash": str, "input_size": int, "crop_margin": (int, float),
                "symmetry": dict, "arrays": dict, "mesh_sha256": str}
+RENDER_MAX_FACES = 200_000
+"""Meshes with more faces are rendered (and stored for hypothesis renders) decimated to this."""
 IMAGE_SCALE = 127.5  # uint8 crop = round(normalised depth × scale), 0 = background
 
 
@@ -92,7 +95,8 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
         raise ValueError(f"a codebook needs at least one view, got {views}")
     start = time.perf_counter()
     R = viewpoint_rotations(fibonacci_sphere(views))
-    renderer = ViewRenderer([obj.mesh], [obj.diameter_m], network.config.input_size, crop_margin)
+    mesh = simplified(obj.mesh, RENDER_MAX_FACES)
+    renderer = ViewRenderer([mesh], [obj.diameter_m], network.config.input_size, crop_margin)
     histograms, rotations, features, images, embeddings = [], [], [], [], []
     try:
         for s in tqdm(range(0, views, batch_size), desc=f"codebook {obj.name}", unit="batch",
@@ -113,7 +117,7 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
             "input_size": network.config.input_size, "build_seconds": time.perf_counter() - start}
     return Codebook(meta, np.concatenate(embeddings), np.concatenate(rotations),
                     np.concatenate(features), np.concatenate(images), np.concatenate(histograms),
-                    obj)
+                    obj if mesh is obj.mesh else ObjectModel(obj.name, mesh, obj.symmetry))
 
 
 def save_codebook(codebook: Codebook, folder: str | Path) -> Path:

@@ -232,6 +232,22 @@ def export_mesh(mesh: trimesh.Trimesh, path: str | Path, units: str = "mm") -> P
     return path
 
 
+def simplified(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
+    """``mesh`` itself when it has at most ``max_faces`` faces, else a quadric-decimated copy
+    with ``max_faces`` (Open3D): for renders, where a million triangles cost minutes and change
+    no pixel."""
+    if len(mesh.faces) <= max_faces:
+        return mesh
+    from ove6d.registration import import_open3d
+
+    o3d = import_open3d()
+    dense = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.asarray(mesh.vertices)),
+                                      o3d.utility.Vector3iVector(np.asarray(mesh.faces)))
+    coarse = dense.simplify_quadric_decimation(target_number_of_triangles=max_faces)
+    return trimesh.Trimesh(np.asarray(coarse.vertices), np.asarray(coarse.triangles),
+                           process=True)
+
+
 def surface_samples(mesh: trimesh.Trimesh, count: int = 3000, seed: int = 0
                     ) -> tuple[np.ndarray, np.ndarray]:
     """Evenly spread surface points (N ≤ count, 3) and their face normals (N, 3), seeded."""

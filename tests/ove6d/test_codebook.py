@@ -127,3 +127,21 @@ def test_crop_quantisation_keeps_background_and_depth_to_half_a_step():
     assert images.dtype == np.uint8
     np.testing.assert_array_equal(images == 0, crops == 0)
     np.testing.assert_allclose(dequantize_crops(images), crops, atol=0.5 / 127.5 + 1e-6)
+
+
+def test_huge_meshes_are_rendered_decimated_and_keep_their_identity(network, monkeypatch):
+    import trimesh
+
+    from ove6d import codebook as codebook_module
+    from ove6d.mesh import ObjectModel, simplified
+
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.05)  # 20 480 faces
+    coarse = simplified(sphere, 2000)
+    assert len(coarse.faces) <= 2000 and simplified(sphere, 50_000) is sphere
+    radii = np.linalg.norm(coarse.vertices, axis=1)
+    assert np.abs(radii - 0.05).max() < 0.002  # within 4 % of the radius at 10 % of the faces
+    monkeypatch.setattr(codebook_module, "RENDER_MAX_FACES", 2000)
+    obj = ObjectModel("ball", sphere)
+    book = build_codebook(network, obj, views=8)
+    assert len(book.model.mesh.faces) <= 2000
+    assert book.meta["mesh_hash"] == obj.mesh_hash and book.diameter_m == obj.diameter_m
