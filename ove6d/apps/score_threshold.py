@@ -25,6 +25,14 @@ import numpy as np
 THRESHOLDS = tuple(np.round(np.arange(0.0, 0.951, 0.05), 2))
 
 
+def flag_scores(ok: np.ndarray, right: np.ndarray) -> tuple[float, float, float]:
+    """(share, precision, recall) of a flag ``ok`` (N,) bool against ``right`` (N,) bool: the
+    share flagged, the share of flagged that are right, the share of right that are flagged
+    (NaN when there are none)."""
+    return (float(ok.mean()), float(right[ok].mean()) if ok.any() else float("nan"),
+            float(ok[right].mean()) if right.any() else float("nan"))
+
+
 def sweep(rows: list[dict], thresholds: tuple[float, ...] = THRESHOLDS) -> list[dict]:
     """Per threshold: ``ok_share``, ``precision`` and ``recall`` of "ok" over ``rows``
     (``targets.csv`` rows of one method: ``score``, ``add_d``; no pose → never ok)."""
@@ -33,10 +41,9 @@ def sweep(rows: list[dict], thresholds: tuple[float, ...] = THRESHOLDS) -> list[
     has_pose, right = np.isfinite(add), add < 0.1
     out = []
     for threshold in thresholds:
-        ok = has_pose & (score >= threshold)
-        out.append({"threshold": float(threshold), "ok_share": float(ok.mean()),
-                    "precision": float(right[ok].mean()) if ok.any() else float("nan"),
-                    "recall": float(ok[right].mean()) if right.any() else float("nan")})
+        share, precision, recall = flag_scores(has_pose & (score >= threshold), right)
+        out.append({"threshold": float(threshold), "ok_share": share, "precision": precision,
+                    "recall": recall})
     return out
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ove6d.apps.clutter_bench.frames import Frame, Target
+from ove6d.apps.score_threshold import flag_scores
 from ove6d.estimator import PoseEstimate
 from ove6d.metrics import (
     MSPD_THRESHOLDS_PX,
@@ -76,9 +77,8 @@ def ok_flag_scores(rows: list[dict]) -> dict:
     (NaN when there are none); ``ok_share``, the share of targets answered "ok"."""
     ok = np.array([r["status"] == "ok" for r in rows])
     right = np.array([r["add_d"] < 0.1 for r in rows])  # NaN (no pose) compares False
-    return {"ok_share": float(ok.mean()),
-            "ok_precision": float(right[ok].mean()) if ok.any() else float("nan"),
-            "ok_recall": float(ok[right].mean()) if right.any() else float("nan")}
+    share, precision, recall = flag_scores(ok, right)
+    return {"ok_share": share, "ok_precision": precision, "ok_recall": recall}
 
 
 def aggregate(rows: list[dict]) -> dict:
