@@ -7,6 +7,7 @@ centre of the axis-aligned bounding box. Files are written in millimetres by def
 from __future__ import annotations
 
 import hashlib
+import os
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -153,6 +154,24 @@ def validate_mesh(mesh: trimesh.Trimesh, source: str) -> None:
             f"option (m, cm, mm)")
 
 
+def _read_mesh_file(path: Path) -> trimesh.Trimesh | trimesh.Scene | trimesh.PointCloud:
+    """trimesh's reading of one open file, so a file deleted or replaced after the open (a
+    codebook writer's cleanup) cannot change what is read; side files (materials, buffers)
+    resolve beside it."""
+    try:
+        file = path.open("rb")
+    except FileNotFoundError:  # deleted since the caller's check
+        raise FileNotFoundError(f"mesh file not found: {path}") from None
+    with file:
+        if os.fstat(file.fileno()).st_size > MAX_FILE_BYTES:
+            raise ValueError(f"{path}: larger than {MAX_FILE_BYTES >> 20} MB; simplify the mesh")
+        try:  # process=False: trimesh's processing would silently drop NaN rows
+            return trimesh.load(file, file_type=path.suffix.lower()[1:], process=False,
+                                resolver=trimesh.resolvers.FilePathResolver(path))
+        except Exception as exc:
+            raise ValueError(f"{path}: could not read mesh ({exc})") from exc
+
+
 def load_mesh(path: str | Path, units: str = "m", center: bool = True) -> trimesh.Trimesh:
     """Read OBJ/PLY/STL/GLB/GLTF/OFF into one triangle mesh in metres.
 
@@ -169,18 +188,11 @@ def load_mesh(path: str | Path, units: str = "m", center: bool = True) -> trimes
     path = Path(path)
     if units not in UNIT_SCALE_TO_M:
         raise ValueError(f"units must be one of {sorted(UNIT_SCALE_TO_M)}, got {units!r}")
-    if not path.is_file():
-        raise FileNotFoundError(f"mesh file not found: {path}")
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise ValueError(f"{path}: unsupported mesh format {path.suffix!r}; use {MESH_SUFFIXES}")
-    if path.stat().st_size > MAX_FILE_BYTES:
-        raise ValueError(f"{path}: larger than {MAX_FILE_BYTES >> 20} MB; simplify the mesh")
-    try:
-        loaded = trimesh.load(path, process=False)  # processing would silently drop NaN rows
-    except FileNotFoundError:  # deleted since the check above
-        raise FileNotFoundError(f"mesh file not found: {path}") from None
-    except Exception as exc:
-        raise ValueError(f"{path}: could not read mesh ({exc})") from exc
+    if not path.is_file():
+        raise FileNotFoundError(f"mesh file not found: {path}")
+    loaded = _read_mesh_file(path)
     if isinstance(loaded, trimesh.Scene):
         parts = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)] if loaded.geometry else []
         if not parts:

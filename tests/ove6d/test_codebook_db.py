@@ -160,6 +160,31 @@ def test_readers_see_the_old_or_the_new_codebook_never_a_mix(tmp_path, network):
     assert errors == [] and len(seen) > 0
 
 
+def test_a_version_deleted_while_its_mesh_is_read_still_opens_whole(tmp_path, network, monkeypatch):
+    # The race CI once hit: a reader resolved CURRENT, then a writer replaced that version and
+    # deleted it just before the reader's mesh reading reached the file. Here the writer runs at
+    # exactly that moment; the reader gets the old codebook, whole.
+    import trimesh
+
+    db = CodebookDatabase(tmp_path / "db")
+    can, box = (make_object(f, 3) for f in ("can", "box"))
+    db.add(network, type(can)("thing", can.mesh, can.symmetry), views=12)
+    old_version, real_load, calls = db.version("thing"), trimesh.load, []
+
+    def load_after_a_writer(*args, **kwargs):
+        if not calls:
+            db.add(network, type(box)("thing", box.mesh, box.symmetry), views=12, overwrite=True)
+        calls.append(1)
+        return real_load(*args, **kwargs)
+
+    monkeypatch.setattr(trimesh, "load", load_after_a_writer)
+    codebook = db.open("thing")
+    assert not old_version.exists() and db.version("thing") != old_version
+    assert codebook.meta["mesh_hash"] == can.mesh_hash
+    np.testing.assert_allclose(codebook.model.mesh.extents, can.mesh.extents, atol=1e-6)
+    assert db.open("thing").meta["mesh_hash"] == box.mesh_hash
+
+
 def test_a_second_writer_waits_for_the_first_and_times_out(tmp_path, network):
     db = CodebookDatabase(tmp_path / "db", lock_timeout_s=0.3)
     with db._writing("can-00003"):
