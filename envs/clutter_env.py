@@ -24,8 +24,8 @@ from envs.scene import (
     ClutterScene,
     SceneConfig,
     clutter_config,
-    posed_hull_points,
 )
+from envs.scene_bank import SceneBank, check_bank_arguments
 from ove6d.camera import Camera
 from ove6d.objects.library import SPLITS, TabletopObject, make_object, per_family_for, split_keys
 from ove6d.transforms import quat_wxyz_from_matrix
@@ -73,13 +73,20 @@ class ClutterEnv(gym.Env):
         image_observations: add depth, segmentation and the target's label to observations.
         target_min_visible: the target is drawn among graspable objects at least this visible,
             a fraction in (0, 1].
+        scene_bank: 0 settles a fresh scene at every reset; N > 0 draws each reset's scene
+            among N settled scenes kept on disk (:class:`~envs.scene_bank.SceneBank`, settled
+            the first time they are drawn or by ``python -m envs.scene_bank``), with a fresh
+            camera and target: resets in milliseconds instead of seconds.
+        scene_bank_seed: the bank's seed (which N scenes).
 
     Raises:
         ValueError: a render mode, reward type or clutter preset not among the allowed ones,
-            ``pool_per_family`` < 1, ``target_min_visible`` outside (0, 1] (NaN included).
+            ``pool_per_family`` < 1, ``target_min_visible`` outside (0, 1] (NaN included),
+            ``scene_bank`` outside 0 … 1,000,000, a negative ``scene_bank_seed``.
         TypeError: an argument of the wrong type (``scene_config`` not a :class:`SceneConfig`,
             ``camera`` not a :class:`~ove6d.camera.Camera`, a non-integer ``pool_per_family``,
-            a non-bool ``image_observations``, a non-number ``target_min_visible``).
+            a non-bool ``image_observations``, a non-number ``target_min_visible``, a non-integer
+            ``scene_bank`` or ``scene_bank_seed``).
 
     :meth:`step` before the first :meth:`reset` (or after a reset that raised) raises
     ``gymnasium.error.ResetNeeded``, as ``gym.make``'s order check does.
@@ -93,10 +100,12 @@ class ClutterEnv(gym.Env):
                  pool_per_family: int | None = None, clutter: ClutterLevel = "light",
                  scene_config: SceneConfig | None = None, camera: Camera | None = None,
                  reward_type: str = "sparse", image_observations: bool = False,
-                 target_min_visible: float = 0.3) -> None:
+                 target_min_visible: float = 0.3, scene_bank: int = 0,
+                 scene_bank_seed: int = 0) -> None:
         _check_arguments(self.metadata["render_modes"], render_mode, pool_per_family, clutter,
                          scene_config, camera, reward_type, image_observations,
                          target_min_visible)
+        check_bank_arguments(scene_bank, scene_bank_seed, off_allowed=True)
         self.render_mode = render_mode
         self.reward_type = reward_type
         self.image_observations = image_observations
@@ -106,6 +115,7 @@ class ClutterEnv(gym.Env):
                                          scene_config.objects_max, pool_per_family or 0)
         self.scene = ClutterScene(object_pool(objects, pool_per_family), scene_config,
                                   camera or default_camera())
+        self.bank = SceneBank(self.scene, scene_bank, scene_bank_seed) if scene_bank else None
         self.gripper = self.scene.gripper
         self.observation_space = self._observation_space()
         self.target = 0
@@ -118,10 +128,10 @@ class ClutterEnv(gym.Env):
         super().reset(seed=seed)
         self._needs_reset = True
         for _ in range(20):
-            settle_steps = self.scene.reset(self.np_random)
-            frame = self.scene.render(full_masks=True)
+            settle_steps = self._new_scene()
+            visible_fraction = self.scene.visible_fraction()
             candidates = [k for k in range(len(self.scene.active))
-                          if frame.visible_fraction[k] >= self.target_min_visible
+                          if visible_fraction[k] >= self.target_min_visible
                           and self._graspable(k)]
             if candidates:
                 break
@@ -131,11 +141,10 @@ class ClutterEnv(gym.Env):
                                f"scenes; lower target_min_visible or check the object pool")
         self.target = int(candidates[self.np_random.integers(len(candidates))])
         self._target_geoms = self.scene.object_geoms(self.target)
-        self._reset_info = {"settle_steps": settle_steps,
-                            "visible_fraction": frame.visible_fraction.copy()}
-        moved = self._start_episode()
+        self._reset_info = {"settle_steps": settle_steps, "visible_fraction": visible_fraction}
+        self._start_episode()
         self._needs_reset = False
-        return self._observation(None if moved else frame), self._info(diverged=None)
+        return self._observation(None), self._info(diverged=None)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode == "rgb_array":
@@ -147,15 +156,23 @@ class ClutterEnv(gym.Env):
     def close(self) -> None:
         self.scene.close()
 
+    def _new_scene(self) -> int:
+        """A settled scene and a camera pose drawn from ``np_random`` (from the bank when there
+        is one); returns the settle steps it took."""
+        if self.bank is None:
+            return self.scene.reset(self.np_random)
+        settled = self.bank.get(int(self.np_random.integers(self.bank.size)))
+        steps = self.scene.restore(settled)
+        self.scene.place_camera(*self.scene.sample_camera(self.np_random))
+        return steps
+
     # ------------------------------------------------------------------ helpers for subclasses
     @property
     def target_object(self) -> TabletopObject:
         return self.scene.objects[self.target]
 
-    def _start_episode(self) -> bool:
-        """Per-mode set-up once the scene and target are drawn; True when it stepped the
-        physics (the reset frame is then stale). The default does nothing."""
-        return False
+    def _start_episode(self) -> None:
+        """Per-mode set-up once the scene and target are drawn. The default does nothing."""
 
     def _check_action(self, action: np.ndarray) -> np.ndarray:
         """The action as float64, clipped to [-1, 1], once the env has been reset (every
@@ -232,18 +249,15 @@ class ClutterEnv(gym.Env):
         return obs
 
     def _graspable(self, k: int) -> bool:
-        width, _, _ = narrowest_width(self._hull_points(k)[:, :2])
+        width, _, _ = narrowest_width(self.scene.hull_points(k)[:, :2])
         return width <= MAX_OPENING_M - 0.01
 
-    def _hull_points(self, k: int) -> np.ndarray:
-        R, t = self.scene.object_poses()
-        return posed_hull_points(self.scene.objects[k].mesh, R[k], t[k])
 
     def _reward_parts(self) -> dict:
         """Dense terms: ``reach`` −distance from the pad centre to the target's centre,
         ``grasp`` 1 when both pads touch it, ``lift`` its height gain up to the success
         height (0-1, only while grasped), ``success`` 1 on success."""
-        points = self._hull_points(self.target)
+        points = self.scene.hull_points(self.target)
         centre = (points.min(axis=0) + points.max(axis=0)) / 2
         grasp = float(all(self.gripper.touching(self._target_geoms)))
         lift = float(np.clip(points[:, 2].min() / LIFT_SUCCESS_M, 0.0, 1.0)) * grasp

@@ -24,6 +24,9 @@ class Gripper:
         self._mocap = model.body("wrist_target").mocapid[0]
         self._wrist = model.body("wrist").id
         self._fingers = [model.joint(n).qposadr[0] for n in ("finger_left", "finger_right")]
+        self._wrist_qpos = model.joint("wrist").qposadr[0]
+        self._wrist_dofs = model.joint("wrist").dofadr[0] + np.arange(6)
+        self._finger_dofs = [model.joint(n).dofadr[0] for n in ("finger_left", "finger_right")]
         self._actuators = [model.actuator(n).id for n in ("finger_left", "finger_right")]
         self.pads = (model.geom("pad_left").id, model.geom("pad_right").id)
         self.geoms = set(np.flatnonzero(np.isin(model.geom_bodyid, [
@@ -39,6 +42,18 @@ class Gripper:
     def set_target(self, position_m: np.ndarray, yaw_rad: float) -> None:
         self.data.mocap_pos[self._mocap] = position_m
         self.data.mocap_quat[self._mocap] = [np.cos(yaw_rad / 2), 0.0, 0.0, np.sin(yaw_rad / 2)]
+
+    def place(self, position_m: np.ndarray, yaw_rad: float) -> None:
+        """Teleport the gripper, open and at rest, to a pose (wrist and its mocap target);
+        call ``mj_forward`` before reading state. Only where nothing is in the way."""
+        self.set_target(position_m, yaw_rad)
+        self.set_fingers(0.0)
+        q = self._wrist_qpos
+        self.data.qpos[q : q + 3] = position_m
+        self.data.qpos[q + 3 : q + 7] = self.data.mocap_quat[self._mocap]
+        self.data.qpos[self._fingers] = 0.0
+        self.data.qvel[self._wrist_dofs] = 0.0
+        self.data.qvel[self._finger_dofs] = 0.0
 
     def set_fingers(self, closing: float) -> None:
         """Finger command in [0, 1] (0 open, 1 closed; the force limit decides the grip)."""

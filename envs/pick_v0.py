@@ -9,6 +9,7 @@ and reported in ``info["is_success"]`` (the target held ≥ 10 cm above the tabl
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 from gymnasium import spaces
 
@@ -21,6 +22,7 @@ TIMESTEP_S = 0.002  # the asset's <option timestep>
 WORKSPACE_LOW = np.array([-0.4, -0.4, 0.03])
 WORKSPACE_HIGH = np.array([0.4, 0.4, 0.6])
 START_M = np.array([0.0, 0.0, 0.45])  # where the wrist starts, above the pile
+START_CLEARANCE_M = 0.15  # the wrist starts at least this high above the pile's top (pads: 0.095)
 
 
 class ClutterPickEnv(ClutterEnv):
@@ -63,8 +65,9 @@ class ClutterPickEnv(ClutterEnv):
     (0-1, only while grasped). The parts are in ``info["reward_parts"]``.
 
     ## Starting State
-    A freshly settled scene drawn from ``np_random``, camera pose sampled around the table,
-    the wrist brought from its parking spot to 0.45 m above the table centre, fingers open.
+    A freshly settled scene drawn from ``np_random`` (or one of ``scene_bank`` settled
+    scenes), camera pose sampled around the table, the wrist at rest 0.45 m above the table
+    centre (0.15 m above the pile's top when that is higher), fingers open.
 
     ## Episode End
     Never terminates; truncated after 150 steps (6 s) by the registered time limit, or at
@@ -75,7 +78,8 @@ class ClutterPickEnv(ClutterEnv):
     ## Arguments
     ``gym.make("OVE6D/ClutterPick-v0", render_mode=None, objects="test",
     pool_per_family=2, scene_config=SceneConfig(), camera=None, reward_type="sparse",
-    image_observations=False, target_min_visible=0.3)``; see :class:`ClutterEnv`.
+    image_observations=False, target_min_visible=0.3, scene_bank=0,
+    scene_bank_seed=0)``; see :class:`ClutterEnv`.
 
     ## Version History
     - v0: initial release.
@@ -88,10 +92,13 @@ class ClutterPickEnv(ClutterEnv):
         super().__init__(**kwargs)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
 
-    def _start_episode(self) -> bool:
-        """Bring the wrist from its parking spot to ``START_M``, above the pile."""
-        self._simulate(lambda: self.gripper.move(START_M, 0.0, speed_m_s=1.0, settle_steps=50))
-        return True
+    def _start_episode(self) -> None:
+        """Put the wrist, open and at rest, at ``START_M`` (higher above a taller pile)."""
+        pile_top_m = max(self.scene.hull_points(k)[:, 2].max() for k in range(len(self.scene.active)))
+        start = START_M.copy()
+        start[2] = min(max(start[2], pile_top_m + START_CLEARANCE_M), WORKSPACE_HIGH[2])
+        self.gripper.place(start, 0.0)
+        mujoco.mj_forward(self.scene.model, self.scene.data)
 
     def step(self, action: np.ndarray):
         action = self._check_action(action)

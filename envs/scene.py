@@ -17,6 +17,7 @@ tote with walls, the camera looking in from above).
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -164,6 +165,23 @@ class SceneFrame:
         return self.labels == k + 1
 
 
+@dataclass(frozen=True)
+class SettledScene:
+    """A settled scene, enough to restore it exactly (:meth:`ClutterScene.restore`).
+
+    Attributes:
+        active: (N,) int64 sorted pool indices of the scene objects.
+        qpos: (nq,) float64, qvel: (nv,) float64 the model's state once settled (gripper
+            parked).
+        settle_steps: physics steps settling took.
+    """
+
+    active: np.ndarray
+    qpos: np.ndarray
+    qvel: np.ndarray
+    settle_steps: int
+
+
 class ClutterScene:
     """A tabletop with a gripper and a pool of objects (see the module docstring).
 
@@ -182,6 +200,8 @@ class ClutterScene:
         self.pool = list(pool)
         self.camera = camera or Camera.linemod()
         self.model = _build_model(self.pool, self.camera, self.config)
+        self.model_digest = _model_digest(self.model)
+        """SHA-256 of the compiled model's bytes (before any scene changes them)."""
         self.data = mujoco.MjData(self.model)
         m = self.model
         self._bodies = np.array([m.body(f"object{i}").id for i in range(len(pool))])
@@ -191,13 +211,16 @@ class ClutterScene:
         self._collision = [np.flatnonzero(m.geom_bodyid == b)[1:] for b in self._bodies]
         self._geom_to_label = np.zeros(m.ngeom + 1, dtype=np.int32)
         self._camera_id = m.camera("sensor").id
+        self._camera_mount = m.body("camera_mount").mocapid[0]
         self.gripper = Gripper(m, self.data)
         self._option = mujoco.MjvOption()
         self._option.geomgroup[_HIDDEN_GROUP] = 0
         self._option.geomgroup[_COLLISION_GROUP] = 0
         self._renderer: mujoco.Renderer | None = None
         self._mesh_renderer: MeshRenderer | None = None
+        self._hulls: dict[int, np.ndarray] = {}
         self.active: list[int] = []
+        self._settle_steps = 0
         self.R_cam2table = np.eye(3)
         self.t_cam2table_m = np.zeros(3)
 
@@ -235,7 +258,32 @@ class ClutterScene:
         for i in self.active:
             self._set_active(i, True)  # labels follow the final scene order
         self.place_camera(*self.sample_camera(rng))
+        self._settle_steps = steps
         return steps
+
+    def settled_state(self) -> SettledScene:
+        """The scene as :meth:`reset` left it (call before stepping anything else)."""
+        return SettledScene(np.array(self.active, dtype=np.int64), self.data.qpos.copy(),
+                            self.data.qvel.copy(), self._settle_steps)
+
+    def restore(self, settled: SettledScene) -> int:
+        """Put back a settled scene: its objects, their state, the gripper parked; the camera
+        stays where it is. Returns the physics steps the scene took to settle."""
+        if settled.qpos.shape != (self.model.nq,) or settled.qvel.shape != (self.model.nv,):
+            raise ValueError(f"settled state of another model: qpos {settled.qpos.shape}, qvel "
+                             f"{settled.qvel.shape}, this model has nq={self.model.nq}, "
+                             f"nv={self.model.nv}")
+        mujoco.mj_resetData(self.model, self.data)
+        self.active = [int(i) for i in settled.active]
+        for i in range(len(self.pool)):
+            self._set_active(i, i in self.active)
+        self.park_gripper()
+        self.data.qpos[:] = settled.qpos
+        self.data.qvel[:] = settled.qvel
+        self.place_camera(self.R_cam2table, self.t_cam2table_m)  # the reset moved its mount
+        mujoco.mj_forward(self.model, self.data)
+        self._settle_steps = settled.settle_steps
+        return settled.settle_steps
 
     def settle(self, max_steps: int | None = None, check_every: int = 25) -> int:
         """Step the physics until every scene object is at rest or ``max_steps`` passed."""
@@ -262,6 +310,12 @@ class ClutterScene:
     def object_geoms(self, k: int) -> set[int]:
         """Collision geom ids of scene object ``k``."""
         return set(self._collision[self.active[k]].tolist())
+
+    def hull_points(self, k: int) -> np.ndarray:
+        """Convex-hull vertices (V, 3) of scene object ``k`` at its pose, table frame."""
+        body = self._bodies[self.active[k]]
+        return self._hull(self.active[k]) @ self.data.xmat[body].reshape(3, 3).T + \
+            self.data.xpos[body]
 
     def object_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Scene objects' poses in the table frame: R (N, 3, 3), t (N, 3)."""
@@ -290,12 +344,7 @@ class ClutterScene:
     def park_gripper(self) -> None:
         """Put the gripper, open, beside the table above its far edge (out of the way of
         falling objects)."""
-        position = np.array(GRIPPER_PARK_M)
-        self.gripper.set_target(position, 0.0)
-        self.gripper.set_fingers(0.0)
-        wrist = self.model.jnt_qposadr[self.model.joint("wrist").id]
-        self.data.qpos[wrist : wrist + 3] = position
-        self.data.qpos[wrist + 3 : wrist + 7] = [1.0, 0.0, 0.0, 0.0]
+        self.gripper.place(np.array(GRIPPER_PARK_M), 0.0)
 
     # ------------------------------------------------------------------ camera
     def sample_camera(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -313,8 +362,8 @@ class ClutterScene:
         """Move the depth camera (OpenCV axes) to this pose in the table frame."""
         self.R_cam2table = np.asarray(R_cam2table, dtype=np.float64)
         self.t_cam2table_m = np.asarray(t_cam2table_m, dtype=np.float64)
-        self.model.cam_pos[self._camera_id] = self.t_cam2table_m
-        self.model.cam_quat[self._camera_id] = quat_wxyz_from_matrix(
+        self.data.mocap_pos[self._camera_mount] = self.t_cam2table_m
+        self.data.mocap_quat[self._camera_mount] = quat_wxyz_from_matrix(
             mujoco_camera_rotation(self.R_cam2table))
 
     def render(self, rgb: bool = False, full_masks: bool = True) -> SceneFrame:
@@ -326,27 +375,27 @@ class ClutterScene:
         """
         renderer = self._prepare_renderer()
         depth = render_depth(renderer, self.data, self.camera, self._camera_id, self._option)
-        renderer.enable_segmentation_rendering()
-        renderer.update_scene(self.data, camera=self._camera_id, scene_option=self._option)
-        geoms = renderer.render()[..., 0]
-        renderer.disable_segmentation_rendering()
-        labels = self._geom_to_label[np.where(geoms < 0, self.model.ngeom, geoms)]
+        labels = self._labels(renderer)
         image = self._rgb(renderer) if rgb else None
-        R_world, t_world = self.object_poses()
-        R_t2c, t_t2c = self.R_cam2table.T, -self.R_cam2table.T @ self.t_cam2table_m
-        R = R_t2c @ R_world
-        t = t_world @ R_t2c.T + t_t2c
+        R, t = self._poses_in_camera()
         count = len(self.active)
         if full_masks:
             masks, px_all, boxes = self._full_silhouettes(R, t)
-            visible = np.array([(labels == k + 1).sum() for k in range(count)])
-            fraction = visible / np.maximum(px_all, 1)
+            fraction = self._visible_fraction(labels, px_all)
         else:
             masks = np.zeros((0, *self.camera.shape), dtype=bool)
             px_all, boxes = np.zeros(count, dtype=np.int64), np.full((count, 4), -1)
             fraction = np.full(count, np.nan)
-        return SceneFrame(depth, labels, masks, px_all, boxes, np.minimum(fraction, 1.0), R, t,
+        return SceneFrame(depth, labels, masks, px_all, boxes, fraction, R, t,
                           self.camera, self.R_cam2table.copy(), self.t_cam2table_m.copy(), image)
+
+    def visible_fraction(self) -> np.ndarray:
+        """(N,) float64 each scene object's visible fraction from the camera, as
+        ``render().visible_fraction``, for the cost of one labels pass and a small window per
+        object."""
+        labels = self._labels(self._prepare_renderer())
+        _, px_all, _ = self._full_silhouettes(*self._poses_in_camera())
+        return self._visible_fraction(labels, px_all)
 
     def render_rgb(self) -> np.ndarray:
         """(H, W, 3) uint8 colour image through the depth camera."""
@@ -419,10 +468,28 @@ class ClutterScene:
         """The scene's renderer, with the camera and kinematics up to date."""
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.camera.height, self.camera.width)
-        mujoco.mj_forward(self.model, self.data)
+        mujoco.mj_kinematics(self.model, self.data)  # poses from qpos (rendering needs no more)
         configure_camera(self.model, self._camera_id, self.camera)
         mujoco.mj_camlight(self.model, self.data)
         return self._renderer
+
+    def _labels(self, renderer: mujoco.Renderer) -> np.ndarray:
+        """(H, W) int32 instance labels (k + 1 for scene object k, 0 elsewhere)."""
+        renderer.enable_segmentation_rendering()
+        renderer.update_scene(self.data, camera=self._camera_id, scene_option=self._option)
+        geoms = renderer.render()[..., 0]
+        renderer.disable_segmentation_rendering()
+        return self._geom_to_label[np.where(geoms < 0, self.model.ngeom, geoms)]
+
+    def _visible_fraction(self, labels: np.ndarray, px_count_all: np.ndarray) -> np.ndarray:
+        visible = np.bincount(labels.ravel(), minlength=len(self.active) + 1)[1:]
+        return np.minimum(visible / np.maximum(px_count_all, 1), 1.0)
+
+    def _poses_in_camera(self) -> tuple[np.ndarray, np.ndarray]:
+        """Scene objects' ``R_obj2cam`` (N, 3, 3) and ``t_obj2cam_m`` (N, 3)."""
+        R_world, t_world = self.object_poses()
+        R_t2c, t_t2c = self.R_cam2table.T, -self.R_cam2table.T @ self.t_cam2table_m
+        return R_t2c @ R_world, t_world @ R_t2c.T + t_t2c
 
     def _rgb(self, renderer: mujoco.Renderer) -> np.ndarray:
         renderer.update_scene(self.data, camera=self._camera_id, scene_option=self._option)
@@ -431,24 +498,49 @@ class ClutterScene:
     def _full_silhouettes(self, R: np.ndarray, t: np.ndarray
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Unoccluded silhouettes (N, H, W) of the active objects at poses ``R``, ``t`` (camera
-        frame), their whole pixel counts (N,) and BOP boxes (N, 4). An object that touches the
-        image border is rendered again on a canvas three times as wide and tall, centred on the
-        image (as BOP's ``calc_gt_info`` does), so that its cut-off part counts too."""
+        frame), their whole pixel counts (N,) and BOP boxes (N, 4). Each object is rendered
+        alone in a window around its projected convex hull, on the pixel grid of a canvas three
+        times as wide and tall centred on the image (as BOP's ``calc_gt_info``), so that a part
+        beyond the image border counts too; a window costs a fraction of a full image."""
         renderer = self._object_renderer()
         W, H = self.camera.width, self.camera.height
-        canvas = replace(self.camera, width=3 * W, height=3 * H, cx=self.camera.cx + W,
-                         cy=self.camera.cy + H)
-        masks, counts, boxes = [], [], []
+        masks = np.zeros((len(self.active), H, W), dtype=bool)
+        counts, boxes = [], []
         for k, index in enumerate(self.active):
-            mask = renderer.render(self.camera, R[k : k + 1], t[k : k + 1], [index]).labels > 0
-            whole, offset = mask, (0, 0)
-            if mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any():
-                whole = renderer.render(canvas, R[k : k + 1], t[k : k + 1], [index]).labels > 0
-                offset = (W, H)
-            masks.append(mask)
+            x0, y0, x1, y1 = self._silhouette_window(self._hull(index) @ R[k].T + t[k])
+            window = replace(self.camera, width=_window_size(x1 - x0, 3 * W),
+                             height=_window_size(y1 - y0, 3 * H), cx=self.camera.cx - x0,
+                             cy=self.camera.cy - y0)
+            whole = renderer.render_depth_batch(window, R[k : k + 1], t[k : k + 1], index)[0] > 0
+            whole = whole[: 2 * H - y0, : 2 * W - x0]  # the canvas ends at (2W, 2H)
+            ix0, iy0 = max(x0, 0), max(y0, 0)  # the part of the window inside the image
+            ix1, iy1 = max(ix0, min(x0 + whole.shape[1], W)), max(iy0, min(y0 + whole.shape[0], H))
+            masks[k, iy0:iy1, ix0:ix1] = whole[iy0 - y0 : iy1 - y0, ix0 - x0 : ix1 - x0]
             counts.append(int(whole.sum()))
-            boxes.append(bbox_xywh(whole, offset))
-        return np.stack(masks), np.array(counts, dtype=np.int64), np.array(boxes)
+            boxes.append(bbox_xywh(whole, (-x0, -y0)))
+        return masks, np.array(counts, dtype=np.int64), np.array(boxes).reshape(-1, 4)
+
+    def _silhouette_window(self, points_cam: np.ndarray) -> tuple[int, int, int, int]:
+        """Pixel box ``x0, y0, x1, y1`` (canvas grid: the image spans [0, W) × [0, H), the
+        canvas [-W, 2W) × [-H, 2H)) holding the projection of ``points_cam`` (V, 3), padded by
+        2 px; the whole canvas when a point is not in front of the near plane."""
+        W, H = self.camera.width, self.camera.height
+        z = points_cam[:, 2]
+        if z.min() <= self.camera.znear_m:
+            return -W, -H, 2 * W, 2 * H
+        u = self.camera.fx * points_cam[:, 0] / z + self.camera.cx
+        v = self.camera.fy * points_cam[:, 1] / z + self.camera.cy
+        x0 = int(np.clip(np.floor(u.min()) - 2, -W, 2 * W - 1))
+        y0 = int(np.clip(np.floor(v.min()) - 2, -H, 2 * H - 1))
+        x1 = int(np.clip(np.ceil(u.max()) + 3, x0 + 1, 2 * W))
+        y1 = int(np.clip(np.ceil(v.max()) + 3, y0 + 1, 2 * H))
+        return x0, y0, x1, y1
+
+    def _hull(self, index: int) -> np.ndarray:
+        """Convex-hull vertices (V, 3) of pool object ``index`` in its frame (cached)."""
+        if index not in self._hulls:
+            self._hulls[index] = np.asarray(self.pool[index].mesh.convex_hull.vertices)
+        return self._hulls[index]
 
     def _object_renderer(self) -> MeshRenderer:
         if self._mesh_renderer is None:
@@ -474,9 +566,24 @@ def _add_tote(spec: mujoco.MjSpec, half_m: float, height_m: float) -> None:
                       friction=[0.8, 0.02, 0.002])
 
 
+def _window_size(pixels: int, cap: int) -> int:
+    """A render window's side for ``pixels``: 64, 128, 256, 512 or ``cap`` (few sizes: one GL
+    context each)."""
+    for size in (64, 128, 256, 512):
+        if pixels <= size <= cap:
+            return size
+    return cap
+
+
 def posed_hull_points(mesh, R_obj2table: np.ndarray, t_obj2table_m: np.ndarray) -> np.ndarray:
     """Convex-hull vertices (V, 3) of ``mesh`` at a pose, in the table frame."""
     return np.asarray(mesh.convex_hull.vertices) @ np.asarray(R_obj2table).T + t_obj2table_m
+
+
+def _model_digest(model: mujoco.MjModel) -> str:
+    buffer = np.zeros(mujoco.mj_sizeModel(model), dtype=np.uint8)
+    mujoco.mj_saveModel(model, None, buffer)
+    return hashlib.sha256(buffer.tobytes()).hexdigest()
 
 
 def _build_model(pool: Sequence[TabletopObject], camera: Camera, config: SceneConfig

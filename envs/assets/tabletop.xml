@@ -6,7 +6,12 @@
 <mujoco model="ove6d_tabletop">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" cone="elliptic" impratio="10" integrator="implicitfast"
-          noslip_iterations="2"/>
+          noslip_iterations="2" sleep_tolerance="0.005">
+    <!-- Objects at rest (slower than 5 mm/s, the settle threshold, for 10 steps) sleep:
+         collision and dynamics skip them until something awake touches them, so a settled
+         pile costs almost nothing per step. -->
+    <flag sleep="enable"/>
+  </option>
   <visual>
     <global offwidth="640" offheight="480"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/>
@@ -32,7 +37,11 @@
       <geom name="table_top" type="box" size="0.4 0.4 0.025" rgba="0.55 0.45 0.35 1"
             contype="1" conaffinity="1" condim="4" friction="0.8 0.02 0.002"/>
     </body>
-    <camera name="sensor" pos="0 -1 1" xyaxes="1 0 0 0 0.7 0.7"/>
+    <!-- The depth camera rides a mocap body: with sleeping enabled MuJoCo computes the poses
+         of static (world-attached) elements only when mjData is reset. -->
+    <body name="camera_mount" mocap="true" pos="0 -1 1" xyaxes="1 0 0 0 0.7 0.7">
+      <camera name="sensor"/>
+    </body>
 
     <body name="wrist_target" mocap="true" pos="0 0 0.4"/>
     <body name="wrist" pos="0 0 0.4" gravcomp="1">
