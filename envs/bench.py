@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
               for clutter in ("dense", "bin")]
     vector = [bench_vector(n, args.vector_steps, args.scene_bank) for n in (1, 2, 4)
               if args.vector_steps]
-    print(f"| clutter | reset from | median reset (ms) | mean reset (ms) |\n| --- | --- | ---: | ---: |")
+    print("| clutter | reset from | median reset (ms) | mean reset (ms) |\n| --- | --- | ---: | ---: |")
     for r in resets:
         source = f"a bank of {r['scene_bank']} scenes" if r["scene_bank"] else "a fresh settle"
         print(f"| {r['clutter']} | {source} | {1000 * r['reset_median_s']:.0f} | "
