@@ -23,7 +23,22 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.save_util import recursive_getattr
 
-REPLAY_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+REPLAY_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts",
+                 "ep_start", "ep_length", "_current_ep_start")
+"""The replay buffer's state; dict observations are stored per key (``observations.KEY``), and
+the last three are hindsight replay's episode bookkeeping (absent from other buffers)."""
+
+
+def _replay_arrays(buffer) -> dict[str, np.ndarray]:
+    """Name → the buffer's own array (writing into it restores the buffer)."""
+    arrays = {}
+    for name in REPLAY_ARRAYS:
+        value = getattr(buffer, name, None)
+        if isinstance(value, dict):
+            arrays.update({f"{name}.{key}": array for key, array in value.items()})
+        elif value is not None:
+            arrays[name] = value
+    return arrays
 
 
 def save_checkpoint(model: BaseAlgorithm, run_dir: str | Path) -> Path:
@@ -40,8 +55,7 @@ def save_checkpoint(model: BaseAlgorithm, run_dir: str | Path) -> Path:
         if isinstance(model, OffPolicyAlgorithm):
             buffer = model.replay_buffer
             np.savez(partial / "replay.npz", pos=np.array(buffer.pos),
-                     full=np.array(buffer.full),
-                     **{k: getattr(buffer, k) for k in REPLAY_ARRAYS})
+                     full=np.array(buffer.full), **_replay_arrays(buffer))
         meta = {"num_timesteps": int(model.num_timesteps), "n_updates": int(model._n_updates),
                 "episodes": int(model._episode_num)}
         (partial / "meta.json").write_text(json.dumps(meta, indent=2))
@@ -86,11 +100,11 @@ def restore_latest(model: BaseAlgorithm, run_dir: str | Path) -> int:
         if isinstance(model, OffPolicyAlgorithm):
             with np.load(folder / "replay.npz", allow_pickle=False) as replay:
                 buffer = model.replay_buffer
-                for key in REPLAY_ARRAYS:
-                    if getattr(buffer, key).shape != replay[key].shape:
+                for key, array in _replay_arrays(buffer).items():
+                    if array.shape != replay[key].shape:
                         raise ValueError(f"replay {key} has shape {replay[key].shape}, the "
-                                         f"model's buffer {getattr(buffer, key).shape}")
-                    getattr(buffer, key)[...] = replay[key]
+                                         f"model's buffer {array.shape}")
+                    array[...] = replay[key]
                 buffer.pos, buffer.full = int(replay["pos"]), bool(replay["full"])
     except (RuntimeError, KeyError) as error:
         raise ValueError(f"{folder}: checkpoint does not fit the model: {error}") from error

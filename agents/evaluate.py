@@ -2,8 +2,9 @@
 estimated-from-degraded-mask poses, and the pose errors the policies saw.
 
 ``python -m agents.evaluate --policy scripted --policy outputs/agents/sac-estimated`` scores the
-scripted policy in both env modes and a policy trained by ``agents.train`` in the grasp mode,
-each with every pose source, on the test objects (unseen in training). Writes
+scripted policy in both env modes and a policy trained by ``agents.train`` in the mode it was
+trained in (the residual grasp primitive, or the goal-conditioned per-step pick), each with
+every pose source, on the test objects (unseen in training). Writes
 ``results.json`` and ``success.png`` (a bar per pose source) into ``--out`` and prints a
 Markdown table.
 """
@@ -25,7 +26,8 @@ from tqdm import tqdm
 from agents.common import ENV_IDS, POSE_SOURCES, make_env
 from agents.grasp_frame import GraspFrameWrapper
 from agents.scripted import ScriptedGraspPolicy, ScriptedPickPolicy, episode_inputs
-from agents.train import GRASP_ENV, load_policy
+from agents.train import GRASP_ENV, load_policy, policy_env, run_config
+from envs.goal_wrapper import GoalPickWrapper
 from envs.scene import ClutterLevel
 
 SCRIPTED = "scripted"
@@ -42,7 +44,7 @@ class Agent:
         return self.name != SCRIPTED
 
     def env_ids(self) -> tuple[str, ...]:
-        return (GRASP_ENV,) if self.learned else ENV_IDS
+        return (policy_env(self.name),) if self.learned else ENV_IDS
 
 
 def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int = 10_000,
@@ -53,17 +55,20 @@ def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int
     pose estimate's statistics at the start of each episode. Scenes of the ``clutter`` preset,
     their object count capped by ``objects_max`` (None: the preset's); ``min_score`` overrides
     the estimator's threshold of a valid pose (None: its default)."""
-    if agent.learned and env_id != GRASP_ENV:
-        raise ValueError(f"learned policies act in {GRASP_ENV}, not {env_id}")
+    if agent.learned and env_id not in agent.env_ids():
+        raise ValueError(f"{agent.name} acts in {agent.env_ids()[0]}, not {env_id}")
     if agent.learned:
         policy = load_policy(agent.name)
     else:
         policy = ScriptedGraspPolicy() if env_id == GRASP_ENV else ScriptedPickPolicy()
+    goal = agent.learned and env_id != GRASP_ENV  # a per-step pick policy: goal-conditioned
     env: gym.Env = make_env(env_id, poses, views=views, objects_max=objects_max,
                             clutter=clutter, objects=objects, progress=progress,
-                            min_score=min_score)
+                            min_score=min_score, target_only=goal,
+                            every_k_steps=run_config(agent.name)[1]["config"]["every_k_steps"]
+                            if goal else None)
     if agent.learned:
-        env = GraspFrameWrapper(env)
+        env = GoalPickWrapper(env) if goal else GraspFrameWrapper(env)
     log, start = [], time.perf_counter()
     bar = tqdm(range(episodes), desc=f"{Path(agent.name).name} {env_id} {poses}",
                unit="episode", disable=not progress)

@@ -1,16 +1,21 @@
-"""Train a stable-baselines3 grasp policy on (estimated) poses.
+"""Train a stable-baselines3 pick policy on (estimated) poses.
 
 ``python -m agents.train --algo sac --poses estimated --minutes 30`` trains SAC (or PPO) in
 ``OVE6D/ClutterGrasp-v0`` behind the pose-estimation wrapper and the residual grasp frame
 (:mod:`agents.grasp_frame`), in ``--n-envs`` parallel envs, until the step budget or the time
-budget runs out. Writes into ``--out-dir``: ``policy.zip``, ``policy.safetensors`` (the
-policy's weights alone: loads without unpickling, which is how ``agents.evaluate`` reads
-them), ``config.json`` (the configuration and the policy architecture), SB3's
-``progress.csv``, the per-episode ``monitor.csv``, TensorBoard events with ``--tensorboard``,
-and numbered checkpoints every ``--checkpoint-minutes`` (:mod:`agents.checkpoints`: policy,
-optimizers, replay buffer, step count). Run the same command again and training resumes from
-the newest checkpoint (its episodes go to ``resumed-STEP.monitor.csv``, SB3's log to
-``resumed-STEP/``).
+budget runs out. ``--env pick --her`` learns the per-step ``OVE6D/ClutterPick-v0`` from scratch
+instead: absolute actions, the goal-conditioned form (:mod:`envs.goal_wrapper`: lift the
+target 15 cm above where it was perceived), SAC with hindsight experience replay, poses
+estimated every ``--every-k-steps`` steps (their age in the observation), resets from a scene
+bank of ``--scene-bank`` settled scenes.
+
+Writes into ``--out-dir``: ``policy.zip``, ``policy.safetensors`` (the policy's weights
+alone: loads without unpickling, which is how ``agents.evaluate`` reads them), ``config.json``
+(the configuration and the policy architecture), SB3's ``progress.csv``, the per-episode
+``monitor.csv``, TensorBoard events with ``--tensorboard``, and numbered checkpoints every
+``--checkpoint-minutes`` (:mod:`agents.checkpoints`: policy, optimizers, replay buffer, step
+count). Run the same command again and training resumes from the newest checkpoint (its
+episodes go to ``resumed-STEP.monitor.csv``, SB3's log to ``resumed-STEP/``).
 """
 
 from __future__ import annotations
@@ -24,10 +29,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
 
+import gymnasium as gym
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
-from stable_baselines3 import PPO, SAC
+from stable_baselines3 import PPO, SAC, HerReplayBuffer
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
@@ -37,13 +43,17 @@ from tqdm import tqdm
 
 from agents.checkpoints import latest_checkpoint, restore_latest, save_checkpoint
 from agents.common import make_env, pose_config
+from agents.goal_features import GoalFeatures
 from agents.grasp_frame import GraspFrameWrapper, frame_spaces
 from envs.clutter_env import object_pool
+from envs.goal_wrapper import GoalPickWrapper, goal_spaces
 from envs.wrappers import ensure_codebooks
 from ove6d.config import add_config_arguments, check_fields, config_from_args
 
 ALGOS = {"sac": SAC, "ppo": PPO}
 GRASP_ENV = "OVE6D/ClutterGrasp-v0"
+PICK_ENV = "OVE6D/ClutterPick-v0"
+ENVS = {"grasp": GRASP_ENV, "pick": PICK_ENV}
 POLICIES_DIR = Path(__file__).parent / "policies"
 """Shipped runs, loadable by name (:func:`load_policy`)."""
 
@@ -51,6 +61,11 @@ POLICIES_DIR = Path(__file__).parent / "policies"
 @dataclass(frozen=True)
 class TrainConfig:
     algo: Literal["sac", "ppo"] = field(default="sac", metadata={"help": "algorithm"})
+    env: Literal["grasp", "pick"] = field(default="grasp", metadata={
+        "help": "grasp: residual grasp primitive (ClutterGrasp-v0); pick: per-step control "
+                "from scratch, goal-conditioned (ClutterPick-v0)"})
+    her: bool = field(default=False, metadata={
+        "help": "hindsight experience replay (SAC in the pick env)"})
     poses: Literal["gt", "estimated", "estimated-masks"] = field(default="estimated", metadata={
         "help": "pose source (agents.common.POSE_SOURCES)"})
     steps: int = field(default=100_000, metadata={"help": "environment steps (= episodes) at most"})
@@ -68,6 +83,11 @@ class TrainConfig:
     learning_starts: int = field(default=200, metadata={"help": "SAC: random steps first"})
     batch_size: int = field(default=128, metadata={"help": "SAC/PPO minibatch"})
     learning_rate: float = field(default=1e-3, metadata={"help": "Adam step size"})
+    buffer_size: int = field(default=300_000, metadata={"help": "SAC: replay buffer transitions"})
+    every_k_steps: int = field(default=10, metadata={
+        "help": "pick: estimate the target's pose every k steps (and at reset)"})
+    scene_bank: int = field(default=1000, metadata={
+        "help": "pick: settled scenes to reset from (0: settle at every reset)"})
     checkpoint_minutes: float = field(default=5.0, metadata={"help": "checkpoint period"})
     out_dir: str = field(default="outputs/agents/sac-estimated", metadata={"help": "output folder"})
     tensorboard: bool = field(default=False, metadata={
@@ -75,9 +95,14 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         check_fields(self)
-        for name in ("steps", "n_envs", "views", "batch_size"):
+        for name in ("steps", "n_envs", "views", "batch_size", "buffer_size", "every_k_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.scene_bank < 0:
+            raise ValueError(f"scene_bank must be >= 0, got {self.scene_bank}")
+        if self.her and (self.env != "pick" or self.algo != "sac"):
+            raise ValueError(f"her needs env='pick' and algo='sac', got env={self.env!r}, "
+                             f"algo={self.algo!r}")
         if self.minutes < 0 or self.checkpoint_minutes <= 0:
             raise ValueError("minutes must be >= 0 and checkpoint_minutes > 0")
         if not self.net_arch or min(self.net_arch) < 1:
@@ -85,8 +110,19 @@ class TrainConfig:
 
     @property
     def policy_kwargs(self) -> dict:
-        """The SB3 ``policy_kwargs`` of the run (written to ``config.json``)."""
+        """The SB3 ``policy_kwargs`` of the run (written to ``config.json``; a pick policy's
+        features are :class:`~agents.goal_features.GoalFeatures`, see :func:`_policy_kwargs`)."""
         return {"net_arch": list(self.net_arch)}
+
+
+def _policy_kwargs(env: str, written: dict) -> dict:
+    """``policy_kwargs`` as SB3 takes them: a pick policy sees no privileged key."""
+    return {**written, "features_extractor_class": GoalFeatures} if env == "pick" else written
+
+
+def _policy_spaces(env: str):
+    """Observation and action spaces of a learned policy in ``env``."""
+    return goal_spaces() if env == "pick" else frame_spaces()
 
 
 def make_policy_env(poses: str, views: int, objects: str = "test", objects_max: int = 10,
@@ -96,9 +132,20 @@ def make_policy_env(poses: str, views: int, objects: str = "test", objects_max: 
                                       objects=objects, reward_type=reward_type))
 
 
+def make_goal_pick_env(poses: str, views: int, objects: str = "test", objects_max: int = 10,
+                       every_k_steps: int = 10, scene_bank: int = 0) -> GoalPickWrapper:
+    """One goal-conditioned per-step pick env (pose source ``poses``, estimated every k steps)."""
+    return GoalPickWrapper(make_env(PICK_ENV, poses, views=views, objects_max=objects_max,
+                                    objects=objects, every_k_steps=every_k_steps,
+                                    target_only=True, scene_bank=scene_bank))
+
+
 def _env_factory(config: TrainConfig):
-    def make() -> GraspFrameWrapper:
+    def make() -> gym.Env:
         torch.set_num_threads(1)  # one core per env process
+        if config.env == "pick":
+            return make_goal_pick_env(config.poses, config.views, config.objects,
+                                      config.objects_max, config.every_k_steps, config.scene_bank)
         return make_policy_env(config.poses, config.views, config.objects, config.objects_max,
                                config.reward_type)
     return make
@@ -117,9 +164,17 @@ def build_vec_env(config: TrainConfig, monitor_path: Path | None = None) -> VecE
 
 
 def build_model(config: TrainConfig, env: VecEnv) -> BaseAlgorithm:
-    """SAC or PPO with small MLPs; the episodes are one step long, so γ hardly matters."""
+    """SAC or PPO with small MLPs. Grasp episodes are one step long, so γ hardly matters; pick
+    episodes are 150 steps (γ 0.98, Fetch's), with HER's "future" relabelling (4 goals per
+    transition) when ``config.her``."""
     common = {"learning_rate": config.learning_rate, "seed": config.seed, "verbose": 0,
-              "policy_kwargs": config.policy_kwargs}
+              "policy_kwargs": _policy_kwargs(config.env, config.policy_kwargs)}
+    if config.env == "pick":
+        her = {"replay_buffer_class": HerReplayBuffer, "replay_buffer_kwargs": {
+            "n_sampled_goal": 4, "goal_selection_strategy": "future"}} if config.her else {}
+        return SAC("MultiInputPolicy", env, batch_size=config.batch_size,
+                   buffer_size=config.buffer_size, learning_starts=config.learning_starts,
+                   train_freq=1, gradient_steps=1, gamma=0.98, **her, **common)
     if config.algo == "sac":
         return SAC("MlpPolicy", env, batch_size=config.batch_size,
                    learning_starts=config.learning_starts, train_freq=1, gradient_steps=1,
@@ -128,28 +183,55 @@ def build_model(config: TrainConfig, env: VecEnv) -> BaseAlgorithm:
                batch_size=config.batch_size, n_epochs=10, gamma=0.9, **common)
 
 
-def load_policy(run: str | Path) -> BasePolicy:
-    """The trained policy of a run folder written by :func:`train`, or of a shipped run by name
-    (``"sac-estimated"``, ``"sac-gt"``: folders of :data:`POLICIES_DIR`), in evaluation mode.
-    The algorithm and architecture come from the run's ``config.json``, the weights from
-    ``policy.safetensors`` (no unpickling, unlike SB3's ``load`` of ``policy.zip``)."""
+def run_config(run: str | Path) -> tuple[Path, dict]:
+    """The folder of a run written by :func:`train` (or of a shipped run by name: a folder of
+    :data:`POLICIES_DIR`) and its ``config.json``.
+
+    Raises:
+        ValueError: not such a folder (no ``config.json`` / ``policy.safetensors``, or a
+            ``config.json`` that is not JSON).
+    """
     folder = Path(run)
     if not folder.is_dir() and (POLICIES_DIR / str(run)).is_dir():
         folder = POLICIES_DIR / str(run)
-    config_path, weights = folder / "config.json", folder / "policy.safetensors"
-    for path in (config_path, weights):
+    config_path = folder / "config.json"
+    for path in (config_path, folder / "policy.safetensors"):
         if not path.is_file():
             shipped = sorted(p.name for p in POLICIES_DIR.iterdir() if p.is_dir())
             raise ValueError(f"{path} is missing: not a folder written by agents.train "
                              f"(shipped policies: {shipped})")
     try:
         written = json.loads(config_path.read_text())
-        algo, policy_kwargs = written["config"]["algo"], written["policy_kwargs"]
-        policy_cls = ALGOS[algo].policy_aliases["MlpPolicy"]
-    except (json.JSONDecodeError, KeyError, TypeError) as error:
+    except json.JSONDecodeError as error:
         raise ValueError(f"{config_path} is not an agents.train config: {error!r}") from error
-    observation_space, action_space = frame_spaces()
-    policy = policy_cls(observation_space, action_space, lambda _: 0.0, **policy_kwargs)
+    if not isinstance(written, dict) or not isinstance(written.get("config"), dict):
+        raise ValueError(f"{config_path} is not an agents.train config (no 'config' object)")
+    return folder, written
+
+
+def policy_env(run: str | Path) -> str:
+    """The environment id a trained policy acts in."""
+    return ENVS[run_config(run)[1]["config"].get("env", "grasp")]
+
+
+def load_policy(run: str | Path) -> BasePolicy:
+    """The trained policy of a run folder written by :func:`train`, or of a shipped run by name
+    (``"sac-estimated"``, ``"sac-gt"``: folders of :data:`POLICIES_DIR`), in evaluation mode.
+    The algorithm and architecture come from the run's ``config.json``, the weights from
+    ``policy.safetensors`` (no unpickling, unlike SB3's ``load`` of ``policy.zip``)."""
+    folder, written = run_config(run)
+    try:
+        algo, policy_kwargs = written["config"]["algo"], written["policy_kwargs"]
+        env = written["config"].get("env", "grasp")
+        kind = "MultiInputPolicy" if env == "pick" else "MlpPolicy"
+        policy_cls = ALGOS[algo].policy_aliases[kind]
+    except (KeyError, TypeError) as error:
+        raise ValueError(f"{folder / 'config.json'} is not an agents.train config: "
+                         f"{error!r}") from error
+    weights = folder / "policy.safetensors"
+    observation_space, action_space = _policy_spaces(env)
+    policy = policy_cls(observation_space, action_space, lambda _: 0.0,
+                        **_policy_kwargs(env, policy_kwargs))
     policy.load_state_dict(load_file(str(weights)))
     policy.set_training_mode(False)
     return policy
@@ -219,7 +301,8 @@ def train(config: TrainConfig) -> dict:
     save_checkpoint(model, out)
     model.logger.close()  # SB3 keeps progress.csv (and TensorBoard files) open otherwise
     env.close()
-    summary = {"config": asdict(config), "policy_kwargs": config.policy_kwargs, "env": GRASP_ENV,
+    summary = {"config": asdict(config), "policy_kwargs": config.policy_kwargs,
+               "env": ENVS[config.env],
                "episodes": int(model.num_timesteps), "resumed_at": done, "seconds": seconds,
                "policy": str(out / "policy.zip")}
     (out / "config.json").write_text(json.dumps(summary, indent=2))

@@ -35,8 +35,10 @@ def test_cli_writes_results_and_plot(tmp_path):
     assert (tmp_path / "success.png").stat().st_size > 1000
 
 
-def test_learned_policies_only_in_the_grasp_mode(tmp_path):
-    with pytest.raises(ValueError, match="learned policies"):
+def test_learned_policies_act_only_in_the_mode_they_were_trained_in(tmp_path):
+    with pytest.raises(ValueError, match="acts in OVE6D/ClutterGrasp-v0"):
+        run_episodes(Agent("sac-gt"), "OVE6D/ClutterPick-v0", "gt", episodes=1)
+    with pytest.raises(ValueError, match="not a folder written by agents.train"):
         run_episodes(Agent(str(tmp_path)), "OVE6D/ClutterPick-v0", "gt", episodes=1)
 
 

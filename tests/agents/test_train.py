@@ -79,3 +79,47 @@ def test_shipped_policies_load_by_name_with_their_own_architecture():
         assert policy.actor.latent_pi[0].out_features == 128
     with pytest.raises(ValueError, match="shipped policies"):
         load_policy("no-such-policy")
+
+
+def test_her_pick_from_scratch_resumes_with_its_episodes_and_hides_the_true_goal(tmp_path,
+                                                                                 monkeypatch):
+    from agents.checkpoints import latest_checkpoint
+    from envs.goal_wrapper import goal_spaces
+
+    monkeypatch.setenv("OVE6D_CACHE", str(tmp_path / "cache"))  # its own scene bank
+    overrides = {"env": "pick", "her": True, "steps": 320, "learning_starts": 160,
+                 "batch_size": 8, "buffer_size": 1000, "scene_bank": 2}
+    assert train(_config(tmp_path, **overrides))["episodes"] == 320
+    checkpoint = latest_checkpoint(tmp_path / "run")
+    with np.load(checkpoint / "replay.npz", allow_pickle=False) as replay:
+        assert replay["observations.desired_goal"].shape == (1000, 1, 3)
+        np.testing.assert_array_equal(replay["ep_length"][:300, 0], 150)  # two whole episodes
+    resumed = train(_config(tmp_path, **{**overrides, "steps": 340}))
+    assert resumed["resumed_at"] == 320 and resumed["episodes"] == 340
+    from stable_baselines3.common.buffers import DictReplayBuffer
+
+    policy = load_policy(tmp_path / "run")
+    model = SAC.load(tmp_path / "run" / "policy.zip", custom_objects={  # HER's needs an env
+        "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}})
+    rng = np.random.default_rng(0)
+    observations = {k: np.stack([space.sample() for _ in range(4)])
+                    for k, space in goal_spaces()[0].spaces.items()}
+    actions = policy.predict(observations, deterministic=True)[0]
+    np.testing.assert_allclose(actions, model.predict(observations, deterministic=True)[0],
+                               atol=1e-6)
+    observations["achieved_goal"] = rng.normal(size=(4, 3)).astype(np.float32)
+    np.testing.assert_array_equal(policy.predict(observations, deterministic=True)[0], actions)
+    from agents.evaluate import Agent, run_episodes
+
+    agent = Agent(str(tmp_path / "run"))
+    assert agent.env_ids() == ("OVE6D/ClutterPick-v0",)
+    result = run_episodes(agent, "OVE6D/ClutterPick-v0", "gt", episodes=1, objects_max=3,
+                          progress=False)
+    assert len(result["per_episode"]) == 1 and result["success_rate"] in (0.0, 1.0)
+
+
+def test_her_needs_the_pick_env_and_sac():
+    with pytest.raises(ValueError, match="her needs"):
+        TrainConfig(her=True)
+    with pytest.raises(ValueError, match="her needs"):
+        TrainConfig(her=True, env="pick", algo="ppo")
