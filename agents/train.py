@@ -238,14 +238,14 @@ def load_policy(run: str | Path) -> BasePolicy:
 
 
 class BudgetCallback(BaseCallback):
-    """Progress bar (over episodes, or over minutes when ``budget_s`` is set), a checkpoint
+    """Progress bar (over env steps, or over minutes when ``budget_s`` is set), a checkpoint
     every ``checkpoint_s`` and a stop after ``budget_s``."""
 
     def __init__(self, out: Path, total_steps: int, budget_s: float, checkpoint_s: float) -> None:
         super().__init__()
         self.out, self.budget_s, self.checkpoint_s = out, budget_s, checkpoint_s
         self.bar = (tqdm(total=round(budget_s / 60, 1), desc="training", unit="min")
-                    if budget_s else tqdm(total=total_steps, desc="training", unit="episode"))
+                    if budget_s else tqdm(total=total_steps, desc="training", unit="step"))
         self.recent: deque[float] = deque(maxlen=100)  # success of the last episodes
         self.start = self.last_checkpoint = time.perf_counter()
 
@@ -259,7 +259,7 @@ class BudgetCallback(BaseCallback):
         ends = [i["episode"] for i in self.locals.get("infos", []) if "episode" in i]
         self.recent.extend(float(e.get("is_success", 0.0)) for e in ends)
         if ends:
-            self.bar.set_postfix(episodes=self.num_timesteps, success=f"{np.mean(self.recent):.2f}")
+            self.bar.set_postfix(steps=self.num_timesteps, success=f"{np.mean(self.recent):.2f}")
         if now - self.last_checkpoint >= self.checkpoint_s:
             save_checkpoint(self.model, self.out)
             self.last_checkpoint = now
