@@ -78,7 +78,9 @@ def latest_checkpoint(run_dir: str | Path) -> Path | None:
 
 def restore_latest(model: BaseAlgorithm, run_dir: str | Path) -> int:
     """Load the run's newest checkpoint into ``model`` (built with the run's configuration);
-    return its step count (0 when there is none).
+    return its step count (0 when there is none). A checkpoint without ``replay.npz`` (a run
+    carried to another machine without its buffer, which can be large) resumes with an empty
+    replay buffer, and learning waits for ``learning_starts`` new steps to refill it.
 
     Raises:
         ValueError: a checkpoint that does not fit the model (another algorithm or shape).
@@ -97,7 +99,9 @@ def restore_latest(model: BaseAlgorithm, run_dir: str | Path) -> int:
             recursive_getattr(model, name).load_state_dict(state[name])
         for name in variables:
             recursive_getattr(model, name).data.copy_(state[name])
-        if isinstance(model, OffPolicyAlgorithm):
+        if isinstance(model, OffPolicyAlgorithm) and not (folder / "replay.npz").is_file():
+            model.learning_starts += int(meta["num_timesteps"])
+        elif isinstance(model, OffPolicyAlgorithm):
             with np.load(folder / "replay.npz", allow_pickle=False) as replay:
                 buffer = model.replay_buffer
                 for key, array in _replay_arrays(buffer).items():

@@ -71,6 +71,9 @@ def test_a_rerun_resumes_sac_from_its_numbered_checkpoint(tmp_path):
     assert (tmp_path / "run" / f"resumed-{6:010d}.monitor.csv").is_file()
     with pytest.raises(ValueError, match="another algorithm"):
         train(_config(tmp_path, algo="ppo", steps=12, batch_size=8))
+    (latest_checkpoint(tmp_path / "run") / "replay.npz").unlink()  # carried without its buffer
+    third = train(_config(tmp_path, steps=12))
+    assert third["resumed_at"] == 10 and third["episodes"] == 12
 
 
 def test_shipped_policies_load_by_name_with_their_own_architecture():
