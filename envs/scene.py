@@ -40,10 +40,6 @@ _COLLISION_GROUP = 3  # convex pieces: simulated, never drawn
 _PARK_Z_M = 3.0
 GRIPPER_PARK_M = (0.0, 0.6, 0.5)
 TABLE_HALF_M = 0.4  # half the asset's table top
-SETTLE_SLEEP_TOLERANCE_M_S = 1e-3
-"""Settling lets objects sleep only below MuJoCo's default 1 mm/s, so a pile comes fully to
-rest; episodes use the asset's 5 mm/s (scripted pick success 89 % either way against 86 % when
-settling at 5 mm/s too, 100 seeded episodes)."""
 
 
 @dataclass(frozen=True)
@@ -290,11 +286,15 @@ class ClutterScene:
         return settled.settle_steps
 
     def settle(self, max_steps: int | None = None, check_every: int = 25) -> int:
-        """Step the physics until every scene object is at rest or ``max_steps`` passed."""
+        """Step the physics until every scene object is at rest or ``max_steps`` passed.
+
+        Sleeping is off while a scene settles: frozen half-settled islands made piles that the
+        estimator found harder (dense bench ADD(-S) 3-4 points lower) and scripted picks that
+        failed more often. Episodes then sleep what stays at rest."""
         max_steps = self.config.settle_max_steps if max_steps is None else max_steps
         steps = 0
-        episode_tolerance = self.model.opt.sleep_tolerance
-        self.model.opt.sleep_tolerance = SETTLE_SLEEP_TOLERANCE_M_S
+        flags = self.model.opt.enableflags
+        self.model.opt.enableflags = flags & ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         try:
             while steps < max_steps:
                 mujoco.mj_step(self.model, self.data, nstep=check_every)
@@ -304,7 +304,7 @@ class ClutterScene:
                         angular < 10 * self.config.settle_speed_m_s:
                     break
         finally:
-            self.model.opt.sleep_tolerance = episode_tolerance
+            self.model.opt.enableflags = flags
         return steps
 
     def max_speeds(self) -> tuple[float, float]:

@@ -37,7 +37,7 @@ from envs.scene import ClutterScene, SettledScene
 from ove6d.cache import cache_dir
 from ove6d.files import write_atomically
 
-BANK_FORMAT = 2
+BANK_FORMAT = 3
 """Bumped whenever the way a scene is settled changes (old banks are then not read)."""
 MAX_SIZE = 1_000_000
 

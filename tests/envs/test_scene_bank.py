@@ -112,10 +112,14 @@ def test_bank_resets_are_reproducible_warm_or_cold(tmp_path, monkeypatch):
 
 
 def test_settled_objects_sleep_and_the_gripper_wakes_what_it_touches(scene):
+    import mujoco
+
     scene.reset(np.random.default_rng(2))
     data = scene.data
+    assert (data.tree_asleep >= 0).sum() == 0  # settling runs awake
+    mujoco.mj_step(scene.model, data, nstep=25)
     asleep = data.tree_asleep >= 0
-    assert asleep.sum() >= len(scene.active)  # the pile (and the parked objects) sleep
+    assert asleep.sum() >= len(scene.active)  # then the pile (and the parked objects) sleep
     R, t = scene.object_poses()
     top = int(np.argmax(t[:, 2]))
     body = scene.model.body(f"object{scene.active[top]}").id
@@ -138,3 +142,17 @@ def test_the_fill_command_settles_then_finds_the_bank_full(tmp_path, monkeypatch
     with pytest.raises(SystemExit) as info:
         main(["--size", "0"])
     assert info.value.code == 2
+
+
+def test_settling_is_the_same_with_sleeping_enabled_or_not(pool, scene):
+    import mujoco
+
+    awake = ClutterScene(pool, CONFIG, CAMERA)
+    awake.model.opt.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    try:
+        for seed in (0, 1):
+            assert scene.reset(np.random.default_rng(seed)) == \
+                awake.reset(np.random.default_rng(seed))
+            np.testing.assert_array_equal(scene.data.qpos, awake.data.qpos)
+    finally:
+        awake.close()
