@@ -303,7 +303,8 @@ def train(config: TrainConfig) -> dict:
     env.close()
     summary = {"config": asdict(config), "policy_kwargs": config.policy_kwargs,
                "env": ENVS[config.env],
-               "episodes": int(model.num_timesteps), "resumed_at": done, "seconds": seconds,
+               "steps": int(model.num_timesteps), "episodes": int(model._episode_num),
+               "resumed_at": done, "seconds": seconds,
                "policy": str(out / "policy.zip")}
     (out / "config.json").write_text(json.dumps(summary, indent=2))
     return summary
@@ -318,7 +319,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:
         parser.error(str(error))
     summary = train(config)
-    print(f"trained {summary['episodes']} episodes in {summary['seconds'] / 60:.1f} min -> "
+    print(f"trained {summary['steps']} steps ({summary['episodes']} episodes) in "
+          f"{summary['seconds'] / 60:.1f} min -> "
           f"{summary['policy']}")
     return 0
 

@@ -18,7 +18,7 @@ def _config(tmp_path, **overrides):
 def test_sac_run_writes_a_policy_that_loads_without_pickle(tmp_path):
     summary = train(_config(tmp_path))
     run = tmp_path / "run"
-    assert summary["episodes"] == 6
+    assert summary["steps"] == summary["episodes"] == 6  # a grasp episode is one step
     for name in ("policy.zip", "policy.safetensors", "config.json", "progress.csv",
                  "monitor.csv"):
         assert (run / name).is_file(), name
@@ -40,7 +40,7 @@ def test_rolling_mean_by_hand():
 
 def test_ppo_in_two_subprocess_envs(tmp_path):
     summary = train(_config(tmp_path, algo="ppo", n_envs=2, steps=8, batch_size=8))
-    assert summary["episodes"] >= 8
+    assert summary["steps"] >= 8
     model = PPO.load(tmp_path / "run" / "policy.zip")
     assert model.n_envs == 2
 
@@ -65,7 +65,7 @@ def test_a_rerun_resumes_sac_from_its_numbered_checkpoint(tmp_path):
     with np.load(checkpoint / "replay.npz", allow_pickle=False) as replay:
         assert int(replay["pos"]) == 6
     second = train(_config(tmp_path, steps=10))
-    assert second["resumed_at"] == 6 and second["episodes"] == 10
+    assert second["resumed_at"] == 6 and second["steps"] == 10
     assert latest_checkpoint(tmp_path / "run").name == f"{10:010d}"
     assert len(read_monitor(tmp_path / "run")["is_success"]) == 10  # both sessions' episodes
     assert (tmp_path / "run" / f"resumed-{6:010d}.monitor.csv").is_file()
@@ -73,7 +73,7 @@ def test_a_rerun_resumes_sac_from_its_numbered_checkpoint(tmp_path):
         train(_config(tmp_path, algo="ppo", steps=12, batch_size=8))
     (latest_checkpoint(tmp_path / "run") / "replay.npz").unlink()  # carried without its buffer
     third = train(_config(tmp_path, steps=12))
-    assert third["resumed_at"] == 10 and third["episodes"] == 12
+    assert third["resumed_at"] == 10 and third["steps"] == 12
 
 
 def test_shipped_policies_load_by_name_with_their_own_architecture():
@@ -92,13 +92,14 @@ def test_her_pick_from_scratch_resumes_with_its_episodes_and_hides_the_true_goal
     monkeypatch.setenv("OVE6D_CACHE", str(tmp_path / "cache"))  # its own scene bank
     overrides = {"env": "pick", "her": True, "steps": 320, "learning_starts": 160,
                  "batch_size": 8, "buffer_size": 1000, "scene_bank": 2}
-    assert train(_config(tmp_path, **overrides))["episodes"] == 320
+    first = train(_config(tmp_path, **overrides))
+    assert first["steps"] == 320 and first["episodes"] == 2
     checkpoint = latest_checkpoint(tmp_path / "run")
     with np.load(checkpoint / "replay.npz", allow_pickle=False) as replay:
         assert replay["observations.desired_goal"].shape == (1000, 1, 3)
         np.testing.assert_array_equal(replay["ep_length"][:300, 0], 150)  # two whole episodes
     resumed = train(_config(tmp_path, **{**overrides, "steps": 340}))
-    assert resumed["resumed_at"] == 320 and resumed["episodes"] == 340
+    assert resumed["resumed_at"] == 320 and resumed["steps"] == 340
     from stable_baselines3.common.buffers import DictReplayBuffer
 
     policy = load_policy(tmp_path / "run")
