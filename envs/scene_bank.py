@@ -12,9 +12,10 @@ read from disk.
 Layout: ``cache_dir("scene_bank")/<key>/<seed>-<i>.npz``, the key a SHA-256 of everything the
 settled state depends on (the compiled model's bytes, the scene config, the MuJoCo version,
 :data:`BANK_FORMAT`): a changed object, preset or MuJoCo build reads a new folder (stale banks
-are never served). Files are written atomically; concurrent processes may each settle the same
-entry and both write the same bytes. A file that does not match the scene (damaged, cut short,
-other shapes) is settled again and replaced.
+are never served). Files are written atomically (each writer its own temporary file, then a
+rename); concurrent processes may each settle the same entry and both write the same bytes. A
+file that does not match the scene (damaged, cut short, other shapes) is settled again and
+replaced.
 
 Convention: states in MuJoCo's generalised coordinates of the scene's model (table frame).
 """
@@ -24,7 +25,9 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import sys
+import tempfile
 import zipfile
 from dataclasses import asdict
 from pathlib import Path
@@ -35,7 +38,6 @@ from tqdm import tqdm
 
 from envs.scene import ClutterScene, SettledScene
 from ove6d.cache import cache_dir
-from ove6d.files import write_atomically
 
 BANK_FORMAT = 3
 """Bumped whenever the way a scene is settled changes (old banks are then not read)."""
@@ -111,10 +113,19 @@ class SceneBank:
 
     # ------------------------------------------------------------------ files
     def _write(self, index: int, settled: SettledScene) -> None:
+        """A temporary file of this writer's own, then a rename: two processes settling the
+        same entry never write into one file."""
         self.folder.mkdir(parents=True, exist_ok=True)
-        write_atomically(self.path(index), lambda tmp: np.savez(
-            tmp, active=settled.active, qpos=settled.qpos, qvel=settled.qvel,
-            settle_steps=np.int64(settled.settle_steps)))
+        handle, tmp = tempfile.mkstemp(dir=self.folder, prefix=f".{self.path(index).stem}-",
+                                       suffix=".npz")
+        try:
+            with os.fdopen(handle, "wb") as file:
+                np.savez(file, active=settled.active, qpos=settled.qpos, qvel=settled.qvel,
+                         settle_steps=np.int64(settled.settle_steps))
+            os.replace(tmp, self.path(index))
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
 
     def _read(self, index: int) -> SettledScene | None:
         """The stored entry, or None when absent or not a state of this scene."""
