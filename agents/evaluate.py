@@ -16,6 +16,7 @@ import json
 import sys
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import get_args
 
@@ -26,7 +27,7 @@ from tqdm import tqdm
 from agents.common import ENV_IDS, POSE_SOURCES, make_env
 from agents.grasp_frame import GraspFrameWrapper
 from agents.scripted import ScriptedGraspPolicy, ScriptedPickPolicy, episode_inputs
-from agents.train import GRASP_ENV, load_policy, policy_env, run_config
+from agents.train import ENVS, GRASP_ENV, load_policy, run_config
 from envs.goal_wrapper import GoalPickWrapper
 from envs.scene import ClutterLevel
 
@@ -43,8 +44,13 @@ class Agent:
     def learned(self) -> bool:
         return self.name != SCRIPTED
 
+    @cached_property
+    def run(self) -> dict:
+        """A learned policy's ``config.json`` (read once; see :func:`agents.train.run_config`)."""
+        return run_config(self.name)[1]
+
     def env_ids(self) -> tuple[str, ...]:
-        return (policy_env(self.name),) if self.learned else ENV_IDS
+        return (ENVS[self.run["config"].get("env", "grasp")],) if self.learned else ENV_IDS
 
 
 def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int = 10_000,
@@ -65,8 +71,7 @@ def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int
     env: gym.Env = make_env(env_id, poses, views=views, objects_max=objects_max,
                             clutter=clutter, objects=objects, progress=progress,
                             min_score=min_score, target_only=goal,
-                            every_k_steps=run_config(agent.name)[1]["config"]["every_k_steps"]
-                            if goal else None)
+                            every_k_steps=agent.run["config"]["every_k_steps"] if goal else None)
     if agent.learned:
         env = GoalPickWrapper(env) if goal else GraspFrameWrapper(env)
     log, start = [], time.perf_counter()

@@ -209,11 +209,6 @@ def run_config(run: str | Path) -> tuple[Path, dict]:
     return folder, written
 
 
-def policy_env(run: str | Path) -> str:
-    """The environment id a trained policy acts in."""
-    return ENVS[run_config(run)[1]["config"].get("env", "grasp")]
-
-
 def load_policy(run: str | Path) -> BasePolicy:
     """The trained policy of a run folder written by :func:`train`, or of a shipped run by name
     (``"sac-estimated"``, ``"sac-gt"``: folders of :data:`POLICIES_DIR`), in evaluation mode.

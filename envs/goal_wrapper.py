@@ -71,14 +71,15 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         observation, info = self.env.reset(seed=seed, options=options)
         self._desired = (np.asarray(observation["target_pose"][:3], dtype=np.float32)
                          + np.float32([0.0, 0.0, LIFT_GOAL_M]))
-        return self._goal_observation(observation), self._goal_info(info)
+        achieved = self._achieved()
+        return self._goal_observation(observation, achieved), self._goal_info(info, achieved)
 
     def step(self, action):
         observation, _, terminated, truncated, info = self.env.step(action)
-        goal_observation = self._goal_observation(observation)
-        info = self._goal_info(info)
-        reward = float(self.compute_reward(goal_observation["achieved_goal"], self._desired, info))
-        return goal_observation, reward, terminated, truncated, info
+        achieved = self._achieved()
+        info = self._goal_info(info, achieved)
+        reward = 0.0 if info["goal_reached"] else -1.0
+        return self._goal_observation(observation, achieved), reward, terminated, truncated, info
 
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray,
                        info) -> np.ndarray:
@@ -92,16 +93,17 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         _, t = base.scene.object_poses()
         return t[base.target].astype(np.float32)
 
-    def _goal_observation(self, observation: dict) -> dict:
+    def _goal_observation(self, observation: dict, achieved: np.ndarray) -> dict:
         valid = observation.get("pose_valid", np.ones(1, dtype=np.float32))
         age = observation.get("pose_age_steps", np.zeros(1, dtype=np.float32))
         vector = np.concatenate([observation["gripper"], observation["target_pose"],
                                  observation["target_size"], valid,
                                  np.asarray(age, dtype=np.float32) / POSE_AGE_SCALE_STEPS])
         return {"observation": vector.astype(np.float32),
-                "achieved_goal": np.clip(self._achieved(), -GOAL_BOUND_M, GOAL_BOUND_M),
+                "achieved_goal": np.clip(achieved, -GOAL_BOUND_M, GOAL_BOUND_M),
                 "desired_goal": np.clip(self._desired, -GOAL_BOUND_M, GOAL_BOUND_M)}
 
-    def _goal_info(self, info: dict) -> dict:
-        distance = float(np.linalg.norm(self._achieved() - self._desired))
-        return {**info, "goal_reached": distance <= GOAL_TOLERANCE_M, "goal_distance_m": distance}
+    def _goal_info(self, info: dict, achieved: np.ndarray) -> dict:
+        reached = bool(self.compute_reward(achieved, self._desired, info) == 0.0)
+        return {**info, "goal_reached": reached,
+                "goal_distance_m": float(np.linalg.norm(achieved - self._desired))}

@@ -108,11 +108,8 @@ class CodebookDatabase:
                                  f"has {known}")
             try:
                 return load_codebook(folder, weights_id, full_check)
-            except (OSError, ValueError):
-                # A writer may delete this version between resolving CURRENT and reading its
-                # last file (seen as a missing file or an unreadable mesh): re-resolve. When
-                # CURRENT still names it, the error is the codebook's own.
-                if self.version(object_id) == folder:
+            except FileNotFoundError:  # a writer deleted this version after we resolved it
+                if self.version(object_id) == folder:  # not a writer's replacement: gone
                     raise
         raise ValueError(f"{object_id!r} in {self.root} keeps changing while being opened")
 

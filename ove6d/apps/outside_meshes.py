@@ -41,10 +41,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    for name, mesh in outside_meshes().items():
+    meshes = outside_meshes()
+    for name, mesh in meshes.items():
         mesh.apply_scale(1000.0)  # millimetres
         mesh.export(out / name)
-    print(f"wrote {len(outside_meshes())} meshes (mm) to {out}")
+    print(f"wrote {len(meshes)} meshes (mm) to {out}")
     return 0
 
 

@@ -1,19 +1,16 @@
-import gc
 import subprocess
 import sys
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.error import ResetNeeded
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import envs  # noqa: F401  (registers the ids)
 from envs.grasp_v0 import ClutterGraspEnv
 from envs.pick_v0 import ClutterPickEnv
 from envs.scene import SceneConfig
+from tests.envs.env_checks import check_without_warnings
 
 SMALL = {"pool_per_family": 1,
          "scene_config": SceneConfig(objects_min=2, objects_max=3, settle_max_steps=400)}
@@ -25,23 +22,6 @@ def env(request):
     env = gym.make(request.param, **SMALL)
     yield env
     env.close()
-
-
-WRAPPER_NOTICE = "is different from the unwrapped version"
-"""Gymnasium's check_env says this of every wrapped env (gym.make wraps); nothing else may warn."""
-
-
-def check_without_warnings(env: gym.Env) -> None:
-    """Gymnasium's and SB3's checkers (render check included); any warning but the wrapper
-    notice fails. ResourceWarnings are left out: they come from other tests' objects that the
-    garbage collector happens to finalise meanwhile, not from the env."""
-    gc.collect()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        gym_check_env(env)
-        sb3_check_env(env)
-    assert [str(w.message) for w in caught if WRAPPER_NOTICE not in str(w.message)
-            and not issubclass(w.category, ResourceWarning)] == []
 
 
 @pytest.mark.parametrize("env_id", IDS)

@@ -5,7 +5,7 @@ import pytest
 import envs  # noqa: F401  (registers the ids)
 from envs.goal_wrapper import GOAL_TOLERANCE_M, LIFT_GOAL_M, GoalPickWrapper
 from envs.scene import SceneConfig
-from tests.envs.test_envs import check_without_warnings
+from tests.envs.env_checks import check_without_warnings
 
 CONFIG = SceneConfig(objects_min=2, objects_max=3)
 
