@@ -4,12 +4,16 @@ preprocessed exactly as queries are and encoded by the network.
 On disk, a codebook is one folder: ``meta.json`` (object id, diameter, symmetry, mesh hash,
 weights id, settings, and the shape, dtype and SHA-256 of every array and of the mesh file),
 ``embeddings.npy`` (N, D) float32, ``rotations.npy`` (N, 3, 3) virtual-camera rotations,
-``features.npy`` (N, C, h, w) float16 and ``images.npy`` (N, S, S) uint8 crops (both
-memory-mapped: a query reads only its top-K rows), ``histograms.npy`` (N, 40) non-learned
-descriptors, and ``mesh.ply`` (millimetres) for rendering hypotheses (meshes over
-:data:`RENDER_MAX_FACES` faces are rendered and stored decimated). Everything loads without
-pickle, and is checked on opening (:func:`check_codebook`). A database of them, with atomic
-replacement, is :mod:`ove6d.codebook_db`.
+``inplane_terms.npy`` (N, C/8, S/16, S/16) float16 (each view's share of the in-plane head's
+first convolution, all that head needs of a view: 1/32 of its feature map), ``images.npy`` +
+``image_offsets.npy`` (the (S, S) uint8 crops, each zlib-compressed, back to back: lossless,
+about a tenth of their raw size since most of a crop is background), ``histograms.npy``
+(N, 40) non-learned descriptors, and ``mesh.ply`` (millimetres) for rendering hypotheses
+(meshes over :data:`RENDER_MAX_FACES` faces are rendered and stored decimated). The in-plane
+terms and crops are memory-mapped (a query reads only its top-K rows); about 6 MB per object
+at N = 4000. Everything loads without pickle, and is checked on opening
+(:func:`check_codebook`). A database of them, with atomic replacement, is
+:mod:`ove6d.codebook_db`.
 
 Convention: rotations are object-to-virtual-camera (see :mod:`ove6d.preprocess`).
 """
@@ -21,10 +25,12 @@ import json
 import os
 import shutil
 import time
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from ove6d.descriptors import histogram_descriptor
@@ -34,10 +40,14 @@ from ove6d.symmetry import Symmetry
 from ove6d.transforms import fibonacci_sphere, viewpoint_rotations
 from ove6d.views import ViewRenderer
 
-FORMAT_VERSION = 3
-ARRAYS = ("embeddings", "rotations", "features", "images", "histograms")
-WHOLE = ("embeddings", "rotations", "histograms")
+FORMAT_VERSION = 4
+ARRAYS = ("embeddings", "rotations", "inplane_terms", "image_offsets", "images", "histograms")
+WHOLE = ("embeddings", "rotations", "image_offsets", "histograms")
 """Arrays read whole on opening (so checked whole then); the others are memory-mapped."""
+DTYPES = {"image_offsets": "<i8", "images": "|u1"}
+"""Arrays whose dtype the format fixes (their bytes are addresses and compressed data)."""
+PER_VIEW = {"image_offsets": 1, "images": None}
+"""Rows per array beyond one per view: ``views + 1`` offsets; the crops' bytes as they come."""
 META_FIELDS = {"object_id": str, "diameter_m": (int, float), "views": int, "weights_id": str,
                "mesh_hash": str, "input_size": int, "crop_margin": (int, float),
                "symmetry": dict, "arrays": dict, "mesh_sha256": str}
@@ -58,22 +68,73 @@ def dequantize_crops(images: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
+class CropStore:
+    """N quantised (S, S) crops, each compressed with zlib, stored back to back.
+
+    Attributes:
+        data: (B,) uint8 compressed bytes (memory-mapped when opened from disk).
+        offsets: (N + 1,) int64; crop i is ``data[offsets[i]:offsets[i + 1]]``.
+        size: S. source: what error messages name (the file).
+    """
+
+    data: np.ndarray
+    offsets: np.ndarray
+    size: int
+    source: str = "crops"
+
+    @classmethod
+    def compress(cls, images: np.ndarray) -> CropStore:
+        """From (N, S, S) uint8 crops (:func:`quantize_crops`)."""
+        chunks = [zlib.compress(np.ascontiguousarray(image).tobytes(), 6) for image in images]
+        offsets = np.concatenate([[0], np.cumsum([len(c) for c in chunks])]).astype(np.int64)
+        data = np.frombuffer(b"".join(chunks), dtype=np.uint8)
+        return cls(data, offsets, int(images.shape[1]))
+
+    def __len__(self) -> int:
+        return len(self.offsets) - 1
+
+    def rows(self, indices: np.ndarray) -> np.ndarray:
+        """(k, S, S) uint8 crops ``indices`` (read in file order; each bounded to S·S bytes).
+
+        Raises:
+            ValueError: a crop does not decompress to exactly S·S bytes (a damaged file).
+        """
+        indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+        n, size = len(self), self.size * self.size
+        out = np.empty((len(indices), self.size, self.size), np.uint8)
+        for j in np.argsort(indices, kind="stable"):
+            i = int(indices[j])
+            if not 0 <= i < n:
+                raise IndexError(f"crop {i} of {n}")
+            inflater = zlib.decompressobj()
+            try:
+                raw = inflater.decompress(
+                    self.data[self.offsets[i] : self.offsets[i + 1]].tobytes(), size)
+            except zlib.error as exc:
+                raise ValueError(f"{self.source}: crop {i} is damaged ({exc})") from None
+            if len(raw) != size or not inflater.eof:
+                raise ValueError(f"{self.source}: crop {i} is damaged (not {size} bytes)")
+            out[j] = np.frombuffer(raw, np.uint8).reshape(self.size, self.size)
+        return out
+
+
+@dataclass(frozen=True, eq=False)
 class Codebook:
     """One object's codebook (arrays may be memory-mapped, read-only).
 
     Attributes:
         meta: the ``meta.json`` contents.
         embeddings: (N, D) float32 unit vectors. rotations: (N, 3, 3).
-        features: (N, C, h, w) float16. images: (N, S, S) uint8 quantised crops.
-        histograms: (N, 40) float32.
+        inplane_terms: (N, C/8, S/16, S/16) float16 (see ``OVE6DNet.inplane_view_terms``).
+        crops: the N quantised (S, S) crops. histograms: (N, 40) float32.
         model: the object (mesh in metres, symmetry).
     """
 
     meta: dict
     embeddings: np.ndarray
     rotations: np.ndarray
-    features: np.ndarray
-    images: np.ndarray
+    inplane_terms: np.ndarray
+    crops: CropStore
     histograms: np.ndarray
     model: ObjectModel
 
@@ -97,15 +158,17 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
     R = viewpoint_rotations(fibonacci_sphere(views))
     mesh = simplified(obj.mesh, RENDER_MAX_FACES)
     renderer = ViewRenderer([mesh], [obj.diameter_m], network.config.input_size, crop_margin)
-    histograms, rotations, features, images, embeddings = [], [], [], [], []
+    histograms, rotations, terms, images, embeddings = [], [], [], [], []
     try:
         for s in tqdm(range(0, views, batch_size), desc=f"codebook {obj.name}", unit="batch",
                       disable=not progress, leave=False):
             c, r = renderer.render_crops(0, R[s : s + batch_size], distance_factor * obj.diameter_m)
             e, f = encode(network, c, keep_features=True)
+            with torch.no_grad():
+                t = network.inplane_view_terms(torch.from_numpy(f)).numpy()
             histograms.append(histogram_descriptor(c))
             rotations.append(r)
-            features.append(f.astype(np.float16))
+            terms.append(t.astype(np.float16))
             images.append(quantize_crops(c))
             embeddings.append(e)
     finally:
@@ -116,7 +179,8 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
             "distance_factor": distance_factor, "crop_margin": crop_margin,
             "input_size": network.config.input_size, "build_seconds": time.perf_counter() - start}
     return Codebook(meta, np.concatenate(embeddings), np.concatenate(rotations),
-                    np.concatenate(features), np.concatenate(images), np.concatenate(histograms),
+                    np.concatenate(terms), CropStore.compress(np.concatenate(images)),
+                    np.concatenate(histograms),
                     obj if mesh is obj.mesh else ObjectModel(obj.name, mesh, obj.symmetry))
 
 
@@ -138,7 +202,7 @@ def save_codebook(codebook: Codebook, folder: str | Path) -> Path:
     try:
         arrays = {}
         for name in ARRAYS:
-            array = np.ascontiguousarray(getattr(codebook, name))
+            array = np.ascontiguousarray(_stored_array(codebook, name))
             np.save(tmp / f"{name}.npy", array)
             arrays[name] = {"shape": list(array.shape), "dtype": array.dtype.str,
                             "sha256": _sha256(array)}
@@ -155,8 +219,8 @@ def save_codebook(codebook: Codebook, folder: str | Path) -> Path:
 
 def load_codebook(folder: str | Path, weights_id: str | None = None,
                   full_check: bool = False) -> Codebook:
-    """Open a saved codebook, features and crops memory-mapped, after :func:`check_codebook`
-    (``full_check``: also the checksums of the memory-mapped arrays).
+    """Open a saved codebook, in-plane terms and crops memory-mapped, after
+    :func:`check_codebook` (``full_check``: also the checksums of the memory-mapped arrays).
 
     Raises:
         FileNotFoundError: no codebook there. ValueError: a corrupt, partial or foreign codebook
@@ -171,8 +235,19 @@ def load_codebook(folder: str | Path, weights_id: str | None = None,
             f"(ove6d codebook add) with the current weights")
     mesh = load_mesh(folder / "mesh.ply", units="mm", center=False)
     model = ObjectModel(meta["object_id"], mesh, Symmetry.from_json(meta["symmetry"]))
+    crops = CropStore(arrays["images"], np.asarray(arrays["image_offsets"]), meta["input_size"],
+                      str(folder / "images.npy"))
     return Codebook(meta, np.asarray(arrays["embeddings"]), np.asarray(arrays["rotations"]),
-                    arrays["features"], arrays["images"], np.asarray(arrays["histograms"]), model)
+                    arrays["inplane_terms"], crops, np.asarray(arrays["histograms"]), model)
+
+
+def _stored_array(codebook: Codebook, name: str) -> np.ndarray:
+    """The array ``name`` of :data:`ARRAYS` as it is written."""
+    if name == "images":
+        return codebook.crops.data
+    if name == "image_offsets":
+        return codebook.crops.offsets
+    return getattr(codebook, name)
 
 
 def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, dict]:
@@ -181,8 +256,8 @@ def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, 
     Always: ``meta.json`` (format, fields and their types, a finite positive diameter), every
     array's shape and dtype against ``meta.json`` and the number of views, the SHA-256 and
     finiteness of the arrays read whole (embeddings, rotations, histograms), and the mesh file's
-    SHA-256. ``full_check``: also the SHA-256 of the features and crops, and the features'
-    finiteness (reads every byte: about 0.1 s for N = 4000).
+    SHA-256, the crop offsets' consistency. ``full_check``: also the SHA-256 of the in-plane
+    terms and crops, and the terms' finiteness (reads every byte: a few ms for N = 4000).
 
     Raises:
         FileNotFoundError: a file is missing (a partial codebook, or one deleted while being
@@ -203,16 +278,23 @@ def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, 
         except Exception as exc:  # numpy: ValueError, EOFError, SyntaxError, TokenError...
             raise ValueError(f"{path}: unreadable codebook array ({exc!r})") from exc
         expected = meta["arrays"][name]
+        if name in DTYPES and array.dtype.str != DTYPES[name]:
+            raise ValueError(f"{path}: {array.dtype.str}, a codebook's {name} are {DTYPES[name]}")
         if list(array.shape) != expected["shape"] or array.dtype.str != expected["dtype"]:
             raise ValueError(f"{path}: {array.dtype.str} {list(array.shape)}, meta.json says "
                              f"{expected['dtype']} {expected['shape']}")
-        if len(array) != meta["views"]:
-            raise ValueError(f"{path}: {len(array)} rows, meta.json says {meta['views']} views")
+        rows = (int(arrays["image_offsets"][-1]) if name == "images"
+                else meta["views"] + PER_VIEW.get(name, 0))
+        if array.ndim == 0 or len(array) != rows:
+            raise ValueError(f"{path}: {len(array) if array.ndim else 0} rows, meta.json's "
+                             f"{meta['views']} views need {rows}")
         if name in WHOLE or full_check:
             if _sha256(array) != expected["sha256"]:
                 raise ValueError(f"{path}: checksum mismatch (the file was changed or damaged)")
             if array.dtype.kind == "f" and not np.isfinite(array).all():
                 raise ValueError(f"{path}: holds NaN or inf")
+        if name == "image_offsets" and (array[0] != 0 or (np.diff(array) <= 0).any()):
+            raise ValueError(f"{path}: crop offsets do not start at 0 and increase")
         arrays[name] = array
     mesh_path = folder / "mesh.ply"
     try:
@@ -242,9 +324,11 @@ def _read_meta(path: Path) -> dict:
         if not isinstance(value, kind) or isinstance(value, bool):
             raise ValueError(f"{path}: not an OVE6D codebook (field {key!r} is {value!r})")
     if not (np.isfinite(meta["diameter_m"]) and meta["diameter_m"] > 0 and meta["views"] >= 1
+            and meta["input_size"] >= 1
             and np.isfinite(meta["crop_margin"]) and meta["crop_margin"] > 0):
         raise ValueError(f"{path}: not an OVE6D codebook (diameter_m {meta['diameter_m']!r}, "
-                         f"views {meta['views']!r}, crop_margin {meta['crop_margin']!r})")
+                         f"views {meta['views']!r}, input_size {meta['input_size']!r}, "
+                         f"crop_margin {meta['crop_margin']!r})")
     for name in ARRAYS:
         entry = meta["arrays"].get(name)
         if not (isinstance(entry, dict) and isinstance(entry.get("shape"), list)

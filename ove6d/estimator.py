@@ -68,7 +68,8 @@ class EstimatorConfig:
                 "(0.5..90; 0 = off)"})
     verification: VerificationMode = field(default="depth", metadata={
         "help": "rank the K in-plane hypotheses by crop depth agreement (depth) or by the "
-                "network's verification head (network, the paper's)"})
+                "network's verification head (network, the paper's; encodes the K views' "
+                "crops per query, as codebooks keep no feature maps)"})
     icp: IcpMode = field(default="off", metadata={"help": "ICP before or after selection"})
     icp_iterations: int = field(default=30, metadata={"help": "ICP iterations per scale"})
     icp_points: int = field(default=600, metadata={"help": "observed points used by ICP"})
@@ -349,23 +350,23 @@ class PoseEstimator:
         top = top[np.argsort(-similarity[top], kind="stable")]
         clock.lap("retrieve")
 
-        view_features = torch.from_numpy(_read_rows(codebook.features, top, np.float32))
-        query = query_features.expand(k, -1, -1, -1)
-        cos_sin = self.network.inplane(query, view_features)
+        terms = torch.from_numpy(_read_rows(codebook.inplane_terms, top, np.float32))
+        cos_sin = self.network.inplane_from_terms(query_features, terms)
         theta = cos_sin_to_angle(cos_sin).numpy()
-        if cfg.inplane_search_deg > 0 or cfg.verification == "depth":
-            views = dequantize_crops(_read_rows(codebook.images, top, np.uint8))
-            if cfg.inplane_search_deg > 0:
-                theta, alignment = search_inplane(crop.image, views, theta, cfg.outlier_factor,
-                                                  cfg.inplane_search_deg)
-                cos_sin = angle_to_cos_sin(torch.from_numpy(theta).float())
-            else:
-                alignment = alignment_scores(crop.image, views, theta[:, None],
-                                             cfg.outlier_factor)[:, 0]
+        views = dequantize_crops(codebook.crops.rows(top))
+        if cfg.inplane_search_deg > 0:
+            theta, alignment = search_inplane(crop.image, views, theta, cfg.outlier_factor,
+                                              cfg.inplane_search_deg)
+            cos_sin = angle_to_cos_sin(torch.from_numpy(theta).float())
+        elif cfg.verification == "depth":
+            alignment = alignment_scores(crop.image, views, theta[:, None],
+                                         cfg.outlier_factor)[:, 0]
         R_virtual = inplane_rotation(theta) @ codebook.rotations[top]
         clock.lap("inplane")
 
-        if cfg.verification == "network":
+        if cfg.verification == "network":  # the views' feature maps, from their crops
+            view_features = self.network.features(torch.from_numpy(views)[:, None])
+            query = query_features.expand(k, -1, -1, -1)
             verification = self.network.verify(query, rotate_images(view_features, cos_sin))
             verification = verification.numpy()
         else:

@@ -104,7 +104,26 @@ class OVE6DNet(nn.Module):
 
     def inplane(self, query_features: torch.Tensor, view_features: torch.Tensor) -> torch.Tensor:
         """(B, 2) unit ``(cos θ, sin θ)`` with ``query ≈ rotate(view, θ)``."""
-        x = self.ior_conv(torch.cat([query_features, view_features], dim=1))
+        return self.inplane_from_terms(query_features, self.inplane_view_terms(view_features))
+
+    def inplane_view_terms(self, view_features: torch.Tensor) -> torch.Tensor:
+        """The view's share of the in-plane head's first convolution: (B, C, S/8, S/8) ->
+        (B, C/8, S/16, S/16). That convolution reads the concatenated pair and has no bias, so
+        it is the sum of a query term and this view term; a codebook stores the view terms."""
+        conv = self.ior_conv[0]
+        c = view_features.shape[1]
+        return F.conv2d(view_features, conv.weight[:, c:], stride=conv.stride,
+                        padding=conv.padding)
+
+    def inplane_from_terms(self, query_features: torch.Tensor, view_terms: torch.Tensor
+                           ) -> torch.Tensor:
+        """(B, 2) unit ``(cos θ, sin θ)`` from query feature maps (B or 1, C, S/8, S/8) and
+        view terms (B, C/8, S/16, S/16) of :meth:`inplane_view_terms`."""
+        conv = self.ior_conv[0]
+        c = query_features.shape[1]
+        query_terms = F.conv2d(query_features, conv.weight[:, :c], stride=conv.stride,
+                               padding=conv.padding)
+        x = self.ior_conv[1:](query_terms + view_terms.to(query_terms.dtype))
         return F.normalize(self.ior_fc(x.flatten(1)), dim=1)
 
     def verify(self, query_features: torch.Tensor, rotated_view_features: torch.Tensor

@@ -45,6 +45,7 @@ VARIANTS = {
 
 _RSS_PROBE = """
 import json, sys
+import numpy as np
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.estimator import PoseEstimator
 from ove6d.pretrained import load_pretrained
@@ -62,8 +63,9 @@ for object_id in ids:
     estimator.codebook(object_id)
 opened = rss_mb()
 codebook = estimator.codebook(ids[0])
-features = codebook.features[:50].astype("float32")  # what one query reads: its top-K rows
-images = codebook.images[:50].astype("float32")
+top = np.arange(50)  # what one query reads: its top-K rows
+terms = codebook.inplane_terms[top].astype("float32")
+images = codebook.crops.rows(top)
 similarity = codebook.embeddings @ codebook.embeddings[0]
 queried = rss_mb()
 print(json.dumps({"objects": len(ids), "base_mb": base, "opened_mb": opened,

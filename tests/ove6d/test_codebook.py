@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from ove6d.codebook import (
+    CropStore,
     build_codebook,
     dequantize_crops,
     load_codebook,
@@ -26,18 +27,52 @@ def test_codebook_round_trips_through_disk(tmp_path, network):
     obj = make_object("can", 3)
     codebook = build_codebook(network, obj, views=40)
     assert codebook.embeddings.shape == (40, 64)
-    assert codebook.features.dtype == np.float16 and len(codebook.features) == 40
+    assert codebook.inplane_terms.dtype == np.float16 and len(codebook.inplane_terms) == 40
+    assert len(codebook.crops) == 40
     np.testing.assert_allclose(np.linalg.norm(codebook.embeddings, axis=1), 1.0, rtol=1e-5)
     folder = save_codebook(codebook, tmp_path / "can")
     back = load_codebook(folder, weights_id="test-weights")
     np.testing.assert_array_equal(back.embeddings, codebook.embeddings)
-    np.testing.assert_array_equal(back.features[7], codebook.features[7])
+    np.testing.assert_array_equal(back.inplane_terms[7], codebook.inplane_terms[7])
     np.testing.assert_allclose(back.rotations, codebook.rotations)
-    np.testing.assert_array_equal(back.images[5], codebook.images[5])
+    np.testing.assert_array_equal(back.crops.rows([5, 0]), codebook.crops.rows([5, 0]))
     assert back.meta["mesh_hash"] == obj.mesh_hash and back.object_id == obj.name
     assert back.model.symmetry.kind == "continuous"
     assert abs(back.model.mesh.volume - obj.mesh.volume) < 1e-3 * obj.mesh.volume
-    assert isinstance(back.features, np.memmap)
+    assert isinstance(back.inplane_terms, np.memmap) and isinstance(back.crops.data, np.memmap)
+
+
+def test_stored_inplane_terms_give_the_in_plane_head_of_the_full_feature_maps(network):
+    """A codebook keeps each view's share of the in-plane head's first convolution, not its
+    feature map; the head's answer must be the one it gives on the feature maps."""
+    import torch
+
+    from ove6d.network import encode
+
+    codebook = build_codebook(network, make_object("mug", 2), views=12)
+    crops = codebook.crops.rows(np.arange(12)).astype(np.float32) / 127.5
+    _, features = encode(network, crops, keep_features=True)
+    query = torch.from_numpy(features[3:4]).expand(12, -1, -1, -1)
+    with torch.no_grad():
+        full = network.inplane(query, torch.from_numpy(features))
+        stored = network.inplane_from_terms(
+            query[:1], torch.from_numpy(codebook.inplane_terms.astype(np.float32)))
+    np.testing.assert_allclose(stored.numpy(), full.numpy(), atol=2e-3)
+
+
+def test_crop_store_is_lossless_and_refuses_damaged_crops():
+    rng = np.random.default_rng(0)
+    images = (rng.random((6, 16, 16)) < 0.3) * rng.integers(1, 256, (6, 16, 16))
+    store = CropStore.compress(images.astype(np.uint8))
+    np.testing.assert_array_equal(store.rows([4, 1, 4]), images[[4, 1, 4]])
+    assert store.offsets[0] == 0 and len(store) == 6
+    damaged = store.data.copy()
+    damaged[store.offsets[2] + 3 : store.offsets[3]] ^= 0xFF
+    with pytest.raises(ValueError, match="crop 2 is damaged"):
+        CropStore(damaged, store.offsets, 16).rows([2])
+    bomb = CropStore.compress(np.zeros((1, 64, 64), np.uint8))  # decompresses past 16 × 16
+    with pytest.raises(ValueError, match="crop 0 is damaged"):
+        CropStore(bomb.data, bomb.offsets, 16).rows([0])
 
 
 def test_codebook_views_cover_the_sphere(network):
@@ -51,8 +86,8 @@ def test_foreign_and_corrupt_codebooks_are_refused(tmp_path, network):
                            tmp_path / "box")
     with pytest.raises(ValueError, match="other-weights|made with weights"):
         load_codebook(folder, weights_id="other-weights")
-    (folder / "features.npy").write_bytes(b"garbage")
-    with pytest.raises(ValueError, match="features.npy"):
+    (folder / "inplane_terms.npy").write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="inplane_terms.npy"):
         load_codebook(folder)
     (folder / "meta.json").write_text(json.dumps({"format": 99}))
     with pytest.raises(ValueError, match="not an OVE6D codebook"):
@@ -65,12 +100,12 @@ def test_every_array_is_checked_against_its_checksum(tmp_path, network):
     folder = save_codebook(build_codebook(network, make_object("box", 3), views=10),
                            tmp_path / "box")
     load_codebook(folder, full_check=True)
-    features = np.load(folder / "features.npy", mmap_mode="r+")
-    features[3, 0, 0, 0] += 1  # a flipped value in a memory-mapped array
-    features.flush()
-    del features
+    terms = np.load(folder / "inplane_terms.npy", mmap_mode="r+")
+    terms[3, 0, 0, 0] += 1  # a flipped value in a memory-mapped array
+    terms.flush()
+    del terms
     load_codebook(folder)  # the quick check reads only what opening reads
-    with pytest.raises(ValueError, match="features.npy: checksum mismatch"):
+    with pytest.raises(ValueError, match="inplane_terms.npy: checksum mismatch"):
         load_codebook(folder, full_check=True)
     embeddings = np.load(folder / "embeddings.npy")
     embeddings[0, 0] = 0.5
@@ -101,11 +136,12 @@ def test_damaged_meta_json_is_named(tmp_path, network, text):
 def test_truncated_arrays_and_a_changed_mesh_are_refused(tmp_path, network):
     folder = save_codebook(build_codebook(network, make_object("box", 3), views=10),
                            tmp_path / "box")
-    data = (folder / "features.npy").read_bytes()
-    (folder / "features.npy").write_bytes(data[: len(data) // 2])
-    with pytest.raises(ValueError, match="features.npy"):
-        load_codebook(folder)
-    (folder / "features.npy").write_bytes(data)
+    for name in ("inplane_terms.npy", "images.npy"):
+        data = (folder / name).read_bytes()
+        (folder / name).write_bytes(data[: len(data) // 2])
+        with pytest.raises(ValueError, match=name):
+            load_codebook(folder)
+        (folder / name).write_bytes(data)
     load_codebook(folder)
     with open(folder / "mesh.ply", "a") as f:
         f.write("\n")

@@ -88,7 +88,7 @@ def test_a_writer_killed_while_saving_its_first_version_leaves_nothing_listed(tm
 
     def save_then_die(path, array):
         real_save(path, array)
-        if str(path).endswith("features.npy"):
+        if str(path).endswith("inplane_terms.npy"):
             raise Killed
 
     monkeypatch.setattr(np, "save", save_then_die)

@@ -131,15 +131,15 @@ def test_codebook_list_and_check_name_damaged_entries(tmp_path, capsys):
         assert main(["codebook", "add", "--db-dir", db, "--family", family, "--seed", "9",
                      "--views", "20"]) == 0
     assert main(["codebook", "check", "--db-dir", db]) == 0
-    features = next((tmp_path / "db" / "box-00009").glob("v-*")) / "features.npy"
-    features.write_bytes(features.read_bytes()[:-4] + b"\x00\x7c\x00\x7c")  # bytes changed
+    terms = next((tmp_path / "db" / "box-00009").glob("v-*")) / "inplane_terms.npy"
+    terms.write_bytes(terms.read_bytes()[:-4] + b"\x00\x7c\x00\x7c")  # bytes changed
     capsys.readouterr()
-    assert main(["codebook", "list", "--db-dir", db]) == 0  # the quick check reads no features
+    assert main(["codebook", "list", "--db-dir", db]) == 0  # the quick check reads no terms
     assert "blob-00009" in capsys.readouterr().out
     assert main(["codebook", "check", "--db-dir", db]) == 1
     out = capsys.readouterr()
     assert "blob-00009               ok" in out.out
-    assert "box-00009" in out.err and "features.npy: checksum mismatch" in out.err
+    assert "box-00009" in out.err and "inplane_terms.npy: checksum mismatch" in out.err
     (next((tmp_path / "db" / "blob-00009").glob("v-*")) / "meta.json").write_text("{}")
     assert main(["codebook", "list", "--db-dir", db]) == 0
     out = capsys.readouterr()
