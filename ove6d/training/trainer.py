@@ -5,7 +5,8 @@ between the paper's margin ranking and in-batch InfoNCE. Adam, cosine learning r
 1e-3 -> 1e-5, weight decay 1e-5. Batch k is drawn from ``default_rng([seed, k])`` so a resumed
 run sees exactly the batches it would have seen. Checkpoints: ``model.safetensors``,
 ``optimizer.safetensors`` and ``state.json`` in the run folder, every few minutes; a log
-``train_log.csv``. Nothing is unpickled on load.
+``train_log.csv``. Nothing is unpickled on load. Under ``torchrun`` the ranks share each batch
+and compute the step one process would (:mod:`ove6d.training.distributed`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import csv
 import json
 import logging
 import math
+import os
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
@@ -23,6 +25,7 @@ from typing import Literal
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
+from torch import nn
 from tqdm import tqdm
 
 from ove6d.config import check_fields
@@ -30,8 +33,10 @@ from ove6d.files import write_atomically
 from ove6d.network import PRESETS, NetworkConfig, OVE6DNet, angle_to_cos_sin, rotate_images
 from ove6d.objects.library import make_object, split_keys
 from ove6d.pretrained import load_network, weights_path
+from ove6d.training import distributed
 from ove6d.training.augment import AugmentConfig
 from ove6d.training.datagen import load_shard, shard_paths
+from ove6d.training.distributed import World
 from ove6d.training.losses import (
     inplane_loss,
     verification_loss,
@@ -107,12 +112,16 @@ def validate(model: OVE6DNet, batches: list[dict[str, torch.Tensor]], config: Tr
 
 class _Batches(torch.utils.data.IterableDataset):
     """Batches ``start, start + 1, ...``: read from shards, or rendered in whichever process
-    iterates."""
+    iterates (this rank's share of each, see :meth:`TripletSampler.sample`)."""
 
     def __init__(self, per_family: int, input_size: int, triplets: TripletConfig,
-                 augment: AugmentConfig, seed: int, start: int, data: str = "") -> None:
+                 augment: AugmentConfig, seed: int, start: int, data: str = "",
+                 world: World = distributed.ALONE) -> None:
+        if data and world.size > 1:
+            raise ValueError("--data shards hold whole batches; data-parallel training renders "
+                             "its batches (leave out --data under torchrun)")
         self.args = (per_family, input_size, triplets, augment)
-        self.seed, self.start = seed, start
+        self.seed, self.start, self.world = seed, start, world
         self.shards = shard_paths(data, input_size) if data else []
 
     def __iter__(self) -> Iterator[dict[str, np.ndarray]]:
@@ -124,13 +133,15 @@ class _Batches(torch.utils.data.IterableDataset):
         sampler = TripletSampler(training_objects(per_family), input_size, triplets,
                                  augment)
         while True:
-            yield sampler.sample(np.random.default_rng([self.seed, step])).to_arrays()
+            rng = np.random.default_rng([self.seed, step])
+            yield sampler.sample(rng, self.world.rank, self.world.size).to_arrays()
             step += 1
 
 
-def compute_losses(model: OVE6DNet, batch: dict[str, torch.Tensor], config: TrainConfig
-                   ) -> dict[str, torch.Tensor]:
-    """All three losses and their weighted sum for one batch (see the module docstring)."""
+def compute_losses(model: OVE6DNet, batch: dict[str, torch.Tensor], config: TrainConfig,
+                   world: World = distributed.ALONE) -> dict[str, torch.Tensor]:
+    """All three losses and their weighted sum for one batch (see the module docstring); in a
+    ``world`` of several ranks, ``batch`` is this rank's share and InfoNCE spans the whole."""
     anchors = batch["anchors"].unsqueeze(1)
     queries = batch["queries"].unsqueeze(1)
     n = len(anchors)
@@ -140,7 +151,10 @@ def compute_losses(model: OVE6DNet, batch: dict[str, torch.Tensor], config: Trai
     e_anchor, e_query = model.embed(f_anchor).float(), model.embed(f_query).float()
     negative = batch["negative"]
     if config.vp_loss == "infonce":
-        vp = viewpoint_infonce_loss(e_query, e_anchor, batch["ignore"], config.temperature)
+        ignore = distributed.gather_ignore(batch["ignore"], batch["object_index"], world)
+        vp = viewpoint_infonce_loss(distributed.gather_rows(e_query, world),
+                                    distributed.gather_rows(e_anchor, world), ignore,
+                                    config.temperature)
     else:
         vp = viewpoint_margin_loss(e_anchor, e_query, e_anchor[negative], config.margin)
     true = angle_to_cos_sin(batch["theta_rad"])
@@ -154,15 +168,39 @@ def compute_losses(model: OVE6DNet, batch: dict[str, torch.Tensor], config: Trai
     return {"loss": total, "vp": vp, "ocv": ocv, "ior": ior}
 
 
+class _Losses(nn.Module):
+    """:func:`compute_losses` as a module, for ``DistributedDataParallel`` to wrap."""
+
+    def __init__(self, model: OVE6DNet, config: TrainConfig, world: World) -> None:
+        super().__init__()
+        self.model, self.config, self.world = model, config, world
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return compute_losses(self.model, batch, self.config, self.world)
+
+
 def train(config: TrainConfig, triplets: TripletConfig | None = None,
           augment: AugmentConfig | None = None) -> Path:
-    """Train (or resume) into ``config.out_dir``; returns the run folder."""
+    """Train (or resume) into ``config.out_dir``; returns the run folder. Under ``torchrun``,
+    every rank calls this (see :mod:`ove6d.training.distributed`)."""
     triplets = triplets or TripletConfig()
-    augment = augment or AugmentConfig()
+    world = distributed.world_from_env()
+    if triplets.objects_per_batch % world.size:
+        raise ValueError(f"{world.size} ranks cannot share the {triplets.objects_per_batch} "
+                         f"objects of a batch evenly (--objects-per-batch)")
+    distributed.start(world)
+    try:
+        return _train(config, triplets, augment or AugmentConfig(), world)
+    finally:
+        distributed.stop(world)
+
+
+def _train(config: TrainConfig, triplets: TripletConfig, augment: AugmentConfig,
+           world: World) -> Path:
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if config.threads:
-        torch.set_num_threads(config.threads)
+    if config.threads or world.local_size > 1:
+        torch.set_num_threads(config.threads or max(1, (os.cpu_count() or 1) // world.local_size))
     torch.manual_seed(config.seed)
     net_config = PRESETS[config.preset]
     model = OVE6DNet(net_config).to(memory_format=torch.channels_last)
@@ -174,34 +212,29 @@ def train(config: TrainConfig, triplets: TripletConfig | None = None,
     if step >= config.steps:
         _log.info("%s: already trained for %d steps", out, step)
         return out
+    losses_of = _Losses(model, config, world)
+    if world.size > 1:
+        distributed.synchronise_batch_norm(model, world)
+        losses_of = torch.nn.parallel.DistributedDataParallel(losses_of)
     data = _Batches(config.per_family, net_config.input_size, triplets, augment,
-                    config.seed, step, config.data)
+                    config.seed, step, config.data, world)
     # Workers are spawned, not forked: a forked child inherits this process's GL state and
     # hangs creating its own EGL context.
     loader = torch.utils.data.DataLoader(
         data, batch_size=None, num_workers=config.workers,
         prefetch_factor=4 if config.workers else None,
         multiprocessing_context="spawn" if config.workers else None)
-    log_path = out / "train_log.csv"
-    new_log = not log_path.exists()
-    log_file = log_path.open("a", newline="")
-    log = csv.writer(log_file)
-    if new_log:
-        log.writerow(["step", "wall_s", "lr", "loss", "vp", "ocv", "ior", "images_per_s",
-                      "val_loss", "val_vp", "val_ocv", "val_ior", "val_top1"])
-    val_sampler = TripletSampler(training_objects(2, "val"), net_config.input_size, triplets,
-                                 augment)
-    val_rngs = [np.random.default_rng([config.seed, 1_000_000_007, i]) for i in range(2)]
-    val_batches = [{k: torch.as_tensor(v) for k, v in val_sampler.sample(rng).to_arrays().items()}
-                   for rng in val_rngs]
-    val_sampler.close()
+    log = _Log(out / "train_log.csv") if world.main else None
+    val_batches = (_validation_batches(net_config.input_size, triplets, augment, config.seed)
+                   if world.main else [])
     start = time.perf_counter()
     last_checkpoint = start
     previous_wall = _previous_wall(out)
     meter: dict[str, float] = {}
     images = 0
     model.train()
-    bar = tqdm(total=config.steps, initial=step, desc="train", unit="step", dynamic_ncols=True)
+    bar = tqdm(total=config.steps, initial=step, desc="train", unit="step", dynamic_ncols=True,
+               disable=not world.main)
     try:
         for arrays in loader:
             if step >= config.steps:
@@ -211,35 +244,30 @@ def train(config: TrainConfig, triplets: TripletConfig | None = None,
                 group["lr"] = lr
             batch = {k: torch.as_tensor(v) for k, v in arrays.items()}
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=config.bf16):
-                losses = compute_losses(model, batch, config)
+                losses = losses_of(batch)
             optimizer.zero_grad(set_to_none=True)
             losses["loss"].backward()
             optimizer.step()
             step += 1
-            images += 2 * len(batch["anchors"])
+            images += 2 * len(batch["anchors"]) * world.size
             for k, v in losses.items():
                 meter[k] = meter.get(k, 0.0) + v.item()
             bar.update(1)
             now = time.perf_counter()
             if step % config.log_every == 0:
-                rows = {k: v / config.log_every for k, v in meter.items()}
-                rate = images / max(now - start, 1e-9)
-                val = []
-                if step % config.val_every == 0 or step == config.steps:
-                    scores = validate(model, val_batches, config)
-                    val = [f"{scores[k]:.5f}" for k in ("loss", "vp", "ocv", "ior", "top1")]
-                    bar.write(f"step {step}: validation top-1 {scores['top1']:.3f}, "
-                              f"vp {scores['vp']:.3f}, ior {scores['ior']:.3f}")
-                log.writerow([step, round(previous_wall + now - start, 1), f"{lr:.3e}",
-                              *(f"{rows[k]:.5f}" for k in ("loss", "vp", "ocv", "ior")),
-                              round(rate, 1), *val])
-                log_file.flush()
-                bar.set_postfix(loss=f"{rows['loss']:.3f}", vp=f"{rows['vp']:.3f}",
-                                ior=f"{rows['ior']:.3f}")
+                rows = distributed.mean_over_ranks(
+                    {k: v / config.log_every for k, v in meter.items()}, world)
                 meter = {}
-            out_of_time = (config.max_minutes and now - start > 60 * config.max_minutes) or \
-                step == config.stop_at
-            if now - last_checkpoint > 60 * config.checkpoint_minutes or out_of_time:
+                if world.main:
+                    scores = (validate(model, val_batches, config)
+                              if step % config.val_every == 0 or step == config.steps else None)
+                    log.write(step, round(previous_wall + now - start, 1), lr, rows,
+                              images / max(now - start, 1e-9), scores, bar)
+            out_of_time = distributed.any_rank(
+                bool(config.max_minutes and now - start > 60 * config.max_minutes)
+                or step == config.stop_at, world)
+            if world.main and (now - last_checkpoint > 60 * config.checkpoint_minutes
+                               or out_of_time):
                 save_checkpoint(out, model, optimizer, step, config, net_config, triplets,
                                 augment, previous_wall + now - start)
                 last_checkpoint = now
@@ -248,10 +276,55 @@ def train(config: TrainConfig, triplets: TripletConfig | None = None,
                 break
     finally:
         bar.close()
-        log_file.close()
-    save_checkpoint(out, model, optimizer, step, config, net_config, triplets, augment,
-                    previous_wall + time.perf_counter() - start)
+        if log is not None:
+            log.close()
+    if world.main:
+        save_checkpoint(out, model, optimizer, step, config, net_config, triplets, augment,
+                        previous_wall + time.perf_counter() - start)
     return out
+
+
+class _Log:
+    """``train_log.csv``: one row every ``log_every`` steps, validation columns when run."""
+
+    COLUMNS = ["step", "wall_s", "lr", "loss", "vp", "ocv", "ior", "images_per_s", "val_loss",
+               "val_vp", "val_ocv", "val_ior", "val_top1"]
+
+    def __init__(self, path: Path) -> None:
+        new = not path.exists()
+        self.file = path.open("a", newline="")
+        self.csv = csv.writer(self.file)
+        if new:
+            self.csv.writerow(self.COLUMNS)
+
+    def write(self, step: int, wall_s: float, lr: float, rows: dict[str, float],
+              images_per_s: float, scores: dict[str, float] | None, bar: tqdm) -> None:
+        val = []
+        if scores is not None:
+            val = [f"{scores[k]:.5f}" for k in ("loss", "vp", "ocv", "ior", "top1")]
+            bar.write(f"step {step}: validation top-1 {scores['top1']:.3f}, "
+                      f"vp {scores['vp']:.3f}, ior {scores['ior']:.3f}")
+        self.csv.writerow([step, wall_s, f"{lr:.3e}",
+                           *(f"{rows[k]:.5f}" for k in ("loss", "vp", "ocv", "ior")),
+                           round(images_per_s, 1), *val])
+        self.file.flush()
+        bar.set_postfix(loss=f"{rows['loss']:.3f}", vp=f"{rows['vp']:.3f}",
+                        ior=f"{rows['ior']:.3f}")
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _validation_batches(input_size: int, triplets: TripletConfig, augment: AugmentConfig,
+                        seed: int) -> list[dict[str, torch.Tensor]]:
+    """Two fixed batches of validation-split objects."""
+    sampler = TripletSampler(training_objects(2, "val"), input_size, triplets, augment)
+    try:
+        return [{k: torch.as_tensor(v) for k, v in sampler.sample(
+                    np.random.default_rng([seed, 1_000_000_007, i])).to_arrays().items()}
+                for i in range(2)]
+    finally:
+        sampler.close()
 
 
 def _cosine_lr(step: int, config: TrainConfig) -> float:

@@ -94,19 +94,36 @@ class TripletSampler:
         sampler's own (used when ``rng`` is given)."""
         return self.views.render_crops(index, R, distance_m, rng, augment or self.augment)
 
-    def sample(self, rng: np.random.Generator) -> TripletBatch:
+    def sample(self, rng: np.random.Generator, part: int = 0, parts: int = 1) -> TripletBatch:
+        """A batch of ``objects_per_batch`` blocks, one per chosen object, each rendered from
+        its own seed stream (drawn from ``rng`` with the objects); ``part`` of ``parts``: only
+        that contiguous share of the blocks (a rank's share under data-parallel training; the
+        parts of one ``rng`` state together are the whole batch).
+
+        Raises:
+            ValueError: ``parts`` does not divide ``objects_per_batch``, or ``part`` is not
+                below ``parts``.
+        """
         cfg = self.config
+        if parts < 1 or cfg.objects_per_batch % parts or not 0 <= part < parts:
+            raise ValueError(f"part {part} of {parts}: the parts must split the "
+                             f"{cfg.objects_per_batch} objects of a batch evenly")
         chosen = rng.choice(len(self.objects), size=cfg.objects_per_batch,
                             replace=len(self.objects) < cfg.objects_per_batch)
-        blocks = []
-        for index in chosen:
-            R = _anchor_rotations(rng, cfg.views_per_object, cfg.hard_fraction)
-            theta = rng.uniform(-np.pi, np.pi, size=len(R))
-            distance = rng.uniform(*cfg.distance_factors) * self.views.diameters[index]
-            V, R_virtual = self.render_crops(index, R, distance)
-            Q, _ = self.render_crops(index, inplane_rotation(theta) @ R, distance, rng)
-            blocks.append(ViewBlock(int(index), V, Q, theta, R_virtual))
+        seeds = rng.integers(0, 2**63, size=len(chosen))
+        share = cfg.objects_per_batch // parts
+        blocks = [self._block(int(chosen[j]), np.random.default_rng(seeds[j]))
+                  for j in range(part * share, (part + 1) * share)]
         return assemble_batch(blocks, self.objects, cfg.same_view_deg)
+
+    def _block(self, index: int, rng: np.random.Generator) -> ViewBlock:
+        cfg = self.config
+        R = _anchor_rotations(rng, cfg.views_per_object, cfg.hard_fraction)
+        theta = rng.uniform(-np.pi, np.pi, size=len(R))
+        distance = rng.uniform(*cfg.distance_factors) * self.views.diameters[index]
+        V, R_virtual = self.render_crops(index, R, distance)
+        Q, _ = self.render_crops(index, inplane_rotation(theta) @ R, distance, rng)
+        return ViewBlock(index, V, Q, theta, R_virtual)
 
     def close(self) -> None:
         self.views.close()
