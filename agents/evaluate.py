@@ -30,8 +30,12 @@ from agents.scripted import ScriptedGraspPolicy, ScriptedPickPolicy, episode_inp
 from agents.train import ENVS, GRASP_ENV, load_policy, run_config
 from envs.goal_wrapper import GoalPickWrapper
 from envs.scene import ClutterLevel
+from ove6d.config import add_config_arguments, config_from_args
+from ove6d.parallel import ParallelConfig, chunks, parallel_map, parallelism
 
 SCRIPTED = "scripted"
+PARTS_PER_WORKER = 4
+"""With Ray, the episodes of a run are cut into this many parts per worker."""
 
 
 @dataclass(frozen=True)
@@ -56,50 +60,68 @@ class Agent:
 def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int = 10_000,
                  views: int | None = None, objects_max: int | None = None,
                  objects: str = "test", clutter: str = "light", progress: bool = True,
-                 min_score: float | None = None) -> dict:
+                 min_score: float | None = None, parallel: ParallelConfig | None = None) -> dict:
     """Play ``episodes`` seeded episodes (seeds ``seed``, ``seed + 1``, …); success and the
     pose estimate's statistics at the start of each episode. Scenes of the ``clutter`` preset,
     their object count capped by ``objects_max`` (None: the preset's); ``min_score`` overrides
-    the estimator's threshold of a valid pose (None: its default)."""
+    the estimator's threshold of a valid pose (None: its default). With Ray (``parallel``),
+    parts of the seeds are played by parallel tasks, each with its own environment (an
+    episode depends on its seed only)."""
     if agent.learned and env_id not in agent.env_ids():
         raise ValueError(f"{agent.name} acts in {agent.env_ids()[0]}, not {env_id}")
-    if agent.learned:
-        policy = load_policy(agent.name)
-    else:
-        policy = ScriptedGraspPolicy() if env_id == GRASP_ENV else ScriptedPickPolicy()
-    goal = agent.learned and env_id != GRASP_ENV  # a per-step pick policy: goal-conditioned
-    env: gym.Env = make_env(env_id, poses, views=views, objects_max=objects_max,
-                            clutter=clutter, objects=objects, progress=progress,
-                            min_score=min_score, target_only=goal,
-                            every_k_steps=agent.run["config"]["every_k_steps"] if goal else None)
-    if agent.learned:
-        env = GoalPickWrapper(env) if goal else GraspFrameWrapper(env)
-    log, start = [], time.perf_counter()
-    bar = tqdm(range(episodes), desc=f"{Path(agent.name).name} {env_id} {poses}",
-               unit="episode", disable=not progress)
-    for episode in bar:
-        observation, info = env.reset(seed=seed + episode)
-        estimate = info["pose_estimate"]
-        if not agent.learned:
-            policy.reset(*episode_inputs(env, info))
-        done = False
-        while not done:
-            action = (policy.predict(observation, deterministic=True)[0] if agent.learned
-                      else policy(observation))
-            observation, _, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-        log.append({"seed": seed + episode, "target": info["target_name"],
-                    "success": bool(info["is_success"]), "divergence": info["divergence"],
-                    **{k: estimate.get(k) for k in ("status", "valid", "add_correct",
-                                                    "translation_error_m",
-                                                    "rotation_error_deg", "time_ms")}})
-    env.close()
+    parallel = parallel or ParallelConfig()
+    settings = {"views": views, "objects_max": objects_max, "clutter": clutter,
+                "objects": objects, "min_score": min_score}
+    parts = chunks(episodes, 1 if not parallel.uses_ray
+                   else PARTS_PER_WORKER * parallelism(parallel))
+    start = time.perf_counter()
+    logs = parallel_map(_play, [(agent, env_id, poses, range(seed + p.start, seed + p.stop),
+                                 settings, progress and not parallel.uses_ray)
+                                for p in parts], parallel, desc=f"{env_id} {poses}", unit="part")
+    log = [entry for part in logs for entry in part]
     return {"policy": agent.name, "env": env_id, "poses": poses, "clutter": clutter,
             "episodes": episodes,
             "success_rate": float(np.mean([e["success"] for e in log])),
             "diverged": sum(e["divergence"] is not None for e in log),
             "pose_errors": pose_statistics(log), "seconds": time.perf_counter() - start,
             "per_episode": log}
+
+
+def _play(work: tuple[Agent, str, str, range, dict, bool]) -> list[dict]:
+    """The episodes of some seeds in one environment (a Ray task, or the whole run here)."""
+    agent, env_id, poses, seeds, settings, progress = work
+    if agent.learned:
+        policy = load_policy(agent.name)
+    else:
+        policy = ScriptedGraspPolicy() if env_id == GRASP_ENV else ScriptedPickPolicy()
+    goal = agent.learned and env_id != GRASP_ENV  # a per-step pick policy: goal-conditioned
+    env: gym.Env = make_env(env_id, poses, progress=progress, target_only=goal,
+                            every_k_steps=agent.run["config"]["every_k_steps"] if goal else None,
+                            **settings)
+    if agent.learned:
+        env = GoalPickWrapper(env) if goal else GraspFrameWrapper(env)
+    log = []
+    try:
+        for seed in tqdm(seeds, desc=f"{Path(agent.name).name} {env_id} {poses}",
+                         unit="episode", disable=not progress):
+            observation, info = env.reset(seed=seed)
+            estimate = info["pose_estimate"]
+            if not agent.learned:
+                policy.reset(*episode_inputs(env, info))
+            done = False
+            while not done:
+                action = (policy.predict(observation, deterministic=True)[0] if agent.learned
+                          else policy(observation))
+                observation, _, terminated, truncated, info = env.step(action)
+                done = terminated or truncated
+            log.append({"seed": seed, "target": info["target_name"],
+                        "success": bool(info["is_success"]), "divergence": info["divergence"],
+                        **{k: estimate.get(k) for k in ("status", "valid", "add_correct",
+                                                        "translation_error_m",
+                                                        "rotation_error_deg", "time_ms")}})
+    finally:
+        env.close()
+    return log
 
 
 def pose_statistics(log: list[dict]) -> dict:
@@ -180,6 +202,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="estimated poses scoring less are not valid (default: the "
                              "estimator's, 0.8; 0: every estimate)")
     parser.add_argument("--out-dir", default="outputs/evaluate")
+    add_config_arguments(parser, ParallelConfig)
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
@@ -192,7 +215,8 @@ def main(argv: list[str] | None = None) -> int:
                 for poses in args.poses:
                     results.append(run_episodes(agent, env_id, poses, args.episodes, args.seed,
                                                 args.views, args.objects_max,
-                                                clutter=args.clutter, min_score=args.min_score))
+                                                clutter=args.clutter, min_score=args.min_score,
+                                                parallel=config_from_args(ParallelConfig, args)))
     except ValueError as error:
         parser.error(str(error))
     out = Path(args.out_dir)

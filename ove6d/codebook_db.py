@@ -23,15 +23,17 @@ starting with ``.``. POSIX only (``fcntl``).
 from __future__ import annotations
 
 import fcntl
+import functools
 import logging
 import os
 import re
 import secrets
 import shutil
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Literal
 
 from ove6d.codebook import (
     Codebook,
@@ -43,6 +45,8 @@ from ove6d.codebook import (
 from ove6d.files import write_atomically
 from ove6d.mesh import ObjectModel
 from ove6d.network import OVE6DNet
+from ove6d.parallel import ParallelConfig, parallel_map
+from ove6d.pretrained import load_network, weights_path
 
 log = logging.getLogger(__name__)
 OBJECT_ID = re.compile(r"[A-Za-z0-9_\-][A-Za-z0-9._\-]{0,127}")
@@ -230,3 +234,44 @@ class CodebookDatabase:
             finally:
                 fcntl.flock(handle, fcntl.LOCK_UN)
 
+
+
+StoreMode = Literal["ensure", "add", "overwrite"]
+
+
+def store_codebooks(weights: str, db_dir: str | Path,
+                    objects: Sequence[ObjectModel | Callable[[], ObjectModel]], views: int,
+                    parallel: ParallelConfig | None = None, mode: StoreMode = "ensure"
+                    ) -> list[tuple[str, bool]]:
+    """Codebooks of every object with the network ``weights`` (a shipped name or a file), built
+    here one after another, or as parallel Ray tasks (one writer per object id; the
+    database's locks keep concurrent writers apart).
+
+    Args:
+        objects: models, or picklable functions that make one (then a mesh is loaded, and its
+            symmetry found, where its codebook is built).
+        mode: ``ensure`` (:meth:`CodebookDatabase.ensure`: up-to-date ones are kept), ``add``
+            (a taken id is an error) or ``overwrite`` (:meth:`CodebookDatabase.add`).
+
+    Returns:
+        ``(object id, whether it was (re)built)`` per object, in order.
+    """
+    work = [(weights, str(db_dir), obj, views, mode) for obj in objects]
+    return parallel_map(_ensure_one, work, parallel or ParallelConfig(), desc="codebooks",
+                        unit="object")
+
+
+def _ensure_one(work: tuple) -> tuple[str, bool]:
+    weights, db_dir, source, views, mode = work
+    obj = source if isinstance(source, ObjectModel) else source()
+    database, network = CodebookDatabase(db_dir), _network(weights)
+    if mode == "ensure":
+        return obj.name, database.ensure(network, obj, views, progress=True)
+    database.add(network, obj, views, overwrite=mode == "overwrite", progress=True)
+    return obj.name, True
+
+
+@functools.lru_cache(maxsize=1)
+def _network(weights: str) -> OVE6DNet:
+    """The network of ``weights``, loaded once per process."""
+    return load_network(weights_path(weights))

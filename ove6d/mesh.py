@@ -172,6 +172,21 @@ def _read_mesh_file(path: Path) -> trimesh.Trimesh | trimesh.Scene | trimesh.Poi
             raise ValueError(f"{path}: could not read mesh ({exc})") from exc
 
 
+def mesh_files(folder: str | Path) -> list[Path]:
+    """The mesh files (:data:`MESH_SUFFIXES`) directly in ``folder``, sorted by name.
+
+    Raises:
+        ValueError: ``folder`` is not a folder, or holds no mesh file.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ValueError(f"{folder}: not a folder")
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
+    if not files:
+        raise ValueError(f"{folder}: no mesh files ({', '.join(MESH_SUFFIXES)})")
+    return files
+
+
 def load_mesh(path: str | Path, units: str = "m", center: bool = True) -> trimesh.Trimesh:
     """Read OBJ/PLY/STL/GLB/GLTF/OFF into one triangle mesh in metres.
 

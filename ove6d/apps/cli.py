@@ -7,10 +7,12 @@ answer without loading torch, MuJoCo or Gymnasium.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import json
 import logging
 import sys
+import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
@@ -99,10 +101,19 @@ def _export_weights_parser(parser: argparse.ArgumentParser) -> Handler:
 
 
 def _codebook_parser(parser: argparse.ArgumentParser) -> Handler:
+    from ove6d.objects.library import SPLITS
+    from ove6d.parallel import ParallelConfig
+
     actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
-    add = actions.add_parser("add", help="build the codebook of a mesh or procedural object")
+    add = actions.add_parser("add", help="build the codebooks of a mesh, a folder of meshes, a "
+                                         "procedural object or a procedural pool")
     _add_db_dir(add)
     add.add_argument("--mesh", help="mesh file (OBJ/PLY/STL/GLB/OFF)")
+    add.add_argument("--meshes", help="folder: every mesh file in it (ids: the file stems); "
+                                      "up-to-date codebooks are kept, so a rerun resumes")
+    add.add_argument("--pool", choices=SPLITS, help="a procedural split's pool "
+                     "(--per-family objects a family); up-to-date codebooks are kept")
+    add.add_argument("--per-family", type=int, default=1, help="--pool: objects a family")
     add.add_argument("--units", default="mm", choices=["m", "cm", "mm"], help="mesh file units")
     add.add_argument("--object-id", help="id in the database (default: file stem)")
     add.add_argument("--symmetry", default="auto",
@@ -113,6 +124,7 @@ def _codebook_parser(parser: argparse.ArgumentParser) -> Handler:
     add.add_argument("--views", type=int, default=4000, help="codebook viewpoints N")
     add.add_argument("--weights", default=None, help="network weights (default: shipped)")
     add.add_argument("--overwrite", action="store_true", help="replace an existing codebook")
+    add_config_arguments(add, ParallelConfig)
     add.set_defaults(handler=_codebook_add)
     listing = actions.add_parser("list", help="objects in a database (and unusable entries)")
     _add_db_dir(listing)
@@ -247,26 +259,58 @@ def _export_weights(args: argparse.Namespace) -> int:
 
 
 def _codebook_add(args: argparse.Namespace) -> int:
-    from ove6d.codebook_db import CodebookDatabase
-    from ove6d.mesh import ObjectModel, load_object_model
-    from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
+    from ove6d.codebook_db import store_codebooks
+    from ove6d.parallel import ParallelConfig
+    from ove6d.pretrained import DEFAULT_WEIGHTS
 
-    if bool(args.mesh) == bool(args.family):
-        raise ValueError("give either --mesh or --family")
-    if args.mesh:
-        # The file's own frame: estimated poses come back in it.
-        obj = load_object_model(args.mesh, units=args.units, name=args.object_id, center=False)
-        obj = ObjectModel(obj.name, obj.mesh, _mesh_symmetry(args.symmetry, args.mesh, obj.mesh))
+    sources = [name for name in ("mesh", "meshes", "family", "pool") if getattr(args, name)]
+    if len(sources) != 1:
+        raise ValueError("give one of --mesh, --meshes, --family or --pool")
+    if args.per_family < 1:
+        raise ValueError(f"--per-family must be >= 1, got {args.per_family}")
+    if args.views < 1:
+        raise ValueError(f"--views must be >= 1, got {args.views}")
+    if args.object_id and not args.mesh:
+        raise ValueError("--object-id names the object of one --mesh")
+    one = bool(args.mesh or args.family)
+    start = time.perf_counter()
+    added = store_codebooks(args.weights or DEFAULT_WEIGHTS, args.db_dir, _objects_to_add(args),
+                            args.views, config_from_args(ParallelConfig, args),
+                            "overwrite" if args.overwrite else "add" if one else "ensure")
+    built = [name for name, was_built in added if was_built]
+    if one:
+        print(f"added {added[0][0]} ({args.views} views) in {time.perf_counter() - start:.1f} "
+              f"s to {args.db_dir}")
     else:
-        from ove6d.objects.library import make_object
-
-        obj = make_object(args.family, args.seed)
-    network = load_network(weights_path(args.weights or DEFAULT_WEIGHTS))
-    codebook = CodebookDatabase(args.db_dir).add(network, obj, args.views, args.overwrite,
-                                             progress=True)
-    print(f"added {obj.name} ({args.views} views, diameter {1000 * obj.diameter_m:.1f} mm) in "
-          f"{codebook.meta['build_seconds']:.1f} s to {args.db_dir}")
+        print(f"{len(built)} codebooks built, {len(added) - len(built)} already up to date, in "
+              f"{time.perf_counter() - start:.1f} s, in {args.db_dir}")
     return 0
+
+
+def _objects_to_add(args: argparse.Namespace) -> list:
+    """What ``codebook add`` builds: models, or functions that make them where they are built."""
+    from ove6d.mesh import mesh_files
+    from ove6d.objects.library import make_object, split_keys
+
+    if args.family:
+        return [functools.partial(make_object, args.family, args.seed)]
+    if args.pool:
+        return [functools.partial(make_object, f, s) for f, s in split_keys(args.pool,
+                                                                           args.per_family)]
+    if args.mesh:
+        return [functools.partial(mesh_object, args.mesh, args.units, args.symmetry,
+                                  args.object_id)]
+    return [functools.partial(mesh_object, str(p), args.units, args.symmetry)
+            for p in mesh_files(args.meshes)]
+
+
+def mesh_object(path: str, units: str, symmetry: str = "auto", object_id: str | None = None):
+    """A mesh file as an :class:`~ove6d.mesh.ObjectModel` in the file's own frame (estimated
+    poses come back in it), with its ``--symmetry`` (see :func:`_mesh_symmetry`)."""
+    from ove6d.mesh import ObjectModel, load_object_model
+
+    obj = load_object_model(path, units=units, name=object_id, center=False)
+    return ObjectModel(obj.name, obj.mesh, _mesh_symmetry(symmetry, path, obj.mesh))
 
 
 def _mesh_symmetry(choice: str, mesh_path: str, mesh):

@@ -16,12 +16,15 @@ from typing import Literal
 
 from envs.clutter_triplets import ClutterTripletConfig, ClutterTripletSampler
 from ove6d.config import check_fields
+from ove6d.parallel import ParallelConfig, chunks, parallel_map, parallelism
 from ove6d.training.augment import AugmentConfig
-from ove6d.training.datagen import write_shards
+from ove6d.training.datagen import open_shard_folder, shard_path, write_shards
 from ove6d.training.trainer import training_objects
 from ove6d.training.triplets import TripletConfig, TripletSampler
 
 Source = Literal["views", "clutter", "mixed"]
+PARTS_PER_WORKER = 4
+"""With Ray, the missing shards are cut into this many parts per worker."""
 
 
 @dataclass(frozen=True)
@@ -34,6 +37,7 @@ class DatagenConfig:
     source: Source = field(default="views", metadata={
         "help": "queries from object-centred views, clutter scenes, or both (alternating)"})
     scenes: ClutterTripletConfig = field(default_factory=ClutterTripletConfig)
+    parallel: ParallelConfig = field(default_factory=ParallelConfig)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -43,23 +47,45 @@ class DatagenConfig:
 
 def generate(config: DatagenConfig, triplets: TripletConfig | None = None,
              augment: AugmentConfig | None = None) -> Path:
-    """Write ``config.batches`` shards and ``dataset.json`` (existing shards are kept)."""
+    """Write ``config.batches`` shards and ``dataset.json`` (existing shards are kept); with Ray
+    (``config.parallel``) parts of the shards are written by parallel tasks (the same bytes:
+    shard k depends on ``seed`` and k only)."""
     triplets = triplets or TripletConfig()
     augment = augment or AugmentConfig()
     objects = training_objects(config.per_family)
-    samplers = []
-    if config.source in ("views", "mixed"):
-        samplers.append(TripletSampler(objects, config.input_size, triplets, augment))
-    if config.source in ("clutter", "mixed"):
-        samplers.append(ClutterTripletSampler(objects, config.input_size, config.scenes,
-                                              triplets, augment))
-    meta = {"datagen": asdict(config), "triplets": asdict(triplets), "augment": asdict(augment),
-            "sources": [type(s).__name__ for s in samplers],
+    meta = {"datagen": {k: v for k, v in asdict(config).items() if k != "parallel"},
+            "triplets": asdict(triplets), "augment": asdict(augment),
+            "sources": [type_.__name__ for type_ in _sampler_types(config.source)],
             "objects": [{"name": o.name, "family": o.family, "seed": o.seed,
                          "diameter_m": o.diameter_m, "symmetry": o.symmetry.to_json()}
                         for o in objects]}
+    out = open_shard_folder(config.out_dir, meta)
+    todo = [k for k in range(config.batches) if not shard_path(out, k).exists()]
+    parts = chunks(len(todo), 1 if not config.parallel.uses_ray
+                   else PARTS_PER_WORKER * parallelism(config.parallel))
+    parallel_map(_write_part, [(config, triplets, augment, [todo[i] for i in part])
+                               for part in parts], config.parallel, desc="datagen parts",
+                 unit="part")
+    return out
+
+
+def _sampler_types(source: Source) -> list[type]:
+    return ([TripletSampler] if source in ("views", "mixed") else []) + \
+        ([ClutterTripletSampler] if source in ("clutter", "mixed") else [])
+
+
+def _write_part(work: tuple[DatagenConfig, TripletConfig, AugmentConfig, list[int]]) -> None:
+    """Write some shards (a Ray task, or the whole run in this process)."""
+    config, triplets, augment, shards = work
+    objects = training_objects(config.per_family)
+    samplers = []
     try:
-        return write_shards(config.out_dir, samplers, config.batches, config.seed, meta)
+        for type_ in _sampler_types(config.source):
+            samplers.append(TripletSampler(objects, config.input_size, triplets, augment)
+                            if type_ is TripletSampler else
+                            ClutterTripletSampler(objects, config.input_size, config.scenes,
+                                                  triplets, augment))
+        write_shards(config.out_dir, samplers, shards, config.seed)
     finally:
         for sampler in samplers:
             sampler.close()

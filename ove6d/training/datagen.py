@@ -29,12 +29,9 @@ class BatchSampler(Protocol):
     def sample(self, rng: np.random.Generator) -> TripletBatch: ...
 
 
-def write_shards(out_dir: str | Path, samplers: Sequence[BatchSampler], batches: int, seed: int,
-                 meta: dict) -> Path:
-    """Write shards ``0 .. batches-1``: shard k is ``samplers[k % len(samplers)]``'s batch for
-    ``default_rng([seed, k])``, written atomically; shards already there are kept, so an
-    interrupted run resumes. ``meta`` (JSON-able, with ``meta["datagen"]["input_size"]``) goes
-    to ``dataset.json``.
+def open_shard_folder(out_dir: str | Path, meta: dict) -> Path:
+    """Create (or reopen) a shard folder and write its ``dataset.json``. ``meta`` is JSON-able,
+    with ``meta["datagen"]["input_size"]``.
 
     Raises:
         ValueError: the folder holds shards made with other settings (``meta`` differs in
@@ -49,13 +46,24 @@ def write_shards(out_dir: str | Path, samplers: Sequence[BatchSampler], batches:
         if _without_batches(old) != _without_batches(meta):
             raise ValueError(f"{out} holds shards made with other settings; use a new folder")
     write_atomically(meta_path, lambda p: Path(p).write_text(json.dumps(meta, indent=2)))
-    for k in tqdm(range(batches), desc="datagen", unit="batch"):
-        path = out / f"shard_{k:06d}.npz"
+    return out
+
+
+def shard_path(out_dir: str | Path, k: int) -> Path:
+    return Path(out_dir) / f"shard_{k:06d}.npz"
+
+
+def write_shards(out_dir: str | Path, samplers: Sequence[BatchSampler], shards: Sequence[int],
+                 seed: int) -> None:
+    """Write the shards ``shards``: shard k is ``samplers[k % len(samplers)]``'s batch for
+    ``default_rng([seed, k])``, written atomically; shards already there are kept, so an
+    interrupted run resumes, and writers of disjoint shards can run side by side."""
+    for k in tqdm(shards, desc="datagen", unit="batch"):
+        path = shard_path(out_dir, k)
         if path.exists():
             continue
         arrays = samplers[k % len(samplers)].sample(np.random.default_rng([seed, k])).to_arrays()
         write_atomically(path, partial(np.savez_compressed, **arrays))
-    return out
 
 
 def _without_batches(meta: dict) -> dict:

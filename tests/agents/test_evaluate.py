@@ -51,3 +51,13 @@ def test_min_score_reaches_the_estimator_of_the_wrapper():
     assert config.estimator.min_score == 0.0 and config.estimator.icp == "after"
     with pytest.raises(ValueError, match="min_score must be finite"):
         pose_config("estimated", min_score=float("nan"))
+
+
+def test_episodes_played_by_ray_tasks_are_the_serial_episodes(ray_workers):
+    serial, remote = (run_episodes(Agent("scripted"), "OVE6D/ClutterPick-v0", "gt", episodes=3,
+                                   objects_max=3, progress=False, parallel=parallel)
+                      for parallel in (None, ray_workers))
+    keys = ("seed", "target", "success", "divergence")
+    assert [[e[k] for k in keys] for e in remote["per_episode"]] == \
+           [[e[k] for k in keys] for e in serial["per_episode"]]
+    assert remote["success_rate"] == serial["success_rate"]

@@ -11,6 +11,7 @@ from ove6d.cache import default_codebook_dir
 from ove6d.config import check_fields
 from ove6d.estimator import EstimatorConfig
 from ove6d.objects.library import SPLITS, per_family_for
+from ove6d.parallel import ParallelConfig
 from ove6d.pretrained import DEFAULT_WEIGHTS
 
 Method = Literal["ove6d", "ove6d+icp", "histogram", "histogram+icp", "fpfh+ransac+icp",
@@ -64,6 +65,8 @@ class BenchConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig, metadata={
         "hide": ("icp", "retrieval")})  # the methods set these
     """OVE6D's cascade settings (icp and retrieval follow the method)."""
+    parallel: ParallelConfig = field(default_factory=ParallelConfig)
+    """Where codebooks are built and frames scored (here, or Ray tasks)."""
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -19,10 +19,8 @@ from envs.sensor import apply_depth_noise
 from ove6d.apps.clutter_bench.config import BenchConfig
 from ove6d.bop import BopDataset
 from ove6d.camera import Camera
-from ove6d.mesh import ObjectModel
+from ove6d.mesh import ObjectModel, mesh_files
 from ove6d.objects.library import SPLITS, load_user_object, make_object, split_keys
-
-MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".off")
 
 
 @dataclass(frozen=True)
@@ -58,24 +56,23 @@ def object_pool(config: BenchConfig) -> list[ObjectModel]:
     """The procedural split's objects, or every mesh file of a folder."""
     if config.objects in SPLITS:
         return [make_object(f, s) for f, s in split_keys(config.objects, config.pool_per_family())]
-    folder = Path(config.objects)
-    if not folder.is_dir():
+    if not Path(config.objects).is_dir():
         raise ValueError(f"--objects must be a split {SPLITS} or a folder, got {config.objects!r}")
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES)
-    if not files:
-        raise ValueError(f"no mesh files ({', '.join(MESH_SUFFIXES)}) in {folder}")
+    files = mesh_files(config.objects)
     # Collision pieces (CoACD, up to 30 s a mesh) and symmetries are cached by mesh hash.
     return [load_user_object(p, units=config.units)
             for p in tqdm(files, desc="user meshes", unit="mesh", leave=False)]
 
 
-def sim_frames(config: BenchConfig, pool: list, ids: dict[str, int]) -> Iterator[Frame]:
-    """Seeded clutter scenes (scene ``s`` from ``default_rng([seed, s])``), one image each;
-    every object at least ``min_visible`` visible is a target."""
+def sim_frames(config: BenchConfig, pool: list, ids: dict[str, int],
+               scenes: range | None = None) -> Iterator[Frame]:
+    """Seeded clutter scenes (scene ``s`` from ``default_rng([seed, s])``), one image each,
+    for ``s`` in ``scenes`` (default: all ``config.scenes``); every object at least
+    ``min_visible`` visible is a target."""
     camera = Camera.linemod()
     scene = ClutterScene(pool, config.scene_config(len(pool)), camera)
     try:
-        for s in range(config.scenes):
+        for s in range(config.scenes) if scenes is None else scenes:
             rng = np.random.default_rng([config.seed, s])
             scene.reset(rng)
             frame = scene.render()

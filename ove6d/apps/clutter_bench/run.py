@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 import time
-from dataclasses import asdict
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import cv2
@@ -12,96 +14,147 @@ from tqdm import tqdm
 
 from envs.masks import MASK_LEVELS, mask_degradation
 from ove6d.apps.clutter_bench.config import BenchConfig
-from ove6d.apps.clutter_bench.frames import bop_frames, object_pool, sim_frames
+from ove6d.apps.clutter_bench.frames import Frame, bop_frames, object_pool, sim_frames
 from ove6d.apps.clutter_bench.methods import Peers, make_estimators, run_method
 from ove6d.apps.clutter_bench.report import write_outputs
 from ove6d.apps.clutter_bench.scoring import aggregate, score_target
 from ove6d.bop import BopDataset, results_csv_name, write_results_csv
 from ove6d.camera import Camera
-from ove6d.codebook_db import CodebookDatabase
+from ove6d.codebook_db import CodebookDatabase, store_codebooks
+from ove6d.mesh import ObjectModel
+from ove6d.parallel import chunks, parallel_map, parallelism
 from ove6d.pretrained import load_network, weights_path
 from ove6d.render import MeshRenderer
 from ove6d.visualize import pose_overlay
 
+PARTS_PER_WORKER = 4
+"""With Ray, the frames are cut into this many parts per worker (uneven scenes even out)."""
+
+
+@dataclass(frozen=True)
+class _Source:
+    """Where the frames come from: the object pool, its integer ids, the image size, the
+    number of frames and, for a BOP dataset, the dataset and its images."""
+
+    pool: list[ObjectModel]
+    ids: dict[str, int]
+    size: tuple[int, int]
+    count: int
+    dataset: BopDataset | None = None
+    images: list[tuple[int, int]] | None = None
+
+    def frames(self, config: BenchConfig, part: range) -> Iterator[Frame]:
+        if self.dataset is None:
+            return sim_frames(config, self.pool, self.ids, part)
+        obj_ids = dict(zip(self.ids.values(), self.pool))
+        return bop_frames(self.dataset, [self.images[i] for i in part], config, obj_ids)
+
 
 def run_bench(config: BenchConfig) -> dict:
     """Run the benchmark; write the outputs (only once it has finished); return
-    ``results.json``'s contents."""
+    ``results.json``'s contents. With Ray (``config.parallel``) the codebooks are built and
+    the frames scored in parallel tasks; the results are the serial ones."""
     config = config.resolved()
     if not (config.bop_root and config.masks not in MASK_LEVELS):
         mask_degradation(config.masks)  # fail early on bad names
     start = time.perf_counter()
-    dataset, csv_names = None, {}
-    if config.bop_root:
-        dataset = BopDataset(config.bop_root, config.bop_split, config.targets or None,
-                             "mask_visib" if config.masks in MASK_LEVELS else config.masks,
-                             config.bop_models, config.bop_camera)
-        csv_names = {m: results_csv_name(m.replace("+", "-"), dataset.name,
-                                         config.bop_split.split("_")[0])  # test_primesense
-                     for m in config.methods}
-        images = dataset.images[: config.images or None]
-        obj_ids = sorted({i.obj_id for im in images for i in dataset.instances(*im)})
-        pool = [dataset.object_model(i) for i in obj_ids]
-        ids = dict(zip((o.name for o in pool), obj_ids))
-        size = (int(dataset.camera_info["width"]), int(dataset.camera_info["height"]))
-        frames = bop_frames(dataset, images, config, dict(zip(obj_ids, pool)))
-        count = len(images)
-    else:
-        pool = object_pool(config)
-        ids = {o.name: i + 1 for i, o in enumerate(pool)}
-        size = (Camera.linemod().width, Camera.linemod().height)
-        frames = sim_frames(config, pool, ids)
-        count = config.scenes
+    source = _source(config)
     network = load_network(weights_path(config.weights))
-    database = CodebookDatabase(config.db_dir)
-    for obj in tqdm(pool, desc="codebooks", unit="object"):
-        database.ensure(network, obj, config.views, progress=True)
-    estimators = make_estimators(config, network, database)
-    peers = Peers(pool, config.estimator)
-    by_name = {o.name: o for o in pool}
-    index = {o.name: i for i, o in enumerate(pool)}
-    rows: list[dict] = []
-    stages: dict[str, list[dict]] = {m: [] for m in config.methods}
-    estimates: dict[str, list[dict]] = {m: [] for m in config.methods}
-    overlays: list[np.ndarray] = []
-    with MeshRenderer([o.mesh for o in pool], *size) as renderer:
-        for f in tqdm(frames, total=count, desc="bench", unit="image"):
-            gt_depth = [renderer.render(f.camera, t.R_gt[None], t.t_gt[None],
-                                        [index[t.name]]).depth_m for t in f.targets]
-            poses = {m: run_method(m, f, estimators, peers) for m in config.methods}
-            for method, results in poses.items():
-                time_s = sum(r.timings_ms["total"] for r in results) / 1000
-                estimates[method] += [{"scene_id": f.scene_id, "im_id": f.im_id,
-                                       "obj_id": t.obj_id, "score": r.score, "R": r.R_obj2cam,
-                                       "t_m": r.t_obj2cam_m, "time_s": time_s}
-                                      for t, r in zip(f.targets, results) if r.has_pose]
-                stages[method] += [r.timings_ms for r in results]
-                rows += [score_target(f, t, by_name[t.name], method, r, renderer,
-                                      index[t.name], gt_depth[j])
-                         for j, (t, r) in enumerate(zip(f.targets, results))]
-            if len(overlays) < config.overlays:
-                shown = poses.get("ove6d+icp", poses[config.methods[0]])
-                overlays.append(pose_overlay(f.depth_m, f.camera, renderer, [
-                    (index[t.name], t.R_gt, t.t_gt, r.R_obj2cam, r.t_obj2cam_m)
-                    for t, r in zip(f.targets, shown)]))
-    for estimator in estimators.values():
-        estimator.close()
+    store_codebooks(config.weights, config.db_dir, source.pool, config.views, config.parallel)
+    parts = chunks(source.count, 1 if not config.parallel.uses_ray
+                   else PARTS_PER_WORKER * parallelism(config.parallel))
+    scored = parallel_map(_score_part, [(config, part) for part in parts], config.parallel,
+                          desc="bench parts", unit="part")
+    rows = [r for s in scored for r in s.rows]
     results = {"config": asdict(config), "weights": network.weights_id,
-               "dataset": dataset.name if dataset else "simulated clutter",
-               "object_ids": ids,
+               "dataset": source.dataset.name if source.dataset else "simulated clutter",
+               "object_ids": source.ids,
                "targets": len(rows) // len(config.methods),
                "seconds": time.perf_counter() - start,
                "methods": {m: {**aggregate([r for r in rows if r["method"] == m]),
-                               "stage_ms_median": _stage_medians(stages[m])}
+                               "stage_ms_median": _stage_medians(
+                                   [t for s in scored for t in s.stages[m]])}
                            for m in config.methods}}
     out = Path(config.out_dir)
     write_outputs(out, rows, results)
+    overlays = [image for s in scored for image in s.overlays][: config.overlays]
     for n, image in enumerate(overlays):
         cv2.imwrite(str(out / f"overlay_{n}.png"), image)
-    if dataset:
-        for method, rows_m in estimates.items():
-            write_results_csv(out / csv_names[method], rows_m)
+    if source.dataset:
+        split = config.bop_split.split("_")[0]  # test_primesense
+        for method in config.methods:
+            name = results_csv_name(method.replace("+", "-"), source.dataset.name, split)
+            write_results_csv(out / name, [e for s in scored for e in s.estimates[method]])
     return results
+
+
+@dataclass(frozen=True)
+class _Scored:
+    """One part's scored targets, BOP estimates and stage timings per method, overlays."""
+
+    rows: list[dict]
+    estimates: dict[str, list[dict]]
+    stages: dict[str, list[dict]]
+    overlays: list[np.ndarray]
+
+
+def _score_part(work: tuple[BenchConfig, range]) -> _Scored:
+    """Every method on the frames ``part`` (a Ray task, or the whole run in this process)."""
+    config, part = work
+    source = _source(config)
+    network = load_network(weights_path(config.weights))
+    estimators = make_estimators(config, network, CodebookDatabase(config.db_dir))
+    peers = Peers(source.pool, config.estimator)
+    by_name = {o.name: o for o in source.pool}
+    index = {o.name: i for i, o in enumerate(source.pool)}
+    scored = _Scored([], {m: [] for m in config.methods}, {m: [] for m in config.methods}, [])
+    try:
+        with MeshRenderer([o.mesh for o in source.pool], *source.size) as renderer:
+            for f in tqdm(source.frames(config, part), total=len(part), desc="bench",
+                          unit="image"):
+                gt_depth = [renderer.render(f.camera, t.R_gt[None], t.t_gt[None],
+                                            [index[t.name]]).depth_m for t in f.targets]
+                poses = {m: run_method(m, f, estimators, peers) for m in config.methods}
+                for method, results in poses.items():
+                    time_s = sum(r.timings_ms["total"] for r in results) / 1000
+                    scored.estimates[method].extend(
+                        {"scene_id": f.scene_id, "im_id": f.im_id, "obj_id": t.obj_id,
+                         "score": r.score, "R": r.R_obj2cam, "t_m": r.t_obj2cam_m,
+                         "time_s": time_s}
+                        for t, r in zip(f.targets, results) if r.has_pose)
+                    scored.stages[method].extend(r.timings_ms for r in results)
+                    scored.rows.extend(
+                        score_target(f, t, by_name[t.name], method, r, renderer,
+                                     index[t.name], gt_depth[j])
+                        for j, (t, r) in enumerate(zip(f.targets, results)))
+                if len(scored.overlays) < config.overlays:
+                    shown = poses.get("ove6d+icp", poses[config.methods[0]])
+                    scored.overlays.append(pose_overlay(f.depth_m, f.camera, renderer, [
+                        (index[t.name], t.R_gt, t.t_gt, r.R_obj2cam, r.t_obj2cam_m)
+                        for t, r in zip(f.targets, shown)]))
+    finally:
+        for estimator in estimators.values():
+            estimator.close()
+    return scored
+
+
+@functools.lru_cache(maxsize=2)
+def _source(config: BenchConfig) -> _Source:
+    """The run's objects and frames (cached: the serial run asks twice)."""
+    if not config.bop_root:
+        pool = object_pool(config)
+        camera = Camera.linemod()
+        return _Source(pool, {o.name: i + 1 for i, o in enumerate(pool)},
+                       (camera.width, camera.height), config.scenes)
+    dataset = BopDataset(config.bop_root, config.bop_split, config.targets or None,
+                         "mask_visib" if config.masks in MASK_LEVELS else config.masks,
+                         config.bop_models, config.bop_camera)
+    images = dataset.images[: config.images or None]
+    obj_ids = sorted({i.obj_id for im in images for i in dataset.instances(*im)})
+    pool = [dataset.object_model(i) for i in obj_ids]
+    size = (int(dataset.camera_info["width"]), int(dataset.camera_info["height"]))
+    return _Source(pool, dict(zip((o.name for o in pool), obj_ids)), size, len(images),
+                   dataset, images)
 
 
 def _stage_medians(timings: list[dict]) -> dict[str, float]:

@@ -195,3 +195,43 @@ def test_objects_symmetry_prints_bop_fields_and_codebook_add_uses_them(tmp_path,
         assert len(meta["symmetry"]["discrete"]) == count
     assert main(["codebook", "add", "--db-dir", db, "--mesh", mesh, "--symmetry", "maybe"]) == 2
     assert "not auto, none or a JSON file" in capsys.readouterr().err
+
+
+def _mesh_folder(tmp_path):
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    trimesh.creation.box((60.0, 40.0, 20.0)).export(folder / "brick.stl")
+    trimesh.creation.cylinder(radius=25.0, height=70.0, sections=32).export(folder / "can.ply")
+    (folder / "notes.txt").write_text("not a mesh")
+    return folder
+
+
+def test_codebook_add_builds_a_folder_or_a_pool_and_resumes(tmp_path, capsys):
+    db = str(tmp_path / "db")
+    meshes = str(_mesh_folder(tmp_path))
+    assert main(["codebook", "add", "--db-dir", db, "--meshes", meshes, "--views", "20"]) == 0
+    assert "2 codebooks built, 0 already up to date" in capsys.readouterr().out
+    by_id = {m["object_id"]: m for m in CodebookDatabase(db).list()}
+    assert set(by_id) == {"brick", "can"}
+    assert by_id["can"]["symmetry"]["continuous_axis"] is not None  # detected, not none
+    assert main(["codebook", "add", "--db-dir", db, "--meshes", meshes, "--views", "20"]) == 0
+    assert "0 codebooks built, 2 already up to date" in capsys.readouterr().out
+    assert main(["codebook", "add", "--db-dir", db, "--pool", "test", "--views", "20"]) == 0
+    assert len(CodebookDatabase(db).list()) == 2 + 10  # one object of each test family
+    assert main(["codebook", "add", "--db-dir", db, "--meshes", meshes, "--pool", "test"]) == 2
+    assert "give one of --mesh, --meshes, --family or --pool" in capsys.readouterr().err
+    assert main(["codebook", "add", "--db-dir", db, "--meshes", str(tmp_path / "db")]) == 2
+    assert "no mesh files" in capsys.readouterr().err
+
+
+def test_codebooks_built_by_ray_tasks_are_the_serial_ones(tmp_path, ray_workers):
+    meshes = str(_mesh_folder(tmp_path))
+    ray = ["--ray-workers", str(ray_workers.ray_workers)]
+    for name, extra in (("serial", []), ("ray", ray)):
+        assert main(["codebook", "add", "--db-dir", str(tmp_path / name), "--meshes", meshes,
+                     "--views", "30", *extra]) == 0
+    for object_id in ("brick", "can"):
+        a, b = (CodebookDatabase(tmp_path / name).open(object_id) for name in ("serial", "ray"))
+        assert a.meta["symmetry"] == b.meta["symmetry"]
+        np.testing.assert_allclose(b.embeddings, a.embeddings, atol=1e-4)
+        np.testing.assert_array_equal(b.crops.rows(np.arange(30)), a.crops.rows(np.arange(30)))

@@ -42,3 +42,27 @@ def test_bad_bench_options_raise(tmp_path):
         run_bench(BenchConfig(objects=str(tmp_path / "no-such-folder")))
     with pytest.raises(ValueError, match="depth_noise must be one of"):
         BenchConfig(depth_noise="awful")
+
+
+def test_the_bench_on_ray_scores_what_the_serial_bench_scores(tmp_path, ray_workers):
+    """Codebooks built and frames scored in Ray tasks: the same targets, statuses and errors
+    (to float rounding: the tasks run one thread each)."""
+    import dataclasses
+
+    import numpy as np
+
+    config = BenchConfig(out_dir=str(tmp_path / "serial"), db_dir=str(tmp_path / "db"),
+                         quick=True, scenes=3, per_family=1, overlays=0,
+                         methods=("ove6d", "centroid+icp"))
+    serial = run_bench(config)
+    remote = run_bench(dataclasses.replace(config, out_dir=str(tmp_path / "ray"),
+                                           db_dir=str(tmp_path / "db-ray"),
+                                           parallel=ray_workers))
+    assert remote["targets"] == serial["targets"] >= 4
+    a, b = (list(csv.DictReader(open(tmp_path / run / "targets.csv"))) for run in ("serial", "ray"))
+    for row_a, row_b in zip(a, b, strict=True):
+        assert [row_a[k] for k in ("scene", "object", "method", "status")] == \
+               [row_b[k] for k in ("scene", "object", "method", "status")]
+        for key in ("add_d", "mssd_d", "vsd_ar", "rotation_deg", "translation_mm"):
+            np.testing.assert_allclose(float(row_b[key]), float(row_a[key]), rtol=1e-3,
+                                       atol=1e-4, err_msg=f"{row_a['object']} {key}")

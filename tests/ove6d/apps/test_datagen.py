@@ -34,3 +34,16 @@ def test_bad_source_is_refused():
     with pytest.raises(SystemExit) as info:
         main(["datagen", "--source", "photos"])
     assert info.value.code == 2
+
+
+def test_shards_written_by_ray_tasks_are_the_serial_shards(tmp_path, ray_workers):
+    config = DatagenConfig(out_dir=str(tmp_path / "serial"), batches=3, input_size=32,
+                           per_family=1)
+    generate(config, SMALL)
+    generate(DatagenConfig(out_dir=str(tmp_path / "ray"), batches=3, input_size=32,
+                           per_family=1, parallel=ray_workers), SMALL)
+    serial, remote = (shard_paths(tmp_path / run, 32) for run in ("serial", "ray"))
+    assert [p.name for p in serial] == [p.name for p in remote] and len(serial) == 3
+    for a, b in zip(serial, remote):
+        for key, value in load_shard(a).items():
+            np.testing.assert_array_equal(load_shard(b)[key], value, err_msg=f"{a.name} {key}")
