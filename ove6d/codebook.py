@@ -8,11 +8,13 @@ weights id, settings, and the shape, dtype and SHA-256 of every array and of the
 first convolution, all that head needs of a view: 1/32 of its feature map), ``images.npy`` +
 ``image_offsets.npy`` (the (S, S) uint8 crops, each zlib-compressed, back to back: lossless,
 about a tenth of their raw size since most of a crop is background), ``histograms.npy``
-(N, 40) non-learned descriptors, and ``mesh.ply`` (millimetres) for rendering hypotheses
-(meshes over :data:`RENDER_MAX_FACES` faces are rendered and stored decimated). The in-plane
-terms and crops are memory-mapped (a query reads only its top-K rows); about 6 MB per object
-at N = 4000. Everything loads without pickle, and is checked on opening
-(:func:`check_codebook`). A database of them, with atomic replacement, is
+(N, 40) non-learned descriptors, and ``mesh_vertices.npy`` (V, 3) float64 metres +
+``mesh_faces.npy`` (F, 3) int64 for rendering hypotheses (meshes over
+:data:`RENDER_MAX_FACES` faces are rendered and stored decimated). About 6 MB per object at
+N = 4000. Every array is memory-mapped (a query reads the embeddings and its top-K rows of
+the rest), so an opened codebook costs almost no memory until it is queried; everything loads
+without pickle and is checked on opening (:func:`check_codebook`: ~1 ms; CRC-32 checksums
+read from the files, not through the maps). A database of them, with atomic replacement, is
 :mod:`ove6d.codebook_db`.
 
 Convention: rotations are object-to-virtual-camera (see :mod:`ove6d.preprocess`).
@@ -20,7 +22,6 @@ Convention: rotations are object-to-virtual-camera (see :mod:`ove6d.preprocess`)
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -31,26 +32,33 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import trimesh
 from tqdm import tqdm
 
 from ove6d.descriptors import histogram_descriptor
-from ove6d.mesh import ObjectModel, export_mesh, load_mesh, simplified
+from ove6d.mesh import ObjectModel, simplified, validate_mesh
 from ove6d.network import OVE6DNet, encode
 from ove6d.symmetry import Symmetry
 from ove6d.transforms import fibonacci_sphere, viewpoint_rotations
 from ove6d.views import ViewRenderer
 
 FORMAT_VERSION = 4
-ARRAYS = ("embeddings", "rotations", "inplane_terms", "image_offsets", "images", "histograms")
-WHOLE = ("embeddings", "rotations", "image_offsets", "histograms")
-"""Arrays read whole on opening (so checked whole then); the others are memory-mapped."""
-DTYPES = {"image_offsets": "<i8", "images": "|u1"}
-"""Arrays whose dtype the format fixes (their bytes are addresses and compressed data)."""
-PER_VIEW = {"image_offsets": 1, "images": None}
-"""Rows per array beyond one per view: ``views + 1`` offsets; the crops' bytes as they come."""
+ARRAYS = ("embeddings", "rotations", "inplane_terms", "image_offsets", "images", "histograms",
+          "mesh_vertices", "mesh_faces")
+CHECKED_ON_OPENING = ("embeddings", "rotations", "image_offsets", "histograms", "mesh_vertices",
+                      "mesh_faces")
+"""Arrays whose checksums and finiteness every opening checks (~2 MB); the in-plane terms and
+crops only a full check does (they are read a few rows per query)."""
+DTYPES = {"image_offsets": "<i8", "images": "|u1", "mesh_vertices": "<f8", "mesh_faces": "<i8"}
+"""Arrays whose dtype the format fixes (addresses, compressed bytes, the mesh)."""
+EXTRA_ROWS = {"image_offsets": 1}
+"""Rows beyond one per view (``views + 1`` offsets); the crops' bytes and the mesh's arrays
+have rows of their own."""
+OWN_ROWS = ("images", "mesh_vertices", "mesh_faces")
+CHUNK_BYTES = 1 << 22  # checksums read files in pieces of 4 MiB
 META_FIELDS = {"object_id": str, "diameter_m": (int, float), "views": int, "weights_id": str,
                "mesh_hash": str, "input_size": int, "crop_margin": (int, float),
-               "symmetry": dict, "arrays": dict, "mesh_sha256": str}
+               "symmetry": dict, "arrays": dict}
 RENDER_MAX_FACES = 200_000
 """Meshes with more faces are rendered (and stored for hypothesis renders) decimated to this."""
 IMAGE_SCALE = 127.5  # uint8 crop = round(normalised depth × scale), 0 = background
@@ -205,10 +213,8 @@ def save_codebook(codebook: Codebook, folder: str | Path) -> Path:
             array = np.ascontiguousarray(_stored_array(codebook, name))
             np.save(tmp / f"{name}.npy", array)
             arrays[name] = {"shape": list(array.shape), "dtype": array.dtype.str,
-                            "sha256": _sha256(array)}
-        export_mesh(codebook.model.mesh, tmp / "mesh.ply", units="mm")
-        meta = {**codebook.meta, "arrays": arrays,
-                "mesh_sha256": hashlib.sha256((tmp / "mesh.ply").read_bytes()).hexdigest()}
+                            "crc32": f"{zlib.crc32(array.data) & 0xFFFFFFFF:08x}"}
+        meta = {**codebook.meta, "arrays": arrays}
         (tmp / "meta.json").write_text(json.dumps(meta, indent=2, allow_nan=False))
         os.replace(tmp, folder)
     except BaseException:
@@ -233,12 +239,14 @@ def load_codebook(folder: str | Path, weights_id: str | None = None,
             f"{folder}: codebook of {meta['object_id']!r} was made with weights "
             f"{meta['weights_id']}, the estimator uses {weights_id}; rebuild it "
             f"(ove6d codebook add) with the current weights")
-    mesh = load_mesh(folder / "mesh.ply", units="mm", center=False)
+    mesh = trimesh.Trimesh(np.array(arrays["mesh_vertices"]), np.array(arrays["mesh_faces"]),
+                           process=False)
+    validate_mesh(mesh, str(folder / "mesh_vertices.npy"))
     model = ObjectModel(meta["object_id"], mesh, Symmetry.from_json(meta["symmetry"]))
-    crops = CropStore(arrays["images"], np.asarray(arrays["image_offsets"]), meta["input_size"],
+    crops = CropStore(arrays["images"], np.array(arrays["image_offsets"]), meta["input_size"],
                       str(folder / "images.npy"))
-    return Codebook(meta, np.asarray(arrays["embeddings"]), np.asarray(arrays["rotations"]),
-                    arrays["inplane_terms"], crops, np.asarray(arrays["histograms"]), model)
+    return Codebook(meta, arrays["embeddings"], arrays["rotations"], arrays["inplane_terms"],
+                    crops, arrays["histograms"], model)
 
 
 def _stored_array(codebook: Codebook, name: str) -> np.ndarray:
@@ -247,6 +255,10 @@ def _stored_array(codebook: Codebook, name: str) -> np.ndarray:
         return codebook.crops.data
     if name == "image_offsets":
         return codebook.crops.offsets
+    if name == "mesh_vertices":
+        return np.asarray(codebook.model.mesh.vertices, dtype=np.float64)
+    if name == "mesh_faces":
+        return np.asarray(codebook.model.mesh.faces, dtype=np.int64)
     return getattr(codebook, name)
 
 
@@ -254,10 +266,11 @@ def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, 
     """Check a codebook folder; returns ``(meta, arrays)`` (arrays memory-mapped).
 
     Always: ``meta.json`` (format, fields and their types, a finite positive diameter), every
-    array's shape and dtype against ``meta.json`` and the number of views, the SHA-256 and
-    finiteness of the arrays read whole (embeddings, rotations, histograms), and the mesh file's
-    SHA-256, the crop offsets' consistency. ``full_check``: also the SHA-256 of the in-plane
-    terms and crops, and the terms' finiteness (reads every byte: a few ms for N = 4000).
+    array's shape and dtype against ``meta.json`` and the number of views, the CRC-32 and
+    finiteness of :data:`CHECKED_ON_OPENING`, the crop offsets' consistency, the mesh (faces
+    index vertices; :func:`~ove6d.mesh.validate_mesh`). ``full_check``: also the CRC-32 of the
+    in-plane terms and crops, and the terms' finiteness (every byte: a few ms for N = 4000).
+    Checksums are computed from file reads, so checking maps no page of an array.
 
     Raises:
         FileNotFoundError: a file is missing (a partial codebook, or one deleted while being
@@ -283,27 +296,44 @@ def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, 
         if list(array.shape) != expected["shape"] or array.dtype.str != expected["dtype"]:
             raise ValueError(f"{path}: {array.dtype.str} {list(array.shape)}, meta.json says "
                              f"{expected['dtype']} {expected['shape']}")
-        rows = (int(arrays["image_offsets"][-1]) if name == "images"
-                else meta["views"] + PER_VIEW.get(name, 0))
+        if name == "images":
+            rows = int(arrays["image_offsets"][-1])
+        elif name in OWN_ROWS:
+            rows = len(array) if array.ndim == 2 and array.shape[1] == 3 and len(array) else -1
+        else:
+            rows = meta["views"] + EXTRA_ROWS.get(name, 0)
         if array.ndim == 0 or len(array) != rows:
-            raise ValueError(f"{path}: {len(array) if array.ndim else 0} rows, meta.json's "
-                             f"{meta['views']} views need {rows}")
-        if name in WHOLE or full_check:
-            if _sha256(array) != expected["sha256"]:
-                raise ValueError(f"{path}: checksum mismatch (the file was changed or damaged)")
-            if array.dtype.kind == "f" and not np.isfinite(array).all():
-                raise ValueError(f"{path}: holds NaN or inf")
+            raise ValueError(f"{path}: shape {list(array.shape)} does not fit meta.json's "
+                             f"{meta['views']} views (or a mesh's (n, 3))")
+        if name in CHECKED_ON_OPENING or full_check:
+            _check_file(path, array, expected["crc32"])
         if name == "image_offsets" and (array[0] != 0 or (np.diff(array) <= 0).any()):
             raise ValueError(f"{path}: crop offsets do not start at 0 and increase")
         arrays[name] = array
-    mesh_path = folder / "mesh.ply"
-    try:
-        mesh_sha256 = hashlib.sha256(mesh_path.read_bytes()).hexdigest()
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{mesh_path}: missing (a partial codebook?)") from None
-    if mesh_sha256 != meta["mesh_sha256"]:
-        raise ValueError(f"{mesh_path}: checksum mismatch (the file was changed or damaged)")
+    faces = arrays["mesh_faces"]
+    if faces.min() < 0 or faces.max() >= len(arrays["mesh_vertices"]):
+        raise ValueError(f"{folder / 'mesh_faces.npy'}: faces index missing vertices")
     return meta, arrays
+
+
+def _check_file(path: Path, array: np.memmap, crc32: str) -> None:
+    """The CRC-32 (and, for floats, finiteness) of a memory-mapped array's bytes, read from
+    its file in :data:`CHUNK_BYTES` pieces (the map itself is not touched)."""
+    crc, left, finite = 0, array.nbytes, True
+    dtype = array.dtype if array.dtype.kind == "f" else None
+    with open(path, "rb") as f:
+        f.seek(array.offset)
+        while left:
+            chunk = f.read(min(CHUNK_BYTES, left))
+            if not chunk:
+                raise ValueError(f"{path}: truncated")
+            crc, left = zlib.crc32(chunk, crc), left - len(chunk)
+            if dtype is not None:
+                finite = finite and bool(np.isfinite(np.frombuffer(chunk, dtype)).all())
+    if f"{crc & 0xFFFFFFFF:08x}" != crc32:
+        raise ValueError(f"{path}: checksum mismatch (the file was changed or damaged)")
+    if not finite:
+        raise ValueError(f"{path}: holds NaN or inf")
 
 
 def _read_meta(path: Path) -> dict:
@@ -332,20 +362,10 @@ def _read_meta(path: Path) -> dict:
     for name in ARRAYS:
         entry = meta["arrays"].get(name)
         if not (isinstance(entry, dict) and isinstance(entry.get("shape"), list)
-                and isinstance(entry.get("dtype"), str) and isinstance(entry.get("sha256"), str)):
+                and isinstance(entry.get("dtype"), str) and isinstance(entry.get("crc32"), str)):
             raise ValueError(f"{path}: not an OVE6D codebook (arrays.{name} is {entry!r})")
     try:
         Symmetry.from_json(meta["symmetry"])
     except (ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"{path}: not an OVE6D codebook (symmetry: {exc})") from exc
     return meta
-
-
-def _sha256(array: np.ndarray) -> str:
-    """SHA-256 of an array's bytes (C order), read in bounded chunks."""
-    h = hashlib.sha256()
-    flat = array.reshape(len(array), -1) if array.ndim else array.reshape(1, -1)
-    rows = max(1, (1 << 24) // max(flat[0].nbytes if len(flat) else 1, 1))
-    for start in range(0, len(flat), rows):
-        h.update(np.ascontiguousarray(flat[start : start + rows]).tobytes())
-    return h.hexdigest()

@@ -511,12 +511,25 @@ class PoseEstimator:
         return self._surface_points[codebook.object_id]
 
     def _ensure_renderer(self, object_ids: set[str]) -> None:
-        """One renderer over every object seen so far (rebuilt when a new one appears), its GL
-        context created up front."""
+        """One renderer over every object seen so far, its GL context created up front. When a
+        new object appears it is rebuilt at least twice as large, with more of the database's
+        objects (n distinct objects cost O(log n) rebuilds, not n: a rebuild compiles every
+        mesh; rendering one of 1000 costs ~10 % more than one of 10)."""
         if self._renderer is not None and object_ids <= set(self._renderer_ids):
             return
+        wanted = set(self._renderer_ids) | object_ids | set(self._codebooks)
+        if self._database is not None and len(wanted) < 2 * len(self._renderer_ids):
+            for object_id in self._database.ids():
+                if len(wanted) >= 2 * len(self._renderer_ids):
+                    break
+                if object_id not in wanted:
+                    try:
+                        self.codebook(object_id)
+                    except (ValueError, FileNotFoundError):  # unusable: not asked for either
+                        continue
+                    wanted.add(object_id)
         self.close()
-        self._renderer_ids = sorted(set(self._renderer_ids) | object_ids)
+        self._renderer_ids = sorted(wanted)
         size = self.config.render_size
         self._renderer = MeshRenderer([self._codebooks[i].model.mesh for i in self._renderer_ids],
                                       size, size)

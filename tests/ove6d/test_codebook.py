@@ -39,7 +39,8 @@ def test_codebook_round_trips_through_disk(tmp_path, network):
     assert back.meta["mesh_hash"] == obj.mesh_hash and back.object_id == obj.name
     assert back.model.symmetry.kind == "continuous"
     assert abs(back.model.mesh.volume - obj.mesh.volume) < 1e-3 * obj.mesh.volume
-    assert isinstance(back.inplane_terms, np.memmap) and isinstance(back.crops.data, np.memmap)
+    for array in (back.embeddings, back.rotations, back.inplane_terms, back.crops.data):
+        assert isinstance(array, np.memmap)  # opening reads no array into memory
 
 
 def test_stored_inplane_terms_give_the_in_plane_head_of_the_full_feature_maps(network):
@@ -143,9 +144,11 @@ def test_truncated_arrays_and_a_changed_mesh_are_refused(tmp_path, network):
             load_codebook(folder)
         (folder / name).write_bytes(data)
     load_codebook(folder)
-    with open(folder / "mesh.ply", "a") as f:
-        f.write("\n")
-    with pytest.raises(ValueError, match="mesh.ply: checksum mismatch"):
+    vertices = np.load(folder / "mesh_vertices.npy", mmap_mode="r+")
+    vertices[0, 0] += 1e-3  # a moved vertex
+    vertices.flush()
+    del vertices
+    with pytest.raises(ValueError, match="mesh_vertices.npy: checksum mismatch"):
         load_codebook(folder)
 
 

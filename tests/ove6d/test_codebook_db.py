@@ -160,29 +160,31 @@ def test_readers_see_the_old_or_the_new_codebook_never_a_mix(tmp_path, network):
     assert errors == [] and len(seen) > 0
 
 
-def test_a_version_deleted_while_its_mesh_is_read_still_opens_whole(tmp_path, network, monkeypatch):
+def test_a_version_deleted_while_it_is_opened_gives_one_whole_codebook(tmp_path, network,
+                                                                        monkeypatch):
     # The race CI once hit: a reader resolved CURRENT, then a writer replaced that version and
-    # deleted it just before the reader's mesh reading reached the file. Here the writer runs at
-    # exactly that moment; the reader gets the old codebook, whole.
-    import trimesh
+    # deleted it while the reader was part way through its files. Here the writer runs at
+    # exactly that moment (the first array mapped, its checksum not yet read): the reader gets
+    # one version whole, never parts of two.
+    from ove6d import codebook as codebook_module
+    from ove6d.mesh import mesh_hash
 
     db = CodebookDatabase(tmp_path / "db")
     can, box = (make_object(f, 3) for f in ("can", "box"))
     db.add(network, type(can)("thing", can.mesh, can.symmetry), views=12)
-    old_version, real_load, calls = db.version("thing"), trimesh.load, []
+    old_version, real_check, calls = db.version("thing"), codebook_module._check_file, []
 
-    def load_after_a_writer(*args, **kwargs):
+    def check_after_a_writer(*args, **kwargs):
         if not calls:
             db.add(network, type(box)("thing", box.mesh, box.symmetry), views=12, overwrite=True)
         calls.append(1)
-        return real_load(*args, **kwargs)
+        return real_check(*args, **kwargs)
 
-    monkeypatch.setattr(trimesh, "load", load_after_a_writer)
+    monkeypatch.setattr(codebook_module, "_check_file", check_after_a_writer)
     codebook = db.open("thing")
     assert not old_version.exists() and db.version("thing") != old_version
-    assert codebook.meta["mesh_hash"] == can.mesh_hash
-    np.testing.assert_allclose(codebook.model.mesh.extents, can.mesh.extents, atol=1e-6)
-    assert db.open("thing").meta["mesh_hash"] == box.mesh_hash
+    assert codebook.meta["mesh_hash"] == mesh_hash(codebook.model.mesh) == box.mesh_hash
+    np.testing.assert_allclose(codebook.model.mesh.extents, box.mesh.extents, atol=1e-9)
 
 
 def test_a_second_writer_waits_for_the_first_and_times_out(tmp_path, network):

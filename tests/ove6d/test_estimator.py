@@ -274,3 +274,28 @@ def test_more_hypotheses_are_tried_only_when_none_of_the_p_fits(scene):
             assert second.hypotheses[0].outlier_ratio <= first.hypotheses[0].outlier_ratio + 1e-12
             tried.append(not fits)
     assert any(tried)  # the board makes some targets need more than the P
+
+
+def test_the_renderer_grows_by_doubling_as_new_objects_appear(tmp_path, monkeypatch):
+    """Objects arriving one at a time do not each recompile the hypothesis renderer: it grows to
+    at least twice its size with more of the database's objects (O(log n) rebuilds)."""
+    from ove6d import estimator as estimator_module
+
+    network = build_network("tiny")
+    network.weights_id = "tiny-test"
+    db = CodebookDatabase(tmp_path / "db")
+    families = ("box", "can", "blob", "bowl", "bottle", "jar", "cup", "superquadric")
+    for family in families:
+        db.add(network, make_object(family, 1), views=8)
+    sizes = []
+
+    class CountingRenderer(MeshRenderer):
+        def __init__(self, meshes, *args):
+            sizes.append(len(meshes))
+            super().__init__(meshes, *args)
+
+    monkeypatch.setattr(estimator_module, "MeshRenderer", CountingRenderer)
+    with PoseEstimator(network, db) as estimator:
+        for object_id in sorted(db.ids()):
+            estimator.prepare([object_id])
+    assert sizes == [1, 2, 4, 8]  # 4 builds for 8 objects, each at least twice the last
