@@ -31,11 +31,9 @@ from agents.train import ENVS, GRASP_ENV, load_policy, run_config
 from envs.goal_wrapper import GoalPickWrapper
 from envs.scene import ClutterLevel
 from ove6d.config import add_config_arguments, config_from_args
-from ove6d.parallel import ParallelConfig, chunks, parallel_map, parallelism
+from ove6d.parallel import ParallelConfig, parallel_map, work_parts
 
 SCRIPTED = "scripted"
-PARTS_PER_WORKER = 4
-"""With Ray, the episodes of a run are cut into this many parts per worker."""
 
 
 @dataclass(frozen=True)
@@ -72,8 +70,7 @@ def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int
     parallel = parallel or ParallelConfig()
     settings = {"views": views, "objects_max": objects_max, "clutter": clutter,
                 "objects": objects, "min_score": min_score}
-    parts = chunks(episodes, 1 if not parallel.uses_ray
-                   else PARTS_PER_WORKER * parallelism(parallel))
+    parts = work_parts(episodes, parallel)
     start = time.perf_counter()
     logs = parallel_map(_play, [(agent, env_id, poses, range(seed + p.start, seed + p.stop),
                                  settings, progress and not parallel.uses_ray)
@@ -229,4 +226,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the importable module's main, not this __main__ copy: Ray tasks then pickle its
+    # functions by reference (a __main__ function is pickled by value, with its globals).
+    from agents import evaluate
+
+    sys.exit(evaluate.main())

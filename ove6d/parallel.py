@@ -24,6 +24,7 @@ from ove6d.config import check_fields
 
 T = TypeVar("T")
 R = TypeVar("R")
+PARTS_PER_WORKER = 2
 LOCAL_OBJECT_STORE_BYTES = 256 * 2**20
 """Object store of a local cluster: results are small (rows, a few images)."""
 
@@ -78,6 +79,13 @@ def parallelism(config: ParallelConfig) -> int:
         return config.ray_workers
     with ray_session(config) as ray:
         return max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+
+def work_parts(count: int, config: ParallelConfig) -> list[range]:
+    """``range(count)`` cut for :func:`parallel_map`: whole here; with Ray,
+    :data:`PARTS_PER_WORKER` parts per worker (each part pays its own set-up, an environment or
+    an estimator, so parts are few; more than one per worker evens out uneven ones)."""
+    return chunks(count, 1 if not config.uses_ray else PARTS_PER_WORKER * parallelism(config))
 
 
 def chunks(count: int, parts: int) -> list[range]:

@@ -491,4 +491,8 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Handler]]] = 
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the importable module's main, not this __main__ copy: Ray tasks then pickle its
+    # functions by reference (a __main__ function is pickled by value, with its globals).
+    from ove6d.apps import cli
+
+    sys.exit(cli.main())

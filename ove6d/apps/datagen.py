@@ -16,15 +16,13 @@ from typing import Literal
 
 from envs.clutter_triplets import ClutterTripletConfig, ClutterTripletSampler
 from ove6d.config import check_fields
-from ove6d.parallel import ParallelConfig, chunks, parallel_map, parallelism
+from ove6d.parallel import ParallelConfig, parallel_map, work_parts
 from ove6d.training.augment import AugmentConfig
 from ove6d.training.datagen import open_shard_folder, shard_path, write_shards
 from ove6d.training.trainer import training_objects
 from ove6d.training.triplets import TripletConfig, TripletSampler
 
 Source = Literal["views", "clutter", "mixed"]
-PARTS_PER_WORKER = 4
-"""With Ray, the missing shards are cut into this many parts per worker."""
 
 
 @dataclass(frozen=True)
@@ -61,8 +59,7 @@ def generate(config: DatagenConfig, triplets: TripletConfig | None = None,
                         for o in objects]}
     out = open_shard_folder(config.out_dir, meta)
     todo = [k for k in range(config.batches) if not shard_path(out, k).exists()]
-    parts = chunks(len(todo), 1 if not config.parallel.uses_ray
-                   else PARTS_PER_WORKER * parallelism(config.parallel))
+    parts = work_parts(len(todo), config.parallel)
     parallel_map(_write_part, [(config, triplets, augment, [todo[i] for i in part])
                                for part in parts], config.parallel, desc="datagen parts",
                  unit="part")

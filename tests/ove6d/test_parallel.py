@@ -3,7 +3,7 @@ import sys
 import numpy as np
 import pytest
 
-from ove6d.parallel import ParallelConfig, chunks, parallel_map, parallelism
+from ove6d.parallel import ParallelConfig, chunks, parallel_map, parallelism, work_parts
 
 
 def _draws(seed: int) -> np.ndarray:
@@ -54,3 +54,9 @@ def test_ray_tasks_return_the_serial_results_in_order(ray_workers):
 def test_an_error_in_a_ray_task_surfaces_as_itself(ray_workers):
     with pytest.raises(ValueError, match="item 2 is bad"):
         parallel_map(_fails_on_two, [0, 1, 2, 3], ray_workers)
+
+
+def test_work_is_one_part_here_and_two_parts_a_worker_on_ray(ray_workers):
+    assert work_parts(9, ParallelConfig()) == [range(0, 9)]
+    parts = work_parts(9, ray_workers)
+    assert len(parts) == 4 and [i for p in parts for i in p] == list(range(9))

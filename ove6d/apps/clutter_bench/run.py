@@ -22,13 +22,10 @@ from ove6d.bop import BopDataset, results_csv_name, write_results_csv
 from ove6d.camera import Camera
 from ove6d.codebook_db import CodebookDatabase, store_codebooks
 from ove6d.mesh import ObjectModel
-from ove6d.parallel import chunks, parallel_map, parallelism
+from ove6d.parallel import parallel_map, work_parts
 from ove6d.pretrained import load_network, weights_path
 from ove6d.render import MeshRenderer
 from ove6d.visualize import pose_overlay
-
-PARTS_PER_WORKER = 4
-"""With Ray, the frames are cut into this many parts per worker (uneven scenes even out)."""
 
 
 @dataclass(frozen=True)
@@ -61,8 +58,7 @@ def run_bench(config: BenchConfig) -> dict:
     source = _source(config)
     network = load_network(weights_path(config.weights))
     store_codebooks(config.weights, config.db_dir, source.pool, config.views, config.parallel)
-    parts = chunks(source.count, 1 if not config.parallel.uses_ray
-                   else PARTS_PER_WORKER * parallelism(config.parallel))
+    parts = work_parts(source.count, config.parallel)
     scored = parallel_map(_score_part, [(config, part) for part in parts], config.parallel,
                           desc="bench parts", unit="part")
     rows = [r for s in scored for r in s.rows]
