@@ -2,12 +2,12 @@
 preprocessed exactly as queries are and encoded by the network.
 
 On disk, a codebook is one folder: ``meta.json`` (object id, diameter, symmetry, mesh hash,
-weights id, settings, and the shape, dtype and SHA-256 of every array and of the mesh file),
+weights id, settings, and the shape, dtype and CRC-32 of every array),
 ``embeddings.npy`` (N, D) float32, ``rotations.npy`` (N, 3, 3) virtual-camera rotations,
 ``inplane_terms.npy`` (N, C/8, S/16, S/16) float16 (each view's share of the in-plane head's
 first convolution, all that head needs of a view: 1/32 of its feature map), ``images.npy`` +
 ``image_offsets.npy`` (the (S, S) uint8 crops, each zlib-compressed, back to back: lossless,
-about a tenth of their raw size since most of a crop is background), ``histograms.npy``
+a sixth to a tenth of their raw size: most of a crop is background), ``histograms.npy``
 (N, 40) non-learned descriptors, and ``mesh_vertices.npy`` (V, 3) float64 metres +
 ``mesh_faces.npy`` (F, 3) int64 for rendering hypotheses (meshes over
 :data:`RENDER_MAX_FACES` faces are rendered and stored decimated). About 6 MB per object at
