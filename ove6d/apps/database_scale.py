@@ -7,10 +7,11 @@ database against a small one holding the same queried objects.
 - disk: the database's size, per object;
 - opening, in a fresh process: every codebook opened (an estimator ready for any of them),
   the seconds and the resident memory before and after;
-- queries: seeded clutter scenes of the ``--small`` first objects of the test split (one per
-  family), estimated by an estimator over a database of just those objects (hard links to the
-  same codebook files) and by one over every object of ``DB`` (its renderer holding all of
-  them), frame by frame in turns so that the machine's noise hits both alike.
+- queries: seeded clutter scenes of ``--small`` of the database's procedural objects (spread
+  over its sorted ids: one a family in a whole pool), estimated by an estimator over a
+  database of just those objects (hard links to the same codebook files) and by one over
+  every object of ``DB`` (its renderer holding all of them), frame by frame in turns so that
+  the machine's noise hits both alike.
 
 Writes ``results.json`` and ``table.md`` to ``--out-dir``.
 """
@@ -35,7 +36,7 @@ from ove6d.camera import Camera
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.estimator import PoseEstimator
 from ove6d.metrics import add_or_adds_error
-from ove6d.objects.library import make_object, split_keys
+from ove6d.objects.library import make_object, object_key
 from ove6d.pretrained import load_pretrained
 
 _OPEN_PROBE = """
@@ -81,11 +82,11 @@ def open_all(db: CodebookDatabase, ids: list[str]) -> dict:
 def query_times(db: CodebookDatabase, ids: list[str], small: int, scenes: int, seed: int
                 ) -> dict:
     """Per-object estimation time and ADD(-S) recall, small database vs all of ``db``."""
-    objects = [make_object(f, s) for f, s in split_keys("test", 1)][:small]
-    missing = [o.name for o in objects if o.name not in ids]
-    if missing:
-        raise ValueError(f"{db.root} lacks {missing}: build it from the test pool "
-                         f"(ove6d codebook add --pool test)")
+    keys = [key for key in map(object_key, ids) if key is not None]
+    if len(keys) < small:
+        raise ValueError(f"{db.root} holds {len(keys)} procedural objects (FAMILY-SEED ids), "
+                         f"the scenes need {small}: build a pool (ove6d codebook add --pool)")
+    objects = [make_object(*keys[i]) for i in np.linspace(0, len(keys) - 1, small).astype(int)]
     camera = Camera.linemod()
     scene = ClutterScene(objects, SceneConfig(objects_min=min(4, small),
                                               objects_max=min(8, small)), camera)
@@ -155,14 +156,13 @@ def main(argv: list[str] | None = None) -> int:
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--db-dir", required=True, help="the large codebook database")
     parser.add_argument("--small", type=int, default=10,
-                        help="objects of the small database (the test split's first, one a "
-                             "family)")
+                        help="objects of the small database (spread over the large one's)")
     parser.add_argument("--scenes", type=int, default=20, help="clutter scenes queried")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out-dir", default="outputs/database-scale")
     args = parser.parse_args(argv)
-    if not 1 <= args.small <= 10 or args.scenes < 1:
-        parser.error("--small must be 1..10 and --scenes >= 1")
+    if not 2 <= args.small <= 20 or args.scenes < 1:
+        parser.error("--small must be 2..20 and --scenes >= 1")
     db = CodebookDatabase(args.db_dir)
     weights = load_pretrained().weights_id
     ids = [m["object_id"] for m in db.list() if m["weights_id"] == weights]

@@ -67,6 +67,14 @@ def object_name(family: str, seed: int) -> str:
     return f"{family}-{seed:05d}"
 
 
+def object_key(name: str) -> tuple[str, int] | None:
+    """``(family, seed)`` of a procedural object's name (:func:`object_name`), else None."""
+    family, _, seed = name.rpartition("-")
+    if family in FAMILIES and len(seed) == 5 and seed.isdigit():
+        return family, int(seed)
+    return None
+
+
 def make_object(family: str, seed: int) -> TabletopObject:
     """The procedural object ``(family, seed)``: same arguments, same object, on any machine."""
     if family not in FAMILIES:

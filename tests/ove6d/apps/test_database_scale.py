@@ -9,8 +9,7 @@ from ove6d.pretrained import load_pretrained
 def test_a_large_and_a_small_database_answer_the_same_queries(tmp_path):
     network = load_pretrained()
     db = CodebookDatabase(tmp_path / "db")
-    keys = split_keys("test", 2)  # the first two of each family: the first three are queried
-    for family, seed in keys[:6]:
+    for family, seed in split_keys("test", 2)[:6]:  # three families, two objects each
         db.add(network, make_object(family, seed), views=40)
     out = tmp_path / "out"
     assert main(["--db-dir", str(db.root), "--small", "3", "--scenes", "2",

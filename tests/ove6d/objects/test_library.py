@@ -11,6 +11,7 @@ from ove6d.objects.library import (
     HELDOUT_FAMILIES,
     TRAIN_FAMILIES,
     make_object,
+    object_key,
     split_keys,
     split_of,
 )
@@ -60,3 +61,10 @@ def test_same_object_in_another_process():
     other = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                            check=True, cwd=Path(__file__).parents[3]).stdout.strip()
     assert other == make_object("blob", 5).mesh_hash
+
+
+def test_object_names_read_back_as_family_and_seed():
+    for family, seed in split_keys("test", 1):
+        assert object_key(make_object(family, seed).name) == (family, seed)
+    for name in ("drill", "bottle-9", "bottle-0000x", "chair-00001", "-00001"):
+        assert object_key(name) is None
