@@ -36,7 +36,7 @@ import trimesh
 from tqdm import tqdm
 
 from ove6d.descriptors import histogram_descriptor
-from ove6d.mesh import ObjectModel, simplified, validate_mesh
+from ove6d.mesh import ObjectModel, simplified
 from ove6d.network import OVE6DNet, encode
 from ove6d.symmetry import Symmetry
 from ove6d.transforms import fibonacci_sphere, viewpoint_rotations
@@ -45,10 +45,10 @@ from ove6d.views import ViewRenderer
 FORMAT_VERSION = 4
 ARRAYS = ("embeddings", "rotations", "inplane_terms", "image_offsets", "images", "histograms",
           "mesh_vertices", "mesh_faces")
-CHECKED_ON_OPENING = ("embeddings", "rotations", "image_offsets", "histograms", "mesh_vertices",
-                      "mesh_faces")
-"""Arrays whose checksums and finiteness every opening checks (~2 MB); the in-plane terms and
-crops only a full check does (they are read a few rows per query)."""
+CHECKED_ON_OPENING = ("embeddings", "rotations", "image_offsets", "mesh_vertices", "mesh_faces")
+"""Arrays whose checksums and finiteness every opening checks (~1.5 MB: what every query
+reads, and the mesh); the in-plane terms and crops (a few rows per query) and the histograms
+(the non-learned retrieval's) only a full check does."""
 DTYPES = {"image_offsets": "<i8", "images": "|u1", "mesh_vertices": "<f8", "mesh_faces": "<i8"}
 """Arrays whose dtype the format fixes (addresses, compressed bytes, the mesh)."""
 EXTRA_ROWS = {"image_offsets": 1}
@@ -239,9 +239,9 @@ def load_codebook(folder: str | Path, weights_id: str | None = None,
             f"{folder}: codebook of {meta['object_id']!r} was made with weights "
             f"{meta['weights_id']}, the estimator uses {weights_id}; rebuild it "
             f"(ove6d codebook add) with the current weights")
+    # Checked when the codebook was built (validate_mesh); its checksum and faces since.
     mesh = trimesh.Trimesh(np.array(arrays["mesh_vertices"]), np.array(arrays["mesh_faces"]),
                            process=False)
-    validate_mesh(mesh, str(folder / "mesh_vertices.npy"))
     model = ObjectModel(meta["object_id"], mesh, Symmetry.from_json(meta["symmetry"]))
     crops = CropStore(arrays["images"], np.array(arrays["image_offsets"]), meta["input_size"],
                       str(folder / "images.npy"))
@@ -267,9 +267,9 @@ def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, 
 
     Always: ``meta.json`` (format, fields and their types, a finite positive diameter), every
     array's shape and dtype against ``meta.json`` and the number of views, the CRC-32 and
-    finiteness of :data:`CHECKED_ON_OPENING`, the crop offsets' consistency, the mesh (faces
-    index vertices; :func:`~ove6d.mesh.validate_mesh`). ``full_check``: also the CRC-32 of the
-    in-plane terms and crops, and the terms' finiteness (every byte: a few ms for N = 4000).
+    finiteness of :data:`CHECKED_ON_OPENING`, the crop offsets' consistency, the mesh's faces
+    (they index its vertices). ``full_check``: also the CRC-32 of the in-plane terms, crops and
+    histograms, and their finiteness (every byte: a few ms for N = 4000).
     Checksums are computed from file reads, so checking maps no page of an array.
 
     Raises:
