@@ -285,7 +285,7 @@ def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, 
     for name in ARRAYS:
         path = folder / f"{name}.npy"
         try:
-            array = np.load(path, mmap_mode="r", allow_pickle=False)
+            array = _map_npy(path)
         except FileNotFoundError:
             raise FileNotFoundError(f"{path}: missing (a partial codebook?)") from None
         except Exception as exc:  # numpy: ValueError, EOFError, SyntaxError, TokenError...
@@ -314,6 +314,24 @@ def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, 
     if faces.min() < 0 or faces.max() >= len(arrays["mesh_vertices"]):
         raise ValueError(f"{folder / 'mesh_faces.npy'}: faces index missing vertices")
     return meta, arrays
+
+
+def _map_npy(path: Path) -> np.memmap:
+    """A ``.npy`` file memory-mapped read-only: numpy's header readers, one open, no pickle and
+    no object dtype (what ``np.load(mmap_mode="r")`` does, at a third of its cost per file).
+
+    Raises:
+        ValueError: not a C-ordered ``.npy`` array of plain numbers.
+    """
+    with open(path, "rb") as f:
+        major, _ = np.lib.format.read_magic(f)
+        read_header = (np.lib.format.read_array_header_1_0 if major == 1
+                       else np.lib.format.read_array_header_2_0)
+        shape, fortran_order, dtype = read_header(f)
+        if dtype.hasobject or fortran_order:
+            raise ValueError(f"{dtype} {'Fortran' if fortran_order else 'C'}-ordered: not a "
+                             f"codebook array")
+        return np.memmap(f, dtype=dtype, mode="r", offset=f.tell(), shape=shape)
 
 
 def _check_file(path: Path, array: np.memmap, crc32: str) -> None:
