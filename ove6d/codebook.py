@@ -13,7 +13,7 @@ a sixth to a tenth of their raw size: most of a crop is background), ``histogram
 :data:`RENDER_MAX_FACES` faces are rendered and stored decimated). About 6 MB per object at
 N = 4000. Every array is memory-mapped (a query reads the embeddings and its top-K rows of
 the rest), so an opened codebook costs almost no memory until it is queried; everything loads
-without pickle and is checked on opening (:func:`check_codebook`: ~1 ms; CRC-32 checksums
+without pickle and is checked on opening (:func:`check_codebook`: ~2 ms; CRC-32 checksums
 read from the files, not through the maps). A database of them, with atomic replacement, is
 :mod:`ove6d.codebook_db`.
 

@@ -294,9 +294,10 @@ def _objects_to_add(args: argparse.Namespace) -> list:
 
     if args.family:
         return [functools.partial(make_object, args.family, args.seed)]
-    if args.pool:
-        return [functools.partial(make_object, f, s) for f, s in split_keys(args.pool,
-                                                                           args.per_family)]
+    if args.pool:  # family by family in turn: a build stopped half way covers every family
+        keys = split_keys(args.pool, args.per_family)
+        turns = sorted(range(len(keys)), key=lambda i: (i % args.per_family, i))
+        return [functools.partial(make_object, *keys[i]) for i in turns]
     if args.mesh:
         return [functools.partial(mesh_object, args.mesh, args.units, args.symmetry,
                                   args.object_id)]

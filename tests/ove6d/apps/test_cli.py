@@ -9,6 +9,7 @@ import trimesh
 
 from ove6d.apps.cli import main
 from ove6d.codebook_db import CodebookDatabase
+from ove6d.objects.library import split_keys
 
 
 def test_help_lists_subcommands(capsys):
@@ -235,3 +236,14 @@ def test_codebooks_built_by_ray_tasks_are_the_serial_ones(tmp_path, ray_workers)
         assert a.meta["symmetry"] == b.meta["symmetry"]
         np.testing.assert_allclose(b.embeddings, a.embeddings, atol=1e-4)
         np.testing.assert_array_equal(b.crops.rows(np.arange(30)), a.crops.rows(np.arange(30)))
+
+
+def test_a_pool_is_built_family_by_family_in_turn():
+    import argparse
+
+    from ove6d.apps.cli import _objects_to_add
+
+    args = argparse.Namespace(family=None, pool="test", per_family=3, mesh=None, meshes=None)
+    order = [make.args for make in _objects_to_add(args)]
+    assert len(order) == 30 and len({family for family, _ in order[:10]}) == 10
+    assert sorted(order) == sorted(split_keys("test", 3))
