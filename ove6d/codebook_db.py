@@ -23,7 +23,6 @@ starting with ``.``. POSIX only (``fcntl``).
 from __future__ import annotations
 
 import fcntl
-import functools
 import logging
 import os
 import re
@@ -46,7 +45,7 @@ from ove6d.files import write_atomically
 from ove6d.mesh import ObjectModel
 from ove6d.network import OVE6DNet
 from ove6d.parallel import ParallelConfig, parallel_map
-from ove6d.pretrained import load_network, weights_path
+from ove6d.pretrained import shared_network
 
 log = logging.getLogger(__name__)
 OBJECT_ID = re.compile(r"[A-Za-z0-9_\-][A-Za-z0-9._\-]{0,127}")
@@ -264,14 +263,8 @@ def store_codebooks(weights: str, db_dir: str | Path,
 def _ensure_one(work: tuple) -> tuple[str, bool]:
     weights, db_dir, source, views, mode = work
     obj = source if isinstance(source, ObjectModel) else source()
-    database, network = CodebookDatabase(db_dir), _network(weights)
+    database, network = CodebookDatabase(db_dir), shared_network(weights)
     if mode == "ensure":
         return obj.name, database.ensure(network, obj, views, progress=True)
     database.add(network, obj, views, overwrite=mode == "overwrite", progress=True)
     return obj.name, True
-
-
-@functools.lru_cache(maxsize=1)
-def _network(weights: str) -> OVE6DNet:
-    """The network of ``weights``, loaded once per process."""
-    return load_network(weights_path(weights))

@@ -7,6 +7,7 @@ content so codebooks made with other weights can be refused.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import shutil
@@ -86,3 +87,10 @@ def export_run(run_dir: str | Path, name: str, out_dir: str | Path = WEIGHTS_DIR
     (out / f"{name}.json").write_text(json.dumps(meta, indent=2))
     shutil.copyfile(run / "train_log.csv", out / f"{name}_train_log.csv")
     return out / f"{name}.safetensors"
+
+
+@functools.lru_cache(maxsize=2)
+def shared_network(weights: str) -> OVE6DNet:
+    """The network of ``weights`` (a shipped name or a file), loaded once per process and
+    shared (inference only: estimators put it in eval mode)."""
+    return load_network(weights_path(weights))

@@ -31,7 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from envs.scene import ClutterScene, SceneConfig
-from ove6d.apps.reports import write_report
+from ove6d.apps.reports import write_results
 from ove6d.camera import Camera
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.estimator import PoseEstimator
@@ -172,9 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     report = {"disk": disk_usage(db, ids), "opening": open_all(db, ids),
               "queries": query_times(db, ids, args.small, args.scenes, args.seed)}
     report["seconds"] = time.perf_counter() - start
-    Path(args.out_dir).mkdir(parents=True, exist_ok=True)
-    (Path(args.out_dir) / "results.json").write_text(json.dumps(report, indent=2))
-    write_report(format_report(report), args.out_dir, "table.md")
+    write_results(report, format_report(report), args.out_dir)
     return 0
 
 

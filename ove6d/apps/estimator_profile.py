@@ -27,7 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 from envs.scene import ClutterScene, SceneConfig
-from ove6d.apps.reports import write_report
+from ove6d.apps.reports import write_results
 from ove6d.cache import default_codebook_dir
 from ove6d.camera import Camera
 from ove6d.codebook_db import CodebookDatabase
@@ -168,9 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     report = {"codebooks": bench_codebooks(db, objects, args.views), "memory": bench_memory(db),
               "estimation": bench_estimation(db, objects, args.scenes, args.objects_max,
                                              args.seed)}
-    Path(args.out_dir).mkdir(parents=True, exist_ok=True)
-    (Path(args.out_dir) / "results.json").write_text(json.dumps(report, indent=2))
-    write_report(format_report(report), args.out_dir, "table.md")
+    write_results(report, format_report(report), args.out_dir)
     return 0
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -17,3 +18,10 @@ def write_report(text: str, out_dir: str | Path, name: str, doc: str = "") -> No
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text)
     print(text)
+
+
+def write_results(results: dict, text: str, out_dir: str | Path) -> None:
+    """``OUT_DIR/results.json`` (the measurements) and ``OUT_DIR/table.md`` (``text``, printed)."""
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    (Path(out_dir) / "results.json").write_text(json.dumps(results, indent=2))
+    write_report(text, out_dir, "table.md")

@@ -186,11 +186,13 @@ def test_huge_meshes_are_rendered_decimated_and_keep_their_identity(network, mon
     assert book.meta["mesh_hash"] == obj.mesh_hash and book.diameter_m == obj.diameter_m
 
 
-@pytest.mark.parametrize("array", [np.array([{"a": 1}, None], dtype=object),
-                                   np.asfortranarray(np.zeros((10, 64), np.float32))])
-def test_arrays_holding_objects_or_in_fortran_order_are_refused(tmp_path, network, array):
+@pytest.mark.parametrize("header", [{"descr": "|O", "fortran_order": False, "shape": (10, 64)},
+                                    {"descr": "<f4", "fortran_order": True, "shape": (10, 64)}])
+def test_arrays_holding_objects_or_in_fortran_order_are_refused(tmp_path, network, header):
     folder = save_codebook(build_codebook(network, make_object("box", 3), views=10),
                            tmp_path / "box")
-    np.save(folder / "embeddings.npy", array, allow_pickle=True)
+    with open(folder / "embeddings.npy", "wb") as f:  # a header only: nothing is pickled
+        np.lib.format.write_array_header_1_0(f, header)
+        f.write(bytes(10 * 64 * 8))
     with pytest.raises(ValueError, match="embeddings.npy: unreadable codebook array"):
         load_codebook(folder)

@@ -23,7 +23,7 @@ from ove6d.camera import Camera
 from ove6d.codebook_db import CodebookDatabase, store_codebooks
 from ove6d.mesh import ObjectModel
 from ove6d.parallel import parallel_map, work_parts
-from ove6d.pretrained import load_network, weights_path
+from ove6d.pretrained import shared_network
 from ove6d.render import MeshRenderer
 from ove6d.visualize import pose_overlay
 
@@ -56,7 +56,7 @@ def run_bench(config: BenchConfig) -> dict:
         mask_degradation(config.masks)  # fail early on bad names
     start = time.perf_counter()
     source = _source(config)
-    network = load_network(weights_path(config.weights))
+    network = shared_network(config.weights)
     store_codebooks(config.weights, config.db_dir, source.pool, config.views, config.parallel)
     parts = work_parts(source.count, config.parallel)
     scored = parallel_map(_score_part, [(config, part) for part in parts], config.parallel,
@@ -98,7 +98,7 @@ def _score_part(work: tuple[BenchConfig, range]) -> _Scored:
     """Every method on the frames ``part`` (a Ray task, or the whole run in this process)."""
     config, part = work
     source = _source(config)
-    network = load_network(weights_path(config.weights))
+    network = shared_network(config.weights)
     estimators = make_estimators(config, network, CodebookDatabase(config.db_dir))
     peers = Peers(source.pool, config.estimator)
     by_name = {o.name: o for o in source.pool}
