@@ -23,7 +23,9 @@ Convention: rotations are object-to-virtual-camera (see :mod:`ove6d.preprocess`)
 from __future__ import annotations
 
 import json
+import mmap
 import os
+import re
 import shutil
 import time
 import zlib
@@ -62,6 +64,10 @@ META_FIELDS = {"object_id": str, "diameter_m": (int, float), "views": int, "weig
 RENDER_MAX_FACES = 200_000
 """Meshes with more faces are rendered (and stored for hypothesis renders) decimated to this."""
 IMAGE_SCALE = 127.5  # uint8 crop = round(normalised depth × scale), 0 = background
+_NPY_HEADER = re.compile(rb"\{'descr': '(?P<descr>[<>|][fiu][1248])', 'fortran_order': "
+                         rb"(?P<fortran>True|False), 'shape': \((?P<shape>(?:\d+, )*\d*,?)\), "
+                         rb"\} *\n")
+"""The header :func:`numpy.save` writes (format 1.0) for arrays of plain numbers."""
 
 
 def quantize_crops(crops: np.ndarray) -> np.ndarray:
@@ -233,7 +239,7 @@ def load_codebook(folder: str | Path, weights_id: str | None = None,
             (the file and the problem named), or one made by other weights than ``weights_id``.
     """
     folder = Path(folder)
-    meta, arrays = check_codebook(folder, full_check)
+    meta, arrays, symmetry = _checked(folder, full_check)
     if weights_id is not None and meta["weights_id"] != weights_id:
         raise ValueError(
             f"{folder}: codebook of {meta['object_id']!r} was made with weights "
@@ -242,7 +248,7 @@ def load_codebook(folder: str | Path, weights_id: str | None = None,
     # Checked when the codebook was built (validate_mesh); its checksum and faces since.
     mesh = trimesh.Trimesh(np.array(arrays["mesh_vertices"]), np.array(arrays["mesh_faces"]),
                            process=False)
-    model = ObjectModel(meta["object_id"], mesh, Symmetry.from_json(meta["symmetry"]))
+    model = ObjectModel(meta["object_id"], mesh, symmetry)
     crops = CropStore(arrays["images"], np.array(arrays["image_offsets"]), meta["input_size"],
                       str(folder / "images.npy"))
     return Codebook(meta, arrays["embeddings"], arrays["rotations"], arrays["inplane_terms"],
@@ -276,16 +282,21 @@ def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, 
         FileNotFoundError: a file is missing (a partial codebook, or one deleted while being
             read). ValueError: the first problem found, naming the file.
     """
-    folder = Path(folder)
+    meta, arrays, _ = _checked(Path(folder), full_check)
+    return meta, arrays
+
+
+def _checked(folder: Path, full_check: bool) -> tuple[dict, dict, Symmetry]:
+    """:func:`check_codebook`, with the symmetry ``meta.json`` describes."""
     meta_path = folder / "meta.json"
     if not meta_path.is_file():
         raise FileNotFoundError(f"no codebook in {folder} (meta.json missing)")
-    meta = _read_meta(meta_path)
+    meta, symmetry = _read_meta(meta_path)
     arrays = {}
     for name in ARRAYS:
         path = folder / f"{name}.npy"
         try:
-            array = _map_npy(path)
+            array, offset = _map_npy(path)
         except FileNotFoundError:
             raise FileNotFoundError(f"{path}: missing (a partial codebook?)") from None
         except Exception as exc:  # numpy: ValueError, EOFError, SyntaxError, TokenError...
@@ -306,41 +317,57 @@ def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, 
             raise ValueError(f"{path}: shape {list(array.shape)} does not fit meta.json's "
                              f"{meta['views']} views (or a mesh's (n, 3))")
         if name in CHECKED_ON_OPENING or full_check:
-            _check_file(path, array, expected["crc32"])
+            _check_file(path, array, offset, expected["crc32"])
         if name == "image_offsets" and (array[0] != 0 or (np.diff(array) <= 0).any()):
             raise ValueError(f"{path}: crop offsets do not start at 0 and increase")
         arrays[name] = array
     faces = arrays["mesh_faces"]
     if faces.min() < 0 or faces.max() >= len(arrays["mesh_vertices"]):
         raise ValueError(f"{folder / 'mesh_faces.npy'}: faces index missing vertices")
-    return meta, arrays
+    return meta, arrays, symmetry
 
 
-def _map_npy(path: Path) -> np.memmap:
-    """A ``.npy`` file memory-mapped read-only: numpy's header readers, one open, no pickle and
-    no object dtype (what ``np.load(mmap_mode="r")`` does, at a third of its cost per file).
+def _map_npy(path: Path) -> tuple[np.ndarray, int]:
+    """A ``.npy`` file memory-mapped read-only, and the file offset of its data: one open, no
+    pickle, no object dtype. The headers :func:`numpy.save` writes are matched by a strict
+    pattern; any other goes to numpy's readers (their ``ast.literal_eval`` took a third of an
+    opening's time).
 
     Raises:
-        ValueError: not a C-ordered ``.npy`` array of plain numbers.
+        ValueError: not a C-ordered ``.npy`` array of plain numbers, or shorter than its
+            header says.
     """
     with open(path, "rb") as f:
-        major, _ = np.lib.format.read_magic(f)
-        read_header = (np.lib.format.read_array_header_1_0 if major == 1
-                       else np.lib.format.read_array_header_2_0)
-        shape, fortran_order, dtype = read_header(f)
+        head = f.read(10)
+        found = None
+        if head[:8] == b"\x93NUMPY\x01\x00":
+            found = _NPY_HEADER.fullmatch(f.read(int.from_bytes(head[8:10], "little")))
+        if found is None:  # numpy's readers, for any other header layout
+            f.seek(0)
+            major, _ = np.lib.format.read_magic(f)
+            read_header = (np.lib.format.read_array_header_1_0 if major == 1
+                           else np.lib.format.read_array_header_2_0)
+            shape, fortran_order, dtype = read_header(f)
+        else:
+            dtype, fortran_order = np.dtype(found["descr"].decode()), found["fortran"] == b"True"
+            shape = tuple(int(n) for n in found["shape"].split(b",") if n.strip())
         if dtype.hasobject or fortran_order:
             raise ValueError(f"{dtype} {'Fortran' if fortran_order else 'C'}-ordered: not a "
                              f"codebook array")
-        return np.memmap(f, dtype=dtype, mode="r", offset=f.tell(), shape=shape)
+        offset, count = f.tell(), int(np.prod(shape, dtype=np.int64))
+        if count == 0:
+            return np.empty(shape, dtype), offset
+        buffer = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    return np.frombuffer(buffer, dtype, count, offset).reshape(shape), offset
 
 
-def _check_file(path: Path, array: np.memmap, crc32: str) -> None:
+def _check_file(path: Path, array: np.ndarray, offset: int, crc32: str) -> None:
     """The CRC-32 (and, for floats, finiteness) of a memory-mapped array's bytes, read from
-    its file in :data:`CHUNK_BYTES` pieces (the map itself is not touched)."""
+    its file (data at ``offset``) in :data:`CHUNK_BYTES` pieces (the map is not touched)."""
     crc, left, finite = 0, array.nbytes, True
     dtype = array.dtype if array.dtype.kind == "f" else None
     with open(path, "rb") as f:
-        f.seek(array.offset)
+        f.seek(offset)
         while left:
             chunk = f.read(min(CHUNK_BYTES, left))
             if not chunk:
@@ -354,8 +381,9 @@ def _check_file(path: Path, array: np.memmap, crc32: str) -> None:
         raise ValueError(f"{path}: holds NaN or inf")
 
 
-def _read_meta(path: Path) -> dict:
-    """``meta.json`` with its fields' types checked (ValueError naming the file and field)."""
+def _read_meta(path: Path) -> tuple[dict, Symmetry]:
+    """``meta.json`` with its fields' types checked (ValueError naming the file and field), and
+    the symmetry it describes."""
     try:
         meta = json.loads(path.read_text())
     except FileNotFoundError:
@@ -383,7 +411,7 @@ def _read_meta(path: Path) -> dict:
                 and isinstance(entry.get("dtype"), str) and isinstance(entry.get("crc32"), str)):
             raise ValueError(f"{path}: not an OVE6D codebook (arrays.{name} is {entry!r})")
     try:
-        Symmetry.from_json(meta["symmetry"])
+        symmetry = Symmetry.from_json(meta["symmetry"])
     except (ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"{path}: not an OVE6D codebook (symmetry: {exc})") from exc
-    return meta
+    return meta, symmetry

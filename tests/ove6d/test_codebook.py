@@ -1,5 +1,6 @@
 import dataclasses
 import json
+import mmap
 
 import numpy as np
 import pytest
@@ -23,6 +24,14 @@ def network():
     return net
 
 
+def _mapped(array: np.ndarray) -> bool:
+    """Whether the array's memory is a file's map (through numpy bases and memoryviews)."""
+    owner = array
+    while owner is not None and not isinstance(owner, mmap.mmap):
+        owner = owner.obj if isinstance(owner, memoryview) else getattr(owner, "base", None)
+    return owner is not None
+
+
 def test_codebook_round_trips_through_disk(tmp_path, network):
     obj = make_object("can", 3)
     codebook = build_codebook(network, obj, views=40)
@@ -40,7 +49,8 @@ def test_codebook_round_trips_through_disk(tmp_path, network):
     assert back.model.symmetry.kind == "continuous"
     assert abs(back.model.mesh.volume - obj.mesh.volume) < 1e-3 * obj.mesh.volume
     for array in (back.embeddings, back.rotations, back.inplane_terms, back.crops.data):
-        assert isinstance(array, np.memmap)  # opening reads no array into memory
+        assert _mapped(array)  # opening reads no array into memory
+        assert not array.flags.writeable
 
 
 def test_stored_inplane_terms_give_the_in_plane_head_of_the_full_feature_maps(network):
