@@ -8,7 +8,8 @@ selection by the depth outlier ratio at ``0.1·diameter`` → optional point-to-
 (Open3D), on every hypothesis before selection or on the winner after it. When none of the P
 fits (best outlier ratio above ``more_above_ratio``: typically a heavily occluded target whose
 crop misleads verification), the next hypotheses of the verification ranking, up to
-``top_p_more``, are refined and scored too.
+``top_p_more``, are refined and scored too, and ICP after selection starts from each of the
+best ``icp_starts`` (a small visible patch fits several rotations; ICP tells them apart).
 
 Convention: poses are object-to-camera, OpenCV camera axes (x right, y down, z forward),
 metres. Depth is z-depth in metres; 0, NaN and inf mean "no reading". The outlier ratio is
@@ -73,6 +74,10 @@ class EstimatorConfig:
     icp: IcpMode = field(default="off", metadata={"help": "ICP before or after selection"})
     icp_iterations: int = field(default=30, metadata={"help": "ICP iterations per scale"})
     icp_points: int = field(default=600, metadata={"help": "observed points used by ICP"})
+    icp_starts: int = field(default=50, metadata={
+        "help": "icp=after: hypotheses ICP starts from when none fits (best outlier ratio "
+                "above more_above_ratio); the one agreeing best after ICP wins (1: the "
+                "selected one only)"})
     retrieval: RetrievalMode = field(default="learned", metadata={
         "help": "viewpoint retrieval: learned embeddings or non-learned depth histograms"})
     min_mask_pixels: int = field(default=30, metadata={"help": "smaller masks are refused"})
@@ -90,13 +95,17 @@ class EstimatorConfig:
         "help": "the P 'fit' when the best outlier ratio is at most this"})
     min_score: float = field(default=MIN_SCORE, metadata={
         "help": "poses scoring less (1 - outlier ratio) are 'low_confidence', not 'ok'"})
+    renderer_objects: int = field(default=64, metadata={
+        "help": "meshes the hypothesis renderer holds at most (~1.3 MB each), the most "
+                "recently estimated first; a frame with more objects gets them all"})
 
     def __post_init__(self) -> None:
         check_fields(self)
         for name, high in (("topk", 1000), ("top_p", 1000), ("icp_iterations", 1000),
                            ("icp_points", 100_000), ("min_mask_pixels", None),
                            ("render_size", 512), ("location_iterations", 20),
-                           ("top_p_more", 1000)):
+                           ("top_p_more", 1000), ("renderer_objects", 100_000),
+                           ("icp_starts", 1000)):
             check_range(self, name, 0 if name == "top_p_more" else 1, high)
         if self.top_p > self.topk:
             raise ValueError(f"top_p ({self.top_p}) cannot exceed topk ({self.topk})")
@@ -220,6 +229,7 @@ class PoseEstimator:
                 self._codebooks[object_id] = self._check_codebook(codebook)
         self._renderer: MeshRenderer | None = None
         self._renderer_ids: list[str] = []
+        self._last_used: dict[str, None] = {}  # object ids, least recently estimated first
         self._surface_points: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
     # ---------------------------------------------------------------- public API
@@ -269,14 +279,21 @@ class PoseEstimator:
 
     def prepare(self, object_ids: Sequence[str]) -> None:
         """Open these codebooks and set up the hypothesis renderer (GL context included) now,
-        so that the first :meth:`estimate` call is as fast as the next ones."""
+        so that the first :meth:`estimate` call is as fast as the next ones (the renderer
+        takes the first ``renderer_objects`` of them)."""
+        object_ids = list(dict.fromkeys(object_ids))
         for object_id in object_ids:
             codebook = self.codebook(object_id)
             if self.config.icp != "off":
                 self._model_surface(codebook)
         if self.config.icp != "off":
             import_open3d()
-        self._ensure_renderer(set(object_ids))
+        self._ensure_renderer(set(object_ids[: self.config.renderer_objects]))
+
+    @property
+    def rendered_object_ids(self) -> tuple[str, ...]:
+        """The objects the hypothesis renderer holds now (sorted)."""
+        return tuple(self._renderer_ids) if self._renderer is not None else ()
 
     def codebook(self, object_id: str) -> Codebook:
         """The codebook of ``object_id`` (opened from the database on first use)."""
@@ -398,11 +415,7 @@ class PoseEstimator:
         best = hypotheses[0]
         R, t, ratio = best.R_obj2cam, best.t_obj2cam_m, best.outlier_ratio
         if cfg.icp == "after":
-            R_icp, t_icp = self._icp(window, codebook, R, t)
-            ratio_icp = float(self._outlier_ratios(window, index, R_icp[None], t_icp[None],
-                                                   codebook.diameter_m)[0])
-            if ratio_icp <= ratio:  # keep ICP unless it made the depth agree less
-                R, t, ratio = R_icp, t_icp, ratio_icp
+            R, t, ratio = self._icp_after(window, index, codebook, hypotheses)
             clock.lap("icp")
         timings["total"] = sum(timings.values())
         if not (np.isfinite(R).all() and np.isfinite(t).all() and np.isfinite(ratio)
@@ -496,6 +509,24 @@ class PoseEstimator:
                 ratios[j] = 1.0 - inlier.sum() / count
         return ratios
 
+    def _icp_after(self, window: _Window, index: int, codebook: Codebook,
+                   hypotheses: tuple[Hypothesis, ...]) -> tuple[np.ndarray, np.ndarray, float]:
+        """``icp="after"``: ICP from the selected hypothesis or, when none fits (best outlier
+        ratio above ``more_above_ratio``: a heavily occluded target, whose visible patch
+        several rotations explain), from each of the best ``icp_starts``. Returns the pose and
+        outlier ratio that agree best of the selected one and the ICP results (ICP is kept
+        unless it made the depth agree less)."""
+        best = hypotheses[0]
+        starts = hypotheses[: self.config.icp_starts
+                            if best.outlier_ratio > self.config.more_above_ratio else 1]
+        refined = [self._icp(window, codebook, h.R_obj2cam, h.t_obj2cam_m) for h in starts]
+        R_icp, t_icp = np.array([r for r, _ in refined]), np.array([t for _, t in refined])
+        ratios = self._outlier_ratios(window, index, R_icp, t_icp, codebook.diameter_m)
+        j = int(np.argmin(ratios))
+        if ratios[j] <= best.outlier_ratio:
+            return R_icp[j], t_icp[j], float(ratios[j])
+        return best.R_obj2cam, best.t_obj2cam_m, best.outlier_ratio
+
     def _icp(self, window: _Window, codebook: Codebook, R: np.ndarray, t: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:
         """Point-to-plane ICP of the observed points onto the camera-facing model surface at
@@ -511,23 +542,35 @@ class PoseEstimator:
         return self._surface_points[codebook.object_id]
 
     def _ensure_renderer(self, object_ids: set[str]) -> None:
-        """One renderer over every object seen so far, its GL context created up front. When a
-        new object appears it is rebuilt at least twice as large, with more of the database's
-        objects (n distinct objects cost O(log n) rebuilds, not n: a rebuild compiles every
-        mesh; rendering one of 1000 costs ~10 % more than one of 10)."""
+        """A renderer holding ``object_ids``, its GL context created up front. When one of them
+        is missing it is rebuilt at least twice as large (n distinct objects cost O(log n)
+        rebuilds, not n: a rebuild compiles every mesh), up to ``renderer_objects`` meshes:
+        ``object_ids``, then the most recently estimated objects, then others of the database
+        (rendering one of 1000 costs ~10 % more than one of 10, but memory grows with each)."""
+        for object_id in sorted(object_ids):
+            self._last_used.pop(object_id, None)
+            self._last_used[object_id] = None
         if self._renderer is not None and object_ids <= set(self._renderer_ids):
             return
-        wanted = set(self._renderer_ids) | object_ids | set(self._codebooks)
-        if self._database is not None and len(wanted) < 2 * len(self._renderer_ids):
+        capacity = max(len(object_ids), min(self.config.renderer_objects,
+                                            max(1, 2 * len(self._renderer_ids))))
+        wanted = dict.fromkeys(sorted(object_ids))
+        for object_id in (*reversed(self._last_used), *self._codebooks):
+            if len(wanted) >= capacity:
+                break
+            wanted.setdefault(object_id)
+        if self._database is not None and len(wanted) < capacity:
             for object_id in self._database.ids():
-                if len(wanted) >= 2 * len(self._renderer_ids):
+                if len(wanted) >= capacity:
                     break
                 if object_id not in wanted:
                     try:
                         self.codebook(object_id)
                     except (ValueError, FileNotFoundError):  # unusable: not asked for either
                         continue
-                    wanted.add(object_id)
+                    wanted[object_id] = None
+        if not wanted:  # prepare([]) before any codebook exists
+            return
         self.close()
         self._renderer_ids = sorted(wanted)
         size = self.config.render_size

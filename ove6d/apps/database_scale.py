@@ -10,8 +10,9 @@ database against a small one holding the same queried objects.
 - queries: seeded clutter scenes of ``--small`` of the database's procedural objects (spread
   over its sorted ids: one a family in a whole pool), estimated by an estimator over a
   database of just those objects (hard links to the same codebook files) and by one over
-  every object of ``DB`` (its renderer holding all of them), frame by frame in turns so that
-  the machine's noise hits both alike.
+  every object of ``DB`` (every codebook opened, its renderer as full as
+  ``renderer_objects`` lets it be), frame by frame in turns so that the machine's noise hits
+  both alike.
 
 Writes ``results.json`` and ``table.md`` to ``--out-dir``.
 """
@@ -61,7 +62,7 @@ start = time.perf_counter()
 estimator.prepare(ids)
 print(json.dumps({"objects": len(ids), "open_s": opened_s, "base_mb": base,
                   "opened_mb": opened, "renderer_s": time.perf_counter() - start,
-                  "prepared_mb": rss_mb()}))
+                  "rendered": len(estimator.rendered_object_ids), "prepared_mb": rss_mb()}))
 """
 
 
@@ -142,8 +143,9 @@ def format_report(report: dict) -> str:
         f"- disk: {disk['total_gb']:.2f} GB for {disk['objects']} objects "
         f"({disk['mb_per_object']:.1f} MB each, at most {disk['mb_per_object_max']:.1f} MB)",
         f"- opening every codebook: {opened['open_s']:.2f} s; resident memory "
-        f"{opened['base_mb']:.0f} MB -> {opened['opened_mb']:.0f} MB; renderer over all "
-        f"{opened['renderer_s']:.1f} s -> {opened['prepared_mb']:.0f} MB",
+        f"{opened['base_mb']:.0f} MB -> {opened['opened_mb']:.0f} MB; renderer of "
+        f"{opened['rendered']} objects {opened['renderer_s']:.1f} s -> "
+        f"{opened['prepared_mb']:.0f} MB",
         "", "| database | objects | targets | ms per object (median) | ADD(-S) |",
         "| --- | ---: | ---: | ---: | ---: |",
         *(f"| {name} | {r['objects']} | {r['targets']} | {r['ms_median']:.1f} | "

@@ -209,6 +209,10 @@ def test_bad_inputs_raise_clear_errors(scene):
         EstimatorConfig(render_margin=float("inf"))
     with pytest.raises(ValueError, match="render_size must lie in"):
         EstimatorConfig(render_size=100_000)
+    with pytest.raises(ValueError, match="icp_starts must lie in"):
+        EstimatorConfig(icp_starts=0)
+    with pytest.raises(ValueError, match="renderer_objects must lie in"):
+        EstimatorConfig(renderer_objects=0)
     with pytest.raises(TypeError, match="topk must be int"):
         EstimatorConfig(topk=5.0)
 
@@ -276,6 +280,32 @@ def test_more_hypotheses_are_tried_only_when_none_of_the_p_fits(scene):
     assert any(tried)  # the board makes some targets need more than the P
 
 
+def test_icp_starts_from_several_hypotheses_only_when_none_fits(scene):
+    """When the best hypothesis fits, ICP refines it alone; when none fits, ICP from each of
+    the best ``icp_starts`` can only make the depth agree more, and finds right poses the
+    selected hypothesis alone misses."""
+    network, objects, codebooks, _ = scene
+    one = EstimatorConfig(icp="after", icp_starts=1)
+    many = EstimatorConfig(icp="after", icp_starts=20)
+    right = {"one": 0, "many": 0}
+    unfit = 0
+    with PoseEstimator(network, codebooks, one) as a, PoseEstimator(network, codebooks,
+                                                                    many) as b:
+        for obj, depth, mask, R, t in _half_hidden(objects, seed=6, count=4):
+            first = a.estimate_one(depth, CAMERA, obj.name, mask)
+            second = b.estimate_one(depth, CAMERA, obj.name, mask)
+            if first.hypotheses[0].outlier_ratio <= 0.1:
+                np.testing.assert_allclose(second.t_obj2cam_m, first.t_obj2cam_m, atol=1e-6)
+            else:
+                unfit += 1
+                assert second.score >= first.score - 1e-6
+            for name, result in (("one", first), ("many", second)):
+                right[name] += bool(_add(result.R_obj2cam, result.t_obj2cam_m, obj, R, t)
+                                    < 0.1 * obj.diameter_m)
+    assert unfit >= 2
+    assert right["many"] > right["one"], right  # 9 against 5 of 12 when written
+
+
 def test_the_renderer_grows_by_doubling_as_new_objects_appear(tmp_path, monkeypatch):
     """Objects arriving one at a time do not each recompile the hypothesis renderer: it grows to
     at least twice its size with more of the database's objects (O(log n) rebuilds)."""
@@ -299,3 +329,34 @@ def test_the_renderer_grows_by_doubling_as_new_objects_appear(tmp_path, monkeypa
         for object_id in sorted(db.ids()):
             estimator.prepare([object_id])
     assert sizes == [1, 2, 4, 8]  # 4 builds for 8 objects, each at least twice the last
+
+
+def test_the_renderer_keeps_at_most_renderer_objects_the_most_recent_first(scene, tmp_path):
+    """Its memory is bounded: past ``renderer_objects`` meshes a rebuild keeps the objects just
+    asked for and the most recently estimated, and a frame of more objects still gets all."""
+    network, objects, codebooks, renderer = scene
+    db = CodebookDatabase(tmp_path / "db")
+    for family in ("box", "can", "bowl", "bottle", "jar"):
+        db.add(network, make_object(family, 1), views=8)
+    ids = sorted(db.ids())
+    with PoseEstimator(network, db, EstimatorConfig(renderer_objects=3)) as estimator:
+        held = []
+        for object_id in ids:
+            estimator.prepare([object_id])
+            held.append(estimator.rendered_object_ids)
+        assert all(len(h) <= 3 for h in held)
+        assert held[-1] == tuple(sorted(ids[-3:]))  # the last three asked for
+        estimator.prepare(ids[:2])
+        assert set(ids[:2]) | {ids[-1]} == set(estimator.rendered_object_ids)
+    R = random_rotations(np.random.default_rng(3), 3)
+    t = np.array([[-0.15, 0.0, 0.8], [0.0, 0.05, 0.8], [0.15, 0.0, 0.8]])
+    frame = renderer.render(CAMERA, R, t)
+    targets = [(o.name, frame.mask(i)) for i, o in enumerate(objects)]
+    config = EstimatorConfig(icp="off", renderer_objects=1)
+    with PoseEstimator(network, codebooks, config) as small, PoseEstimator(network,
+                                                                            codebooks) as large:
+        results = small.estimate(frame.depth_m, CAMERA, targets)
+        assert small.rendered_object_ids == tuple(sorted(o.name for o in objects))
+        expected = large.estimate(frame.depth_m, CAMERA, targets)
+    for a, b in zip(results, expected):
+        np.testing.assert_allclose(a.t_obj2cam_m, b.t_obj2cam_m, atol=1e-9)
