@@ -142,7 +142,8 @@ def format_report(report: dict) -> str:
     return "\n".join([
         f"- disk: {disk['total_gb']:.2f} GB for {disk['objects']} objects "
         f"({disk['mb_per_object']:.1f} MB each, at most {disk['mb_per_object_max']:.1f} MB)",
-        f"- opening every codebook: {opened['open_s']:.2f} s; resident memory "
+        f"- opening every codebook: {opened['open_s']:.2f} s "
+        f"({1000 * opened['open_s'] / opened['objects']:.2f} ms each); resident memory "
         f"{opened['base_mb']:.0f} MB -> {opened['opened_mb']:.0f} MB; renderer of "
         f"{opened['rendered']} objects {opened['renderer_s']:.1f} s -> "
         f"{opened['prepared_mb']:.0f} MB",
