@@ -23,6 +23,7 @@ Convention: rotations are object-to-virtual-camera (see :mod:`ove6d.preprocess`)
 from __future__ import annotations
 
 import json
+import math
 import mmap
 import os
 import re
@@ -354,9 +355,11 @@ def _map_npy(path: Path) -> tuple[np.ndarray, int]:
         if dtype.hasobject or fortran_order:
             raise ValueError(f"{dtype} {'Fortran' if fortran_order else 'C'}-ordered: not a "
                              f"codebook array")
-        offset, count = f.tell(), int(np.prod(shape, dtype=np.int64))
+        offset, count = f.tell(), math.prod(shape)
         if count == 0:
-            return np.empty(shape, dtype), offset
+            empty = np.empty(shape, dtype)
+            empty.flags.writeable = False
+            return empty, offset
         buffer = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     return np.frombuffer(buffer, dtype, count, offset).reshape(shape), offset
 

@@ -53,6 +53,32 @@ def test_codebook_round_trips_through_disk(tmp_path, network):
         assert not array.flags.writeable
 
 
+def test_npy_files_are_mapped_as_numpy_reads_them(tmp_path):
+    """The fast header pattern and numpy's readers (other header versions) agree with np.load;
+    Fortran order and truncated data are refused."""
+    from ove6d.codebook import _map_npy
+
+    path = tmp_path / "a.npy"
+    for array in (np.arange(12, dtype="<f4").reshape(3, 4), np.arange(5, dtype="<i8"),
+                  np.zeros((0, 3)), np.float16(3.5), np.arange(7, dtype=np.uint8)):
+        for version in ((1, 0), (2, 0)):
+            with open(path, "wb") as f:
+                np.lib.format.write_array(f, np.asarray(array), version=version)
+            mapped, offset = _map_npy(path)
+            expected = np.load(path, allow_pickle=False)
+            assert mapped.dtype == expected.dtype and mapped.shape == expected.shape
+            np.testing.assert_array_equal(mapped, expected)
+            assert offset == path.stat().st_size - expected.nbytes
+            assert not mapped.flags.writeable
+    np.save(path, np.asfortranarray(np.ones((3, 4))))
+    with pytest.raises(ValueError, match="Fortran"):
+        _map_npy(path)
+    np.save(path, np.ones((300, 4)))
+    path.write_bytes(path.read_bytes()[:-8])
+    with pytest.raises(ValueError):
+        _map_npy(path)
+
+
 def test_stored_inplane_terms_give_the_in_plane_head_of_the_full_feature_maps(network):
     """A codebook keeps each view's share of the in-plane head's first convolution, not its
     feature map; the head's answer must be the one it gives on the feature maps."""
