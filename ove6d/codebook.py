@@ -356,10 +356,6 @@ def _map_npy(path: Path) -> tuple[np.ndarray, int]:
             raise ValueError(f"{dtype} {'Fortran' if fortran_order else 'C'}-ordered: not a "
                              f"codebook array")
         offset, count = f.tell(), math.prod(shape)
-        if count == 0:
-            empty = np.empty(shape, dtype)
-            empty.flags.writeable = False
-            return empty, offset
         buffer = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     return np.frombuffer(buffer, dtype, count, offset).reshape(shape), offset
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal, get_args
 
 import numpy as np
@@ -199,6 +200,11 @@ class _Window:
     depth_m: np.ndarray  # (S, S) scene depth, 0 = none
     mask: np.ndarray  # (S, S) bool target mask with valid depth
     holes: np.ndarray  # (S, S) bool target mask without a reading: no evidence either way
+
+    @cached_property
+    def points_m(self) -> np.ndarray:
+        """(N, 3) camera-frame points of the target mask (what ICP registers), made once."""
+        return self.camera.backproject(self.depth_m, self.mask)
 
     def occluded(self, render_m: np.ndarray, threshold_m: float) -> np.ndarray:
         """(S, S) bool: pixels of a hypothesis render the scene hides, where the scene is more
@@ -531,7 +537,7 @@ class PoseEstimator:
              ) -> tuple[np.ndarray, np.ndarray]:
         """Point-to-plane ICP of the observed points onto the camera-facing model surface at
         ``(R, t)``; returns the corrected pose (unchanged when too few points)."""
-        return refine_object_pose(window.camera.backproject(window.depth_m, window.mask),
+        return refine_object_pose(window.points_m,
                                   self._model_surface(codebook), codebook.diameter_m, R, t,
                                   self.config.icp_iterations, self.config.icp_points)
 
