@@ -16,6 +16,7 @@ from typing import Literal
 
 from envs.clutter_triplets import ClutterTripletConfig, ClutterTripletSampler
 from ove6d.config import check_fields
+from ove6d.objects.library import FamilySet
 from ove6d.parallel import ParallelConfig, parallel_map, work_parts
 from ove6d.training.augment import AugmentConfig
 from ove6d.training.datagen import open_shard_folder, shard_path, write_shards
@@ -31,6 +32,8 @@ class DatagenConfig:
     batches: int = field(default=100, metadata={"help": "number of shards (batches)"})
     input_size: int = field(default=64, metadata={"help": "crop side (the network's)"})
     per_family: int = field(default=30, metadata={"help": "train-split objects a family"})
+    families: FamilySet = field(default="network", metadata={
+        "help": "families: all but the held-out ones, or the tabletop ten"})
     seed: int = field(default=0, metadata={"help": "batch k uses default_rng([seed, k])"})
     source: Source = field(default="views", metadata={
         "help": "queries from object-centred views, clutter scenes, or both (alternating)"})
@@ -50,7 +53,7 @@ def generate(config: DatagenConfig, triplets: TripletConfig | None = None,
     shard k depends on ``seed`` and k only)."""
     triplets = triplets or TripletConfig()
     augment = augment or AugmentConfig()
-    objects = training_objects(config.per_family)
+    objects = training_objects(config.per_family, "train", config.families)
     meta = {"datagen": {k: v for k, v in asdict(config).items() if k != "parallel"},
             "triplets": asdict(triplets), "augment": asdict(augment),
             "sources": [type_.__name__ for type_ in _sampler_types(config.source)],
@@ -74,7 +77,7 @@ def _sampler_types(source: Source) -> list[type]:
 def _write_part(work: tuple[DatagenConfig, TripletConfig, AugmentConfig, list[int]]) -> None:
     """Write some shards (a Ray task, or the whole run in this process)."""
     config, triplets, augment, shards = work
-    objects = training_objects(config.per_family)
+    objects = training_objects(config.per_family, "train", config.families)
     samplers = []
     try:
         for type_ in _sampler_types(config.source):

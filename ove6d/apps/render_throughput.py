@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from ove6d.camera import Camera
-from ove6d.objects.families import FAMILIES
+from ove6d.objects.families import TABLETOP_FAMILIES
 from ove6d.objects.library import make_object
 from ove6d.render import MeshRenderer
 from ove6d.transforms import random_rotations
@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> None:
 
     print("object generation (mean per object):")
     objects = []
-    for family in FAMILIES:
+    for family in TABLETOP_FAMILIES:
         start = time.perf_counter()
         made = [make_object(family, seed) for seed in range(args.per_family)]
         ms = 1000 * (time.perf_counter() - start) / args.per_family

@@ -6,7 +6,7 @@ generator declares: the same kind, continuous axis and discrete rotations, each 
 
 Usage::
 
-    python -m ove6d.apps.symmetry_check --objects test --per-family 5
+    python -m ove6d.apps.symmetry_check --objects test --per-family 5 [--families network]
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import time
 import numpy as np
 import trimesh
 
-from ove6d.objects.library import HELDOUT_FAMILIES, SPLITS, make_object, split_keys
+from ove6d.objects.library import HELDOUT_FAMILIES, SPLITS, family_set, make_object, split_keys
 from ove6d.symmetry_detection import detect_symmetry
 
 
@@ -35,8 +35,11 @@ def main(argv: list[str] | None = None) -> int:
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--objects", default="test", choices=SPLITS, help="object split")
     parser.add_argument("--per-family", type=int, default=5, help="objects per family")
+    parser.add_argument("--families", default="tabletop", choices=("tabletop", "network"),
+                        help="the scenes' families, or every family the network trains on "
+                             "(ignored for --objects heldout)")
     args = parser.parse_args(argv)
-    families = HELDOUT_FAMILIES if args.objects == "heldout" else None
+    families = HELDOUT_FAMILIES if args.objects == "heldout" else family_set(args.families)
     rows = []
     for family, seed in split_keys(args.objects, args.per_family, families):
         obj = make_object(family, seed)

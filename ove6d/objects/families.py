@@ -30,24 +30,6 @@ class Shape:
     density_kg_m3: float
 
 
-def _solid_of_revolution(r: np.ndarray, z: np.ndarray) -> tuple[trimesh.Trimesh, list]:
-    """Closed solid from an outer radius curve r(z) (bottom to top), with its convex slabs."""
-    profile = np.concatenate([[[0.0, z[0]]], np.stack([r, z], 1), [[0.0, z[-1]]]])
-    pieces = prim.merge_convex_strips(prim.solid_profile_strips(r, z))
-    return prim.revolve(profile), prim.revolved_parts(pieces)
-
-
-def _open_vessel(outer_rz: np.ndarray, inner_rz: np.ndarray,
-                 bottom_m: float) -> tuple[trimesh.Trimesh, list]:
-    """Open-topped vessel: outer wall bottom→rim, inner wall with matched samples, a solid base
-    of thickness ``bottom_m``. ``outer_rz[0]`` is the outer foot at z = 0 and ``inner_rz[0]`` the
-    inner foot at z = ``bottom_m``."""
-    profile = np.concatenate([[[0.0, 0.0]], outer_rz, inner_rz[::-1], [[0.0, bottom_m]]])
-    base = np.array([[0.0, 0.0], outer_rz[0], inner_rz[0], [0.0, bottom_m]])
-    pieces = [base] + prim.merge_convex_strips(prim.wall_strips(outer_rz, inner_rz))
-    return prim.revolve(profile), prim.revolved_parts(pieces)
-
-
 def bottle(rng: np.random.Generator) -> Shape:
     radius = rng.uniform(0.025, 0.045)
     body_h = rng.uniform(0.09, 0.15)
@@ -60,7 +42,7 @@ def bottle(rng: np.random.Generator) -> Shape:
                         body_h + shoulder_h * s, [body_h + shoulder_h + neck_h]])
     r = np.concatenate([[radius - bevel, radius - bevel * 0.3, radius], [radius],
                         neck_r + (radius - neck_r) * np.cos(s * np.pi / 2), [neck_r]])
-    mesh, parts = _solid_of_revolution(r, z)
+    mesh, parts = prim.solid_of_revolution(r, z)
     return Shape(mesh, parts, Symmetry.revolution(Z), rng.uniform(500, 900))
 
 
@@ -70,7 +52,7 @@ def can(rng: np.random.Generator) -> Shape:
     bevel = rng.uniform(0.002, 0.006)
     z = np.array([0.0, bevel, height - bevel, height])
     r = np.array([radius - bevel, radius, radius, radius - bevel])
-    mesh, parts = _solid_of_revolution(r, z)
+    mesh, parts = prim.solid_of_revolution(r, z)
     return Shape(mesh, parts, Symmetry.revolution(Z, flip_axis=X), rng.uniform(300, 900))
 
 
@@ -84,7 +66,7 @@ def jar(rng: np.random.Generator) -> Shape:
                   height + neck_h + lid_h])
     r = np.array([radius - 0.004, radius, radius, lid_r * 0.95, lid_r * 0.95, lid_r, lid_r])
     z[5] += 1e-4  # strictly increasing: the lid overhangs the neck by a step
-    mesh, parts = _solid_of_revolution(r, z)
+    mesh, parts = prim.solid_of_revolution(r, z)
     return Shape(mesh, parts, Symmetry.revolution(Z), rng.uniform(600, 1200))
 
 
@@ -98,7 +80,7 @@ def cup(rng: np.random.Generator) -> Shape:
     ro = foot_r + (top_r - foot_r) * zo / height
     zi = np.linspace(bottom, height, 6)
     ri = foot_r + (top_r - foot_r) * zi / height - wall
-    mesh, parts = _open_vessel(np.stack([ro, zo], 1), np.stack([ri, zi], 1), bottom)
+    mesh, parts = prim.open_vessel(np.stack([ro, zo], 1), np.stack([ri, zi], 1), bottom)
     return Shape(mesh, parts, Symmetry.revolution(Z), rng.uniform(500, 1000))
 
 
@@ -113,7 +95,7 @@ def bowl(rng: np.random.Generator) -> Shape:
     ro = foot_r + (top_r - foot_r) * np.sqrt(s)
     zi = bottom + (height - bottom) * s
     ri = foot_r + (top_r - foot_r) * np.sqrt(s) - wall
-    mesh, parts = _open_vessel(np.stack([ro, zo], 1), np.stack([ri, zi], 1), bottom)
+    mesh, parts = prim.open_vessel(np.stack([ro, zo], 1), np.stack([ri, zi], 1), bottom)
     return Shape(mesh, parts, Symmetry.revolution(Z), rng.uniform(800, 1500))
 
 
@@ -124,7 +106,7 @@ def mug(rng: np.random.Generator) -> Shape:
     bottom = 0.006
     zo = np.array([0.0, height])
     zi = np.array([bottom, height])
-    body, body_parts = _open_vessel(np.stack([[radius, radius], zo], 1),
+    body, body_parts = prim.open_vessel(np.stack([[radius, radius], zo], 1),
                                     np.stack([[radius - wall] * 2, zi], 1), bottom)
     minor = rng.uniform(0.006, 0.009)
     major = rng.uniform(0.3, 0.4) * height
@@ -168,14 +150,14 @@ def bracket(rng: np.random.Generator) -> Shape:
     if rng.random() < 0.5:  # L: two legs of clearly different length, no rotational symmetry
         a = rng.uniform(0.06, 0.15)
         b = a * rng.uniform(0.45, 0.8)
-        legs = [_box_between([0, 0, 0], [a, thickness, width]),
-                _box_between([0, 0, 0], [thickness, b, width])]
+        legs = [prim.box_between([0, 0, 0], [a, thickness, width]),
+                prim.box_between([0, 0, 0], [thickness, b, width])]
         symmetry = Symmetry.none()
     else:  # T: bar on top of a centred stem, symmetric under a half-turn about the stem (y)
         a = rng.uniform(0.06, 0.14)
         b = rng.uniform(0.05, 0.12)
-        legs = [_box_between([-a / 2, b - thickness, 0], [a / 2, b, width]),
-                _box_between([-thickness / 2, 0, 0], [thickness / 2, b, width])]
+        legs = [prim.box_between([-a / 2, b - thickness, 0], [a / 2, b, width]),
+                prim.box_between([-thickness / 2, 0, 0], [thickness / 2, b, width])]
         symmetry = Symmetry.cyclic(Y, 2)
     return Shape(prim.union(legs), [leg.copy() for leg in legs], symmetry,
                  rng.uniform(2500, 2800))
@@ -222,15 +204,8 @@ def blob(rng: np.random.Generator) -> Shape:
     return Shape(mesh, [mesh.copy()], Symmetry.none(), rng.uniform(300, 1500))
 
 
-def _box_between(lo: list[float], hi: list[float]) -> trimesh.Trimesh:
-    lo_a, hi_a = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
-    mesh = trimesh.creation.box(extents=hi_a - lo_a)
-    mesh.apply_translation((lo_a + hi_a) / 2)
-    return mesh
-
-
-FAMILIES: dict[str, Callable[[np.random.Generator], Shape]] = {
+TABLETOP_FAMILIES: dict[str, Callable[[np.random.Generator], Shape]] = {
     "bottle": bottle, "can": can, "jar": jar, "cup": cup, "bowl": bowl, "mug": mug, "box": box,
     "tool": tool, "bracket": bracket, "torus": torus, "superquadric": superquadric, "blob": blob,
 }
-"""Family name -> generator. Order is part of the public contract (family ids)."""
+"""The ShapeNet-like tabletop families of the scenes, name -> generator (in library order)."""

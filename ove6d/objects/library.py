@@ -17,13 +17,22 @@ import trimesh
 
 from ove6d.mesh import ObjectModel, load_mesh, recenter
 from ove6d.objects.collision import convex_decomposition
-from ove6d.objects.families import FAMILIES
+from ove6d.objects.families import TABLETOP_FAMILIES
+from ove6d.objects.wide_families import WIDE_FAMILIES
 from ove6d.symmetry import Symmetry
 from ove6d.symmetry_detection import mesh_file_symmetry
 
+FAMILIES = {**TABLETOP_FAMILIES, **WIDE_FAMILIES}
+"""Family name -> generator, tabletop families first. Order is part of the public contract."""
 HELDOUT_FAMILIES = ("mug", "bracket")
 """Never used for training: the "unseen category" test objects."""
-TRAIN_FAMILIES = tuple(f for f in FAMILIES if f not in HELDOUT_FAMILIES)
+TRAIN_FAMILIES = tuple(f for f in TABLETOP_FAMILIES if f not in HELDOUT_FAMILIES)
+"""The tabletop families of the scenes' pools (train/val/test splits of envs and benchmarks)."""
+NETWORK_FAMILIES = tuple(f for f in FAMILIES if f not in HELDOUT_FAMILIES)
+"""What the network trains on: the tabletop families and the training-breadth ones
+(:mod:`ove6d.objects.wide_families`)."""
+FamilySet = Literal["network", "tabletop"]
+"""Names of the training family sets: :data:`NETWORK_FAMILIES` or :data:`TRAIN_FAMILIES`."""
 Split = Literal["train", "val", "test", "heldout"]
 SPLITS: tuple[str, ...] = get_args(Split)
 DEFAULT_DENSITY_KG_M3 = 800.0
@@ -106,6 +115,14 @@ def per_family_for(split: str, objects: int, given: int = 0, least: int = 2) -> 
         return given
     families = len(HELDOUT_FAMILIES if split == "heldout" else TRAIN_FAMILIES)
     return max(least, -(-objects // families))
+
+
+def family_set(name: FamilySet) -> tuple[str, ...]:
+    """The families of a training family set (see :data:`FamilySet`)."""
+    sets = {"network": NETWORK_FAMILIES, "tabletop": TRAIN_FAMILIES}
+    if name not in sets:
+        raise ValueError(f"unknown family set {name!r}; choose from {sorted(sets)}")
+    return sets[name]
 
 
 def split_keys(split: str, per_family: int, families: tuple[str, ...] | None = None

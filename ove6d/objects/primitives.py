@@ -61,13 +61,15 @@ def ring_stack(rings: list[np.ndarray], closed: bool) -> trimesh.Trimesh:
 
 
 def revolved_parts(pieces_rz: list[np.ndarray], segments: int = 48,
-                   chord_tolerance_m: float = 0.0025) -> list[trimesh.Trimesh]:
+                   chord_tolerance_m: float = 0.0025, sector_steps: int = 4
+                   ) -> list[trimesh.Trimesh]:
     """Convex collision parts of a solid of revolution given as convex 2D pieces.
 
     A piece that touches the axis revolves into one convex solid (its outer boundary is concave
     in z, as for slabs of a bottle). A piece off the axis (a wall, a torus ring) is split into
     angular sectors, each replaced by its convex hull; there are just enough sectors (8 to 16)
-    that a hull's chord cuts at most ``chord_tolerance_m`` into the space inside the piece.
+    that a hull's chord cuts at most ``chord_tolerance_m`` into the space inside the piece; a
+    sector's outer arc is sampled in ``sector_steps`` steps.
     """
     parts = []
     for piece in pieces_rz:
@@ -79,7 +81,8 @@ def revolved_parts(pieces_rz: list[np.ndarray], segments: int = 48,
             half_angle = np.arccos(max(-1.0, 1.0 - chord_tolerance_m / r_in))
             sectors = int(np.clip(np.ceil(np.pi / half_angle), 8, 16))
             edges = np.linspace(0.0, 2 * np.pi, sectors + 1)
-            parts += [_revolved_hull(piece, a0, a1, 4) for a0, a1 in zip(edges[:-1], edges[1:])]
+            parts += [_revolved_hull(piece, a0, a1, sector_steps)
+                      for a0, a1 in zip(edges[:-1], edges[1:])]
     return parts
 
 
@@ -195,6 +198,32 @@ def _tube_rings(center: np.ndarray, major_radius: float, minor_radius: float, an
               + radial[:, None, :] * ring_radius[None, :, None]
               + binormal[None, None, :] * (minor_radius * np.sin(phi))[None, :, None])
     return points  # (A, T, 3)
+
+
+def solid_of_revolution(r: np.ndarray, z: np.ndarray) -> tuple[trimesh.Trimesh, list]:
+    """Closed solid from an outer radius curve r(z) (bottom to top), with its convex slabs."""
+    profile = np.concatenate([[[0.0, z[0]]], np.stack([r, z], 1), [[0.0, z[-1]]]])
+    pieces = merge_convex_strips(solid_profile_strips(r, z))
+    return revolve(profile), revolved_parts(pieces)
+
+
+def open_vessel(outer_rz: np.ndarray, inner_rz: np.ndarray, bottom_m: float,
+                sector_steps: int = 4) -> tuple[trimesh.Trimesh, list]:
+    """Open-topped vessel: outer wall bottom→rim, inner wall with matched samples, a solid base
+    of thickness ``bottom_m``. ``outer_rz[0]`` is the outer foot at z = 0 and ``inner_rz[0]`` the
+    inner foot at z = ``bottom_m``; ``sector_steps`` as in :func:`revolved_parts`."""
+    profile = np.concatenate([[[0.0, 0.0]], outer_rz, inner_rz[::-1], [[0.0, bottom_m]]])
+    base = np.array([[0.0, 0.0], outer_rz[0], inner_rz[0], [0.0, bottom_m]])
+    pieces = [base] + merge_convex_strips(wall_strips(outer_rz, inner_rz))
+    return revolve(profile), revolved_parts(pieces, sector_steps=sector_steps)
+
+
+def box_between(lo: list[float], hi: list[float]) -> trimesh.Trimesh:
+    """Axis-aligned box from corner ``lo`` to corner ``hi`` (metres)."""
+    lo_a, hi_a = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    mesh = trimesh.creation.box(extents=hi_a - lo_a)
+    mesh.apply_translation((lo_a + hi_a) / 2)
+    return mesh
 
 
 def union(meshes: list[trimesh.Trimesh]) -> trimesh.Trimesh:

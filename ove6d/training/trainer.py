@@ -31,7 +31,7 @@ from tqdm import tqdm
 from ove6d.config import check_fields
 from ove6d.files import write_atomically
 from ove6d.network import PRESETS, NetworkConfig, OVE6DNet, angle_to_cos_sin, rotate_images
-from ove6d.objects.library import make_object, split_keys
+from ove6d.objects.library import FamilySet, family_set, make_object, split_keys
 from ove6d.pretrained import load_network, weights_path
 from ove6d.training import distributed
 from ove6d.training.augment import AugmentConfig
@@ -68,6 +68,8 @@ class TrainConfig:
     weight_ior: float = field(default=1.0, metadata={"help": "in-plane loss weight"})
     margin: float = field(default=0.1, metadata={"help": "ranking margins"})
     per_family: int = field(default=30, metadata={"help": "train-split objects a family"})
+    families: FamilySet = field(default="network", metadata={
+        "help": "families to train on: all but the held-out ones, or the tabletop ten"})
     data: str = field(default="", metadata={"help": "'ove6d datagen' folder (default: render)"})
     init: str = field(default="", metadata={
         "help": "start from these weights (shipped name or .safetensors): fine-tuning"})
@@ -84,9 +86,11 @@ class TrainConfig:
             raise ValueError(f"steps must be >= 1, got {self.steps}")
 
 
-def training_objects(per_family: int, split: str = "train") -> list:
-    """Procedural objects of a split (the train split excludes the held-out families)."""
-    return [make_object(f, s) for f, s in split_keys(split, per_family)]
+def training_objects(per_family: int, split: str = "train", families: FamilySet = "network"
+                     ) -> list:
+    """Procedural objects of a split of a family set (never the held-out families): ``"network"``,
+    every family but the held-out ones, or ``"tabletop"``, the scenes' ten."""
+    return [make_object(f, s) for f, s in split_keys(split, per_family, family_set(families))]
 
 
 @torch.no_grad()
@@ -114,24 +118,24 @@ class _Batches(torch.utils.data.IterableDataset):
     """Batches ``start, start + 1, ...``: read from shards, or rendered in whichever process
     iterates (this rank's share of each, see :meth:`TripletSampler.sample`)."""
 
-    def __init__(self, per_family: int, input_size: int, triplets: TripletConfig,
+    def __init__(self, objects: tuple[int, FamilySet], input_size: int, triplets: TripletConfig,
                  augment: AugmentConfig, seed: int, start: int, data: str = "",
                  world: World = distributed.ALONE) -> None:
         if data and world.size > 1:
             raise ValueError("--data shards hold whole batches; data-parallel training renders "
                              "its batches (leave out --data under torchrun)")
-        self.args = (per_family, input_size, triplets, augment)
+        self.args = (objects, input_size, triplets, augment)
         self.seed, self.start, self.world = seed, start, world
         self.shards = shard_paths(data, input_size) if data else []
 
     def __iter__(self) -> Iterator[dict[str, np.ndarray]]:
-        per_family, input_size, triplets, augment = self.args
+        (per_family, families), input_size, triplets, augment = self.args
         step = self.start
         while self.shards:
             yield load_shard(self.shards[step % len(self.shards)])
             step += 1
-        sampler = TripletSampler(training_objects(per_family), input_size, triplets,
-                                 augment)
+        sampler = TripletSampler(training_objects(per_family, "train", families), input_size,
+                                 triplets, augment)
         while True:
             rng = np.random.default_rng([self.seed, step])
             yield sampler.sample(rng, self.world.rank, self.world.size).to_arrays()
@@ -216,7 +220,7 @@ def _train(config: TrainConfig, triplets: TripletConfig, augment: AugmentConfig,
     if world.size > 1:
         distributed.synchronise_batch_norm(model, world)
         losses_of = torch.nn.parallel.DistributedDataParallel(losses_of)
-    data = _Batches(config.per_family, net_config.input_size, triplets, augment,
+    data = _Batches((config.per_family, config.families), net_config.input_size, triplets, augment,
                     config.seed, step, config.data, world)
     # Workers are spawned, not forked: a forked child inherits this process's GL state and
     # hangs creating its own EGL context.
@@ -225,7 +229,8 @@ def _train(config: TrainConfig, triplets: TripletConfig, augment: AugmentConfig,
         prefetch_factor=4 if config.workers else None,
         multiprocessing_context="spawn" if config.workers else None)
     log = _Log(out / "train_log.csv") if world.main else None
-    val_batches = (_validation_batches(net_config.input_size, triplets, augment, config.seed)
+    val_batches = (_validation_batches(config.families, net_config.input_size, triplets, augment,
+                                       config.seed)
                    if world.main else [])
     start = time.perf_counter()
     last_checkpoint = start
@@ -315,10 +320,10 @@ class _Log:
         self.file.close()
 
 
-def _validation_batches(input_size: int, triplets: TripletConfig, augment: AugmentConfig,
-                        seed: int) -> list[dict[str, torch.Tensor]]:
-    """Two fixed batches of validation-split objects."""
-    sampler = TripletSampler(training_objects(2, "val"), input_size, triplets, augment)
+def _validation_batches(families: FamilySet, input_size: int, triplets: TripletConfig,
+                        augment: AugmentConfig, seed: int) -> list[dict[str, torch.Tensor]]:
+    """Two fixed batches of validation-split objects of the families trained on."""
+    sampler = TripletSampler(training_objects(2, "val", families), input_size, triplets, augment)
     try:
         return [{k: torch.as_tensor(v) for k, v in sampler.sample(
                     np.random.default_rng([seed, 1_000_000_007, i])).to_arrays().items()}

@@ -3,7 +3,7 @@ import pytest
 import trimesh
 
 from ove6d.apps.symmetry_check import noisy_remesh
-from ove6d.objects.library import HELDOUT_FAMILIES, TRAIN_FAMILIES, make_object
+from ove6d.objects.library import FAMILIES, make_object
 from ove6d.symmetry import Symmetry
 from ove6d.symmetry_detection import SymmetryDetectionConfig, detect_symmetry
 
@@ -18,7 +18,7 @@ def _maps_onto_itself(mesh, symmetry, tolerance_m):
     return True
 
 
-@pytest.mark.parametrize("family", TRAIN_FAMILIES + HELDOUT_FAMILIES)
+@pytest.mark.parametrize("family", list(FAMILIES))
 def test_every_family_symmetry_is_recovered_from_the_mesh_alone(family):
     for seed in (1, 4):
         obj = make_object(family, seed)

@@ -3,8 +3,7 @@ import pytest
 import trimesh
 
 from ove6d.camera import Camera
-from ove6d.objects.families import FAMILIES
-from ove6d.objects.library import make_object
+from ove6d.objects.library import FAMILIES, make_object
 from ove6d.render import MeshRenderer
 from ove6d.transforms import axis_angle_matrix, random_rotations
 
@@ -17,6 +16,7 @@ def test_objects_are_watertight_graspable_and_centred(family):
         obj = make_object(family, seed)
         mesh = obj.mesh
         assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+        assert mesh.body_count == 1  # one solid: every part is attached
         assert 0.04 <= obj.extents_m.max() <= 0.25, obj.extents_m
         np.testing.assert_allclose(np.asarray(mesh.bounds).mean(axis=0), 0.0, atol=1e-9)
         assert obj.mass_kg == pytest.approx(obj.density_kg_m3 * mesh.volume)
@@ -112,3 +112,26 @@ def test_asymmetric_object_is_not_symmetric_under_a_half_turn():
     a, b = _symmetric_renders(obj, np.eye(3), axis_angle_matrix(np.array([0.0, 0, 1]), np.pi))
     both = (a > 0) & (b > 0)
     assert ((a > 0) ^ (b > 0)).sum() > 0.05 * both.sum()
+
+
+@pytest.mark.parametrize("family", ["washer", "pipe", "funnel", "nut", "frame"])
+def test_objects_with_holes_let_their_axis_through(family):
+    for seed in SEEDS:
+        obj = make_object(family, seed)
+        axis = np.linspace(-0.5, 0.5, 21)[:, None] * obj.extents_m * [0.0, 0.0, 1.0]
+        assert not obj.mesh.contains(axis).any(), obj.name
+        ray = obj.mesh.ray.intersects_any([[0.0, 0.0, -1.0]], [[0.0, 0.0, 1.0]])
+        assert not ray[0], obj.name
+
+
+@pytest.mark.parametrize("family", ["plate", "lid", "knife", "fork", "frame", "washer"])
+def test_thin_and_flat_families_are_thin(family):
+    for seed in SEEDS:
+        extents = np.sort(make_object(family, seed).extents_m)
+        assert extents[0] < 0.25 * extents[2], (family, seed, extents)
+
+
+def test_compositional_shapes_are_unions_of_two_to_six_primitives_or_four_to_nine_cubes():
+    for seed in range(8):
+        assert 2 <= len(make_object("assembly", seed).collision_parts) <= 6
+        assert 4 <= len(make_object("polycube", seed).collision_parts) <= 9

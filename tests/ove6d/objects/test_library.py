@@ -6,10 +6,13 @@ from pathlib import Path
 
 import pytest
 
-from ove6d.objects.families import FAMILIES
+from ove6d.objects.families import TABLETOP_FAMILIES
 from ove6d.objects.library import (
+    FAMILIES,
     HELDOUT_FAMILIES,
+    NETWORK_FAMILIES,
     TRAIN_FAMILIES,
+    family_set,
     make_object,
     object_key,
     split_keys,
@@ -17,10 +20,18 @@ from ove6d.objects.library import (
 )
 
 
-def test_at_least_ten_families_and_two_held_out():
-    assert len(FAMILIES) >= 10
+def test_thirty_network_families_ten_tabletop_ones_and_two_held_out():
+    assert len(NETWORK_FAMILIES) >= 30 and len(TRAIN_FAMILIES) >= 10
     assert len(HELDOUT_FAMILIES) >= 2
-    assert not set(HELDOUT_FAMILIES) & set(TRAIN_FAMILIES)
+    assert not set(HELDOUT_FAMILIES) & set(NETWORK_FAMILIES)
+    assert set(TRAIN_FAMILIES) <= set(NETWORK_FAMILIES)
+    assert set(NETWORK_FAMILIES) | set(HELDOUT_FAMILIES) == set(FAMILIES)
+    # The tabletop families keep their place: family order is public.
+    assert list(FAMILIES)[:len(TABLETOP_FAMILIES)] == list(TABLETOP_FAMILIES)
+    assert family_set("network") == NETWORK_FAMILIES
+    assert family_set("tabletop") == TRAIN_FAMILIES
+    with pytest.raises(ValueError, match="family set"):
+        family_set("all")
 
 
 def test_splits_are_disjoint_and_cover_every_training_family():
@@ -66,5 +77,5 @@ def test_same_object_in_another_process():
 def test_object_names_read_back_as_family_and_seed():
     for family, seed in split_keys("test", 1):
         assert object_key(make_object(family, seed).name) == (family, seed)
-    for name in ("drill", "bottle-9", "bottle-0000x", "chair-00001", "-00001"):
+    for name in ("drill", "bottle-9", "bottle-0000x", "sofa-00001", "-00001"):
         assert object_key(name) is None

@@ -6,8 +6,9 @@ import torch
 from safetensors.torch import load_file
 
 from ove6d.apps.cli import main
+from ove6d.objects.library import HELDOUT_FAMILIES, NETWORK_FAMILIES, TRAIN_FAMILIES, split_of
 from ove6d.pretrained import export_run, load_network, weights_id
-from ove6d.training.trainer import TrainConfig, train
+from ove6d.training.trainer import TrainConfig, train, training_objects
 from ove6d.training.triplets import TripletConfig
 
 SMALL = TripletConfig(objects_per_batch=2, views_per_object=4)
@@ -64,9 +65,22 @@ def test_bad_train_options():
         TrainConfig(vp_loss="triplet")
     with pytest.raises(ValueError, match="preset"):
         TrainConfig(preset="giant")
+    with pytest.raises(ValueError, match="families"):
+        TrainConfig(families="everything")
     with pytest.raises(SystemExit) as info:  # argparse lists the choices
         main(["train", "--preset", "giant"])
     assert info.value.code == 2
+
+
+def test_training_objects_come_from_the_chosen_family_set_and_never_the_held_out_ones():
+    network = training_objects(1, "train", "network")
+    tabletop = training_objects(1, "train", "tabletop")
+    assert [o.family for o in network] == list(NETWORK_FAMILIES)
+    assert [o.family for o in tabletop] == list(TRAIN_FAMILIES)
+    assert len(NETWORK_FAMILIES) >= 3 * len(TRAIN_FAMILIES)
+    for obj in network + training_objects(1, "val", "network"):
+        assert obj.family not in HELDOUT_FAMILIES
+        assert split_of(obj.family, obj.seed) in ("train", "val")
 
 
 def test_fine_tuning_starts_from_the_given_weights(tmp_path):
