@@ -91,11 +91,14 @@ def occluder(mask: np.ndarray, fraction_range: tuple[float, ...], rng: np.random
              tries: int = 20) -> np.ndarray:
     """A disc or rectangle hiding a fraction of the object's pixels drawn from
     ``fraction_range``; shapes are redrawn until the hidden fraction lies in the range (the
-    closest of ``tries`` attempts otherwise)."""
+    closest of ``tries`` attempts otherwise); nothing for an empty mask (a thin object seen
+    edge-on can vanish under rescaling)."""
     lo, hi = fraction_range
     target = rng.uniform(lo, hi)
     area = mask.sum()
     best, best_gap = np.zeros_like(mask), np.inf
+    if area == 0:
+        return best
     for _ in range(tries):
         shape = _shape_near(mask, target, rng)
         hidden = (shape & mask).sum() / area

@@ -20,6 +20,16 @@ def test_occluder_hides_the_requested_fraction(rng):
         assert 0.2 <= hidden <= 0.5
 
 
+def test_a_sliver_that_rescaling_erases_is_augmented_without_error(rng):
+    depth = np.zeros((64, 64), np.float32)
+    depth[:, 31] = 0.5  # a knife seen edge-on: one pixel wide
+    config = AugmentConfig(rescale_prob=1.0, rescale_range=(0.2, 0.2), occlusion_prob=1.0)
+    assert not occluder(np.zeros((8, 8), bool), (0.1, 0.4), rng).any()
+    for _ in range(10):
+        out = augment_depth(depth, 0.2, rng, config)
+        assert out.shape == depth.shape and np.all(out[depth == 0] == 0)
+
+
 def test_augmentation_keeps_background_and_is_seeded():
     depth = _blob()
     config = AugmentConfig(occlusion_prob=1.0, blur_prob=1.0, rescale_prob=1.0, cutout_prob=1.0)
