@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from ove6d.config import check_fields
 from ove6d.descriptors import histogram_descriptor
+from ove6d.inplane import search_inplane
 from ove6d.network import OVE6DNet, build_network, cos_sin_to_angle, encode, rotate_images
 from ove6d.objects.library import make_object, split_keys
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
@@ -65,6 +66,7 @@ class _Scores:
     topk_best_deg: list = field(default_factory=list)
     inplane_err_deg: list = field(default_factory=list)
     verify_first_correct: list = field(default_factory=list)
+    aligned_err_deg: list = field(default_factory=list)
 
     def summary(self) -> dict:
         top1 = np.array(self.top1_err_deg)
@@ -75,6 +77,8 @@ class _Scores:
                                     if self.inplane_err_deg else None)
         out["verify_first_correct"] = (float(np.mean(self.verify_first_correct))
                                        if self.verify_first_correct else None)
+        out["aligned_within_15"] = (float((np.array(self.aligned_err_deg) <= 15).mean())
+                                    if self.aligned_err_deg else None)
         out["queries"] = len(top1)
         return out
 
@@ -86,20 +90,15 @@ def evaluate(config: EvalNetConfig) -> dict:
     torch.manual_seed(config.seed)
     methods: dict[str, OVE6DNet | None] = {
         "shipped": trained, "untrained": build_network(trained.config).eval(), "histogram": None}
-    sets = {"test": split_keys("test", config.test_per_family),
-            "heldout": split_keys("heldout", config.heldout_per_family)}
-    objects = {name: [make_object(f, s) for f, s in keys] for name, keys in sets.items()}
+    objects = evaluation_objects(config)
     all_objects = objects["test"] + objects["heldout"]
     sampler = TripletSampler(all_objects, trained.config.input_size, TripletConfig())
-    scores = {(m, s, c): _Scores() for m in methods for s in sets for c in CONDITIONS}
+    scores = {(m, s, c): _Scores() for m in methods for s in objects for c in CONDITIONS}
     R_codebook = viewpoint_rotations(fibonacci_sphere(config.views))
     start = time.perf_counter()
     for index, obj in enumerate(tqdm(all_objects, desc="eval-net", unit="object")):
         set_name = "test" if index < len(objects["test"]) else "heldout"
-        rng = np.random.default_rng([config.seed, index])
-        cb_crops, cb_R = sampler.render_crops(index, R_codebook, 5.0 * obj.diameter_m)
-        R_query = random_rotations(rng, config.queries)
-        distance = rng.uniform(*sampler.config.distance_factors) * obj.diameter_m
+        cb_crops, cb_R, R_query, distance = object_views(sampler, index, config, R_codebook)
         # The true viewpoint with zero in-plane angle, for the in-plane test.
         vp_crops, vp_R = sampler.render_crops(index, viewpoint_rotations(-R_query[:, 2]),
                                               5.0 * obj.diameter_m)
@@ -120,6 +119,26 @@ def evaluate(config: EvalNetConfig) -> dict:
     (out / "results.json").write_text(json.dumps(results, indent=2))
     (out / "table.md").write_text(format_table(results["rows"]))
     return results
+
+
+def evaluation_objects(config: EvalNetConfig) -> dict[str, list]:
+    """The scored objects: ``"test"`` (test-split instances of the tabletop training families)
+    and ``"heldout"`` (instances of the held-out families)."""
+    sets = {"test": split_keys("test", config.test_per_family),
+            "heldout": split_keys("heldout", config.heldout_per_family)}
+    return {name: [make_object(f, s) for f, s in keys] for name, keys in sets.items()}
+
+
+def object_views(sampler: TripletSampler, index: int, config: EvalNetConfig,
+                 R_codebook: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Object ``index``'s codebook crops (N, S, S) and their virtual rotations (N, 3, 3), its
+    query rotations (Q, 3, 3) and query distance in metres, seeded by ``config.seed``."""
+    diameter = float(sampler.views.diameters[index])
+    rng = np.random.default_rng([config.seed, index])
+    cb_crops, cb_R = sampler.render_crops(index, R_codebook, 5.0 * diameter)
+    R_query = random_rotations(rng, config.queries)
+    distance = float(rng.uniform(*sampler.config.distance_factors) * diameter)
+    return cb_crops, cb_R, R_query, distance
 
 
 def _score_object(scores: _Scores, model: OVE6DNet | None, symmetry, cb_crops, cb_R, q_crops,
@@ -146,7 +165,13 @@ def _score_object(scores: _Scores, model: OVE6DNet | None, symmetry, cb_crops, c
             k_f = model.features(torch.from_numpy(cb_crops[ranked[i]])[:, None])
             query = q_f[i : i + 1].expand(len(k_f), -1, -1, -1)
             pred = model.inplane(query, k_f)
-            hyp = inplane_rotation(cos_sin_to_angle(pred).numpy()) @ cb_R[ranked[i]]
+            theta = cos_sin_to_angle(pred).numpy()
+            # The estimator's crop-space in-plane search re-ranks the retrieved views by how
+            # well each, turned, agrees with the query's depth (default settings).
+            _, agreement = search_inplane(q_crops[i], cb_crops[ranked[i]], theta)
+            aligned = symmetry.viewpoint_angles(q_R[i], cb_R[ranked[i][agreement.argmax()]])
+            scores.aligned_err_deg.append(float(np.rad2deg(aligned[0][0])))
+            hyp = inplane_rotation(theta) @ cb_R[ranked[i]]
             error = symmetry.rotation_errors(hyp, np.repeat(q_R[i][None], len(hyp), 0))
             correct = np.rad2deg(error) <= 15.0
             if correct.any():  # verification can only pick a correct one if there is one
@@ -160,13 +185,14 @@ def format_table(rows: list[dict]) -> str:
         return "—" if x is None else f"{100 * x:.0f}"
 
     lines = ["| objects | condition | method | top-1 ≤10° | ≤15° | ≤20° | median° | top-10 ≤15° "
-             "| in-plane ≤10° | verify 1st ok |",
-             "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "| aligned top-1 ≤15° | in-plane ≤10° | verify 1st ok |",
+             "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in sorted(rows, key=lambda r: (r["objects"] != "test", list(CONDITIONS).index(
             r["condition"]), r["method"])):
         lines.append(f"| {r['objects']} | {r['condition']} | {r['method']} | "
                      f"{pct(r['top1_within_10'])} | {pct(r['top1_within_15'])} | "
                      f"{pct(r['top1_within_20'])} | {r['top1_median_deg']:.1f} | "
-                     f"{pct(r['topk_within_15'])} | {pct(r['inplane_within_10'])} | "
+                     f"{pct(r['topk_within_15'])} | {pct(r['aligned_within_15'])} | "
+                     f"{pct(r['inplane_within_10'])} | "
                      f"{pct(r['verify_first_correct'])} |")
     return "\n".join(lines) + "\n"

@@ -21,9 +21,11 @@ def test_eval_net_compares_three_methods_on_the_same_queries(tmp_path):
         assert 0.0 <= row["top1_within_10"] <= row["top1_within_15"] <= row["top1_within_20"] <= 1
         assert row["topk_within_15"] >= row["top1_within_15"]
         if row["method"] == "histogram":
-            assert row["inplane_within_10"] is None
+            assert row["inplane_within_10"] is None and row["aligned_within_15"] is None
         else:
             assert 0.0 <= row["inplane_within_10"] <= 1.0
+            # the aligned pick is one of the top-k views
+            assert 0.0 <= row["aligned_within_15"] <= row["topk_within_15"]
     saved = json.loads((tmp_path / "eval" / "results.json").read_text())
     assert saved["rows"] == rows
     assert "| test | clean | histogram |" in (tmp_path / "eval" / "table.md").read_text()
