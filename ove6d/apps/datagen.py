@@ -32,8 +32,9 @@ class DatagenConfig:
     batches: int = field(default=100, metadata={"help": "number of shards (batches)"})
     input_size: int = field(default=64, metadata={"help": "crop side (the network's)"})
     per_family: int = field(default=30, metadata={"help": "train-split objects a family"})
-    families: FamilySet = field(default="network", metadata={
-        "help": "families: all but the held-out ones, or the tabletop ten"})
+    families: FamilySet = field(default="tabletop", metadata={
+        "help": "families: the tabletop ten (the shipped weights), or all but the "
+                "held-out ones (network)"})
     seed: int = field(default=0, metadata={"help": "batch k uses default_rng([seed, k])"})
     source: Source = field(default="views", metadata={
         "help": "queries from object-centred views, clutter scenes, or both (alternating)"})

@@ -68,8 +68,9 @@ class TrainConfig:
     weight_ior: float = field(default=1.0, metadata={"help": "in-plane loss weight"})
     margin: float = field(default=0.1, metadata={"help": "ranking margins"})
     per_family: int = field(default=30, metadata={"help": "train-split objects a family"})
-    families: FamilySet = field(default="network", metadata={
-        "help": "families to train on: all but the held-out ones, or the tabletop ten"})
+    families: FamilySet = field(default="tabletop", metadata={
+        "help": "families to train on: the tabletop ten (the shipped weights), or every one "
+                "but the held-out ones (network)"})
     data: str = field(default="", metadata={"help": "'ove6d datagen' folder (default: render)"})
     init: str = field(default="", metadata={
         "help": "start from these weights (shipped name or .safetensors): fine-tuning"})
@@ -86,7 +87,7 @@ class TrainConfig:
             raise ValueError(f"steps must be >= 1, got {self.steps}")
 
 
-def training_objects(per_family: int, split: str = "train", families: FamilySet = "network"
+def training_objects(per_family: int, split: str = "train", families: FamilySet = "tabletop"
                      ) -> list:
     """Procedural objects of a split of a family set (never the held-out families): ``"network"``,
     every family but the held-out ones, or ``"tabletop"``, the scenes' ten."""
