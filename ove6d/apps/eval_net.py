@@ -90,15 +90,20 @@ def evaluate(config: EvalNetConfig) -> dict:
     torch.manual_seed(config.seed)
     methods: dict[str, OVE6DNet | None] = {
         "shipped": trained, "untrained": build_network(trained.config).eval(), "histogram": None}
-    objects = evaluation_objects(config)
+    sets = {"test": split_keys("test", config.test_per_family),
+            "heldout": split_keys("heldout", config.heldout_per_family)}
+    objects = {name: [make_object(f, s) for f, s in keys] for name, keys in sets.items()}
     all_objects = objects["test"] + objects["heldout"]
     sampler = TripletSampler(all_objects, trained.config.input_size, TripletConfig())
-    scores = {(m, s, c): _Scores() for m in methods for s in objects for c in CONDITIONS}
+    scores = {(m, s, c): _Scores() for m in methods for s in sets for c in CONDITIONS}
     R_codebook = viewpoint_rotations(fibonacci_sphere(config.views))
     start = time.perf_counter()
     for index, obj in enumerate(tqdm(all_objects, desc="eval-net", unit="object")):
         set_name = "test" if index < len(objects["test"]) else "heldout"
-        cb_crops, cb_R, R_query, distance = object_views(sampler, index, config, R_codebook)
+        rng = np.random.default_rng([config.seed, index])
+        cb_crops, cb_R = sampler.render_crops(index, R_codebook, 5.0 * obj.diameter_m)
+        R_query = random_rotations(rng, config.queries)
+        distance = rng.uniform(*sampler.config.distance_factors) * obj.diameter_m
         # The true viewpoint with zero in-plane angle, for the in-plane test.
         vp_crops, vp_R = sampler.render_crops(index, viewpoint_rotations(-R_query[:, 2]),
                                               5.0 * obj.diameter_m)
@@ -119,26 +124,6 @@ def evaluate(config: EvalNetConfig) -> dict:
     (out / "results.json").write_text(json.dumps(results, indent=2))
     (out / "table.md").write_text(format_table(results["rows"]))
     return results
-
-
-def evaluation_objects(config: EvalNetConfig) -> dict[str, list]:
-    """The scored objects: ``"test"`` (test-split instances of the tabletop training families)
-    and ``"heldout"`` (instances of the held-out families)."""
-    sets = {"test": split_keys("test", config.test_per_family),
-            "heldout": split_keys("heldout", config.heldout_per_family)}
-    return {name: [make_object(f, s) for f, s in keys] for name, keys in sets.items()}
-
-
-def object_views(sampler: TripletSampler, index: int, config: EvalNetConfig,
-                 R_codebook: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Object ``index``'s codebook crops (N, S, S) and their virtual rotations (N, 3, 3), its
-    query rotations (Q, 3, 3) and query distance in metres, seeded by ``config.seed``."""
-    diameter = float(sampler.views.diameters[index])
-    rng = np.random.default_rng([config.seed, index])
-    cb_crops, cb_R = sampler.render_crops(index, R_codebook, 5.0 * diameter)
-    R_query = random_rotations(rng, config.queries)
-    distance = float(rng.uniform(*sampler.config.distance_factors) * diameter)
-    return cb_crops, cb_R, R_query, distance
 
 
 def _score_object(scores: _Scores, model: OVE6DNet | None, symmetry, cb_crops, cb_R, q_crops,

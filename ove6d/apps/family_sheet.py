@@ -19,17 +19,20 @@ from ove6d.camera import Camera
 from ove6d.objects.families import TABLETOP_FAMILIES
 from ove6d.objects.library import FAMILIES, HELDOUT_FAMILIES, make_object
 from ove6d.render import MeshRenderer
-from ove6d.transforms import look_at_rotation
+from ove6d.transforms import viewpoint_rotations
 
 _SIZE_PX = 160
+_DIRECTION = np.array([0.55, -0.65, 0.52]) / np.linalg.norm([0.55, -0.65, 0.52])
+"""Where every object is seen from (object frame): above, at three quarters."""
 
 
 def shaded_depth(depth_m: np.ndarray, camera: Camera) -> np.ndarray:
     """Grey levels (H, W) in [0, 1] from a depth image: Lambert shading of the normals of the
     back-projected surface, light from the camera; background 1 (white)."""
-    u, v = np.meshgrid(np.arange(depth_m.shape[1]), np.arange(depth_m.shape[0]))
-    points = np.stack([(u - camera.cx) / camera.fx * depth_m,
-                       (v - camera.cy) / camera.fy * depth_m, depth_m], axis=-1)
+    h, w = depth_m.shape
+    v, u = np.mgrid[:h, :w]
+    rays = camera.pixel_rays(np.stack([u.ravel(), v.ravel()], axis=1)).reshape(h, w, 3)
+    points = rays * depth_m[..., None]
     normals = np.cross(np.gradient(points, axis=1), np.gradient(points, axis=0))
     norm = np.linalg.norm(normals, axis=-1)
     cos = np.abs(normals[..., 2]) / np.maximum(norm, 1e-12)
@@ -40,19 +43,17 @@ def family_panels(seed: int = 0) -> list[tuple[str, np.ndarray]]:
     """``(title, grey image)`` for each family's object of ``seed``."""
     camera = Camera(_SIZE_PX, _SIZE_PX, 1.6 * _SIZE_PX, 1.6 * _SIZE_PX, _SIZE_PX / 2 - 0.5,
                     _SIZE_PX / 2 - 0.5)
+    objects = [make_object(family, seed) for family in FAMILIES]
+    R_obj2cam = viewpoint_rotations(_DIRECTION[None])
     panels = []
-    for family in FAMILIES:
-        obj = make_object(family, seed)
-        distance = 2.5 * obj.diameter_m
-        eye = distance * np.array([0.55, -0.65, 0.52])
-        R_cam2obj = look_at_rotation(eye, np.zeros(3), np.array([0.0, 0.0, 1.0]))
-        R_obj2cam = R_cam2obj.T
-        t_obj2cam = -R_obj2cam @ eye
-        with MeshRenderer([obj.mesh], _SIZE_PX, _SIZE_PX) as renderer:
-            depth = renderer.render(camera, R_obj2cam[None], t_obj2cam[None]).depth_m
-        role = ("held out" if family in HELDOUT_FAMILIES
-                else "tabletop" if family in TABLETOP_FAMILIES else "training breadth")
-        panels.append((f"{family} ({obj.symmetry.kind})\n{role}", shaded_depth(depth, camera)))
+    with MeshRenderer([obj.mesh for obj in objects], _SIZE_PX, _SIZE_PX) as renderer:
+        for index, obj in enumerate(objects):
+            t_obj2cam = np.array([[0.0, 0.0, 2.5 * obj.diameter_m]])
+            depth = renderer.render(camera, R_obj2cam, t_obj2cam, [index]).depth_m
+            role = ("held out" if obj.family in HELDOUT_FAMILIES
+                    else "tabletop" if obj.family in TABLETOP_FAMILIES else "training breadth")
+            panels.append((f"{obj.family} ({obj.symmetry.kind})\n{role}",
+                           shaded_depth(depth, camera)))
     return panels
 
 
