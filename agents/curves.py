@@ -16,13 +16,13 @@ import numpy as np
 
 
 def read_monitor(run_dir: str | Path) -> dict[str, np.ndarray]:
-    """Columns of a run's episodes: reward ``r``, time ``t`` (s since training began) and
-    ``is_success``, from ``monitor.csv`` and, after resumed sessions, the
+    """Columns of a run's episodes: reward ``r``, length ``l`` (steps), time ``t`` (s since
+    training began) and ``is_success``, from ``monitor.csv`` and, after resumed sessions, the
     ``resumed-STEP.monitor.csv`` files in step order (their times continue the previous)."""
     first = Path(run_dir) / "monitor.csv"
     if not first.is_file():
         raise ValueError(f"{first} is missing: not a folder written by agents.train")
-    columns: dict[str, list] = {"r": [], "t": [], "is_success": []}
+    columns: dict[str, list] = {"r": [], "l": [], "t": [], "is_success": []}
     for path in [first, *sorted(Path(run_dir).glob("resumed-*.monitor.csv"))]:
         with open(path, newline="") as f:
             rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
@@ -30,11 +30,12 @@ def read_monitor(run_dir: str | Path) -> dict[str, np.ndarray]:
             raise ValueError(f"{path}: no is_success column")
         offset = columns["t"][-1] if columns["t"] else 0.0
         columns["r"] += [float(r["r"]) for r in rows]
+        columns["l"] += [int(r["l"]) for r in rows]
         columns["t"] += [offset + float(r["t"]) for r in rows]
         columns["is_success"] += [r["is_success"] == "True" for r in rows]
     if not columns["r"]:
         raise ValueError(f"{first}: no episodes")
-    return {"r": np.array(columns["r"]), "t": np.array(columns["t"]),
+    return {"r": np.array(columns["r"]), "l": np.array(columns["l"]), "t": np.array(columns["t"]),
             "is_success": np.array(columns["is_success"], dtype=float)}
 
 

@@ -7,7 +7,10 @@ budget runs out. ``--env pick --her`` learns the per-step ``OVE6D/ClutterPick-v0
 instead: absolute actions, the goal-conditioned form (:mod:`envs.goal_wrapper`: lift the
 target 15 cm above where it was perceived), SAC with hindsight experience replay, poses
 estimated every ``--every-k-steps`` steps (their age in the observation), resets from a scene
-bank of ``--scene-bank`` settled scenes.
+bank of ``--scene-bank`` settled scenes. Curriculum stages rerun the command into the same
+``--out-dir`` with other ``--objects-max``, ``--start-above-target``, ``--lift-min-m`` and
+``--episode-steps`` (see :class:`envs.goal_wrapper.GoalPickConfig`); ``config.json`` lists
+every stage.
 
 Writes into ``--out-dir``: ``policy.zip``, ``policy.safetensors`` (the policy's weights
 alone: loads without unpickling, which is how ``agents.evaluate`` reads them), ``config.json``
@@ -46,7 +49,7 @@ from agents.common import make_env, pose_config
 from agents.goal_features import GoalFeatures
 from agents.grasp_frame import GraspFrameWrapper, frame_spaces
 from envs.clutter_env import object_pool
-from envs.goal_wrapper import GoalPickWrapper, goal_spaces
+from envs.goal_wrapper import LIFT_GOAL_M, GoalPickConfig, GoalPickWrapper, goal_spaces
 from envs.wrappers import ensure_codebooks
 from ove6d.config import add_config_arguments, check_fields, config_from_args
 
@@ -88,6 +91,13 @@ class TrainConfig:
         "help": "pick: estimate the target's pose every k steps (and at reset)"})
     scene_bank: int = field(default=1000, metadata={
         "help": "pick: settled scenes to reset from (0: settle at every reset)"})
+    start_above_target: float = field(default=0.0, metadata={
+        "help": "pick curriculum: probability an episode starts with the wrist just above the "
+                "perceived target"})
+    lift_min_m: float = field(default=LIFT_GOAL_M, metadata={
+        "help": "pick curriculum: the goal lies U(lift_min_m, 0.15) m above the perceived target"})
+    episode_steps: int = field(default=150, metadata={
+        "help": "pick: steps per episode (the registered limit is 150)"})
     checkpoint_minutes: float = field(default=5.0, metadata={"help": "checkpoint period"})
     out_dir: str = field(default="outputs/agents/sac-estimated", metadata={"help": "output folder"})
     tensorboard: bool = field(default=False, metadata={
@@ -95,7 +105,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         check_fields(self)
-        for name in ("steps", "n_envs", "views", "batch_size", "buffer_size", "every_k_steps"):
+        for name in ("steps", "n_envs", "views", "batch_size", "buffer_size", "every_k_steps",
+                     "episode_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.scene_bank < 0:
@@ -107,6 +118,13 @@ class TrainConfig:
             raise ValueError("minutes must be >= 0 and checkpoint_minutes > 0")
         if not self.net_arch or min(self.net_arch) < 1:
             raise ValueError(f"net_arch must be positive layer widths, got {self.net_arch}")
+        self.goal_config  # noqa: B018  (raises on a bad curriculum)
+
+    @property
+    def goal_config(self) -> GoalPickConfig:
+        """The pick curriculum stage's start and goal draws."""
+        return GoalPickConfig(start_above_target=self.start_above_target,
+                              lift_min_m=self.lift_min_m)
 
     @property
     def policy_kwargs(self) -> dict:
@@ -133,11 +151,15 @@ def make_policy_env(poses: str, views: int, objects: str = "test", objects_max: 
 
 
 def make_goal_pick_env(poses: str, views: int, objects: str = "test", objects_max: int = 10,
-                       every_k_steps: int = 10, scene_bank: int = 0) -> GoalPickWrapper:
-    """One goal-conditioned per-step pick env (pose source ``poses``, estimated every k steps)."""
+                       every_k_steps: int = 10, scene_bank: int = 0,
+                       goal_config: GoalPickConfig | None = None,
+                       episode_steps: int = 150) -> GoalPickWrapper:
+    """One goal-conditioned per-step pick env (pose source ``poses``, estimated every k steps;
+    episodes as ``goal_config`` says, ``episode_steps`` long)."""
     return GoalPickWrapper(make_env(PICK_ENV, poses, views=views, objects_max=objects_max,
                                     objects=objects, every_k_steps=every_k_steps,
-                                    target_only=True, scene_bank=scene_bank))
+                                    target_only=True, scene_bank=scene_bank,
+                                    max_episode_steps=episode_steps), goal_config)
 
 
 def _env_factory(config: TrainConfig):
@@ -145,7 +167,8 @@ def _env_factory(config: TrainConfig):
         torch.set_num_threads(1)  # one core per env process
         if config.env == "pick":
             return make_goal_pick_env(config.poses, config.views, config.objects,
-                                      config.objects_max, config.every_k_steps, config.scene_bank)
+                                      config.objects_max, config.every_k_steps, config.scene_bank,
+                                      config.goal_config, config.episode_steps)
         return make_policy_env(config.poses, config.views, config.objects, config.objects_max,
                                config.reward_type)
     return make
@@ -296,13 +319,27 @@ def train(config: TrainConfig) -> dict:
     save_checkpoint(model, out)
     model.logger.close()  # SB3 keeps progress.csv (and TensorBoard files) open otherwise
     env.close()
-    summary = {"config": asdict(config), "policy_kwargs": config.policy_kwargs,
-               "env": ENVS[config.env],
-               "steps": int(model.num_timesteps), "episodes": int(model._episode_num),
-               "resumed_at": done, "seconds": seconds,
-               "policy": str(out / "policy.zip")}
+    stage = {"config": asdict(config), "policy_kwargs": config.policy_kwargs,
+             "env": ENVS[config.env],
+             "steps": int(model.num_timesteps), "episodes": int(model._episode_num),
+             "resumed_at": done, "seconds": seconds,
+             "policy": str(out / "policy.zip")}
+    summary = {**stage, "stages": _earlier_stages(out, done) + [stage]}
     (out / "config.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _earlier_stages(out: Path, resumed_at: int) -> list[dict]:
+    """The stages a resumed run's ``config.json`` lists (those that ended by ``resumed_at``)."""
+    path = out / "config.json"
+    if not resumed_at or not path.is_file():
+        return []
+    try:
+        written = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return []
+    stages = written.get("stages", [written]) if isinstance(written, dict) else []
+    return [s for s in stages if isinstance(s, dict) and s.get("steps", 0) <= resumed_at]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,34 +11,75 @@ it: :data:`POLICY_KEYS` are the keys a policy may see (``agents.train`` builds i
 them only). Reward (sparse, Fetch-style): 0 when the target is within
 :data:`GOAL_TOLERANCE_M` of the goal, else -1. ``info["is_success"]`` stays the inner env's (the
 target held by both pads 10 cm above the table); ``info["goal_reached"]`` is the goal test.
+
+Curriculum (:class:`GoalPickConfig`): training may start episodes with the wrist just above the
+*perceived* target, and draw the goal's height from a range, so that early exploration touches
+the target and hindsight goals move; the defaults are the task as evaluated.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.clutter_env import ClutterEnv
+from envs.pick_v0 import ClutterPickEnv
 from envs.wrappers import MAX_POSE_AGE_STEPS
+from ove6d.transforms import matrix_from_quat_wxyz
 
 LIFT_GOAL_M = 0.15
 """The goal lies this far above the perceived target (its lowest point then clears the 10 cm
 of ``is_success``)."""
 GOAL_TOLERANCE_M = 0.05
 POLICY_KEYS = ("observation", "desired_goal")
-OBSERVATION_PARTS = ("gripper", "target_pose", "target_size", "pose_valid", "pose_age")
-OBSERVATION_SIZE = 8 + 7 + 3 + 1 + 1
+OBSERVATION_PARTS = ("gripper", "target_pose", "target_size", "pose_valid", "pose_age",
+                     "target_from_wrist", "goal_from_target")
+OBSERVATION_SIZE = 8 + 7 + 3 + 1 + 1 + 3 + 3
+PAD_DEPTH_M = 0.095
+"""How far the pads reach below the wrist (``assets/tabletop.xml``)."""
 POSE_AGE_SCALE_STEPS = 150.0  # pose_age = steps since the estimate / this (an episode's length)
 GOAL_BOUND_M = 2.0
 """Bound of positions in the observation (the workspace is ±1.5 m, 2 m high)."""
+
+
+@dataclass(frozen=True)
+class GoalPickConfig:
+    """What an episode of :class:`GoalPickWrapper` starts from and aims at.
+
+    Convention: table frame, metres. ``start_above_target``: the probability that an episode
+    starts with the open gripper above the perceived target (its pads ``start_clearance_m``
+    above the target's perceived top, ±``start_offset_m`` sideways, a random yaw) instead of
+    the env's start above the pile; a pose estimate that failed, or a start that would touch
+    anything, keeps the env's. ``lift_min_m``: the goal lies U(``lift_min_m``,
+    :data:`LIFT_GOAL_M`) above the perceived target (the default: always the full lift).
+    """
+
+    start_above_target: float = 0.0
+    start_clearance_m: tuple[float, float] = (0.02, 0.10)
+    start_offset_m: float = 0.02
+    lift_min_m: float = LIFT_GOAL_M
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.start_above_target <= 1.0:
+            raise ValueError(f"start_above_target must be a probability in [0, 1], got "
+                             f"{self.start_above_target}")
+        low, high = self.start_clearance_m
+        if not 0.0 <= low <= high:
+            raise ValueError(f"start_clearance_m must be (low, high) with 0 <= low <= high, "
+                             f"got {self.start_clearance_m}")
+        if self.start_offset_m < 0:
+            raise ValueError(f"start_offset_m must be >= 0, got {self.start_offset_m}")
+        if not 0.0 <= self.lift_min_m <= LIFT_GOAL_M:
+            raise ValueError(f"lift_min_m must be in [0, {LIFT_GOAL_M}], got {self.lift_min_m}")
 
 
 def goal_spaces() -> tuple[spaces.Dict, spaces.Box]:
     """The wrapper's observation and action spaces, without building an env (loading policies)."""
     low = np.full(OBSERVATION_SIZE, -GOAL_BOUND_M, dtype=np.float32)  # positions, unit vectors
     high = np.full(OBSERVATION_SIZE, GOAL_BOUND_M, dtype=np.float32)
-    low[-1], high[-1] = 0.0, MAX_POSE_AGE_STEPS / POSE_AGE_SCALE_STEPS
+    low[19], high[19] = 0.0, MAX_POSE_AGE_STEPS / POSE_AGE_SCALE_STEPS
     vector = spaces.Box(low, high, dtype=np.float32)
     goal = spaces.Box(-GOAL_BOUND_M, GOAL_BOUND_M, shape=(3,), dtype=np.float32)
     observation = spaces.Dict({"observation": vector, "achieved_goal": goal,
@@ -49,29 +90,48 @@ def goal_spaces() -> tuple[spaces.Dict, spaces.Box]:
 class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Goal-conditioned ``ClutterPick-v0`` (see the module docstring).
 
-    ``observation`` (20,) float32 is the inner observation flattened: ``gripper`` (8),
+    ``observation`` (26,) float32 is the inner observation flattened: ``gripper`` (8),
     ``target_pose`` (7), ``target_size`` (3), ``pose_valid`` (1; 1 without a pose-estimation
-    wrapper) and ``pose_age`` (1: steps since the pose was estimated / 150; 0 without one).
+    wrapper), ``pose_age`` (1: steps since the pose was estimated / 150; 0 without one), then
+    the perceived target's position minus the wrist's (3; 0 while the pose is not valid) and
+    the goal minus the perceived target (3), differences a small network learns from faster.
+    Episodes start as ``config`` says (:class:`GoalPickConfig`); ``info["start"]`` says
+    which start an episode got (``"env"`` or ``"above_target"``).
 
     Raises:
-        TypeError: the innermost env is not ``OVE6D/ClutterPick-v0``'s.
+        TypeError: the innermost env is not ``OVE6D/ClutterPick-v0``'s, or ``config`` is not
+            a :class:`GoalPickConfig`.
     """
 
-    def __init__(self, env: gym.Env) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self)
+    def __init__(self, env: gym.Env, config: GoalPickConfig | None = None) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, config=config)
         gym.Wrapper.__init__(self, env)
         base = env.unwrapped
-        if not isinstance(base, ClutterEnv) or base.action_space.shape != (5,):
+        if not isinstance(base, ClutterPickEnv):
             raise TypeError(f"GoalPickWrapper needs OVE6D/ClutterPick-v0 (possibly behind the "
                             f"pose-estimation wrapper), got {base!r}")
+        if config is not None and not isinstance(config, GoalPickConfig):
+            raise TypeError(f"config must be a GoalPickConfig, got {type(config).__name__}")
+        self.config = config or GoalPickConfig()
         self.observation_space, _ = goal_spaces()
         self._desired = np.zeros(3, dtype=np.float32)
+        self._rng = np.random.default_rng()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         observation, info = self.env.reset(seed=seed, options=options)
+        if seed is not None:  # the curriculum's draws: their own stream, seeded with the episode
+            self._rng = np.random.default_rng([seed, 0x60A1])
+        lift = self._rng.uniform(self.config.lift_min_m, LIFT_GOAL_M) \
+            if self.config.lift_min_m < LIFT_GOAL_M else LIFT_GOAL_M
         self._desired = (np.asarray(observation["target_pose"][:3], dtype=np.float32)
-                         + np.float32([0.0, 0.0, LIFT_GOAL_M]))
+                         + np.float32([0.0, 0.0, lift]))
+        start = "env"
+        if self._rng.random() < self.config.start_above_target and self._pose_valid(observation):
+            if self._start_above(observation):
+                observation = {**observation, "gripper": self.env.unwrapped.gripper_observation()}
+                start = "above_target"
         achieved = self._achieved()
+        info = {**info, "start": start}
         return self._goal_observation(observation, achieved), self._goal_info(info, achieved)
 
     def step(self, action):
@@ -88,6 +148,20 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return -(distance > GOAL_TOLERANCE_M).astype(np.float32)
 
     # ------------------------------------------------------------------ internals
+    @staticmethod
+    def _pose_valid(observation: dict) -> bool:
+        return bool(observation.get("pose_valid", np.ones(1))[0] > 0.5)
+
+    def _start_above(self, observation: dict) -> bool:
+        """Place the wrist above the perceived target (see :class:`GoalPickConfig`)."""
+        pose = np.asarray(observation["target_pose"], dtype=np.float64)
+        R = matrix_from_quat_wxyz(pose[3:])
+        half_height_m = 0.5 * float(np.abs(R[2]) @ np.asarray(observation["target_size"]))
+        offset = self._rng.uniform(-1.0, 1.0, size=2) * self.config.start_offset_m
+        clearance = self._rng.uniform(*self.config.start_clearance_m)
+        position = pose[:3] + [offset[0], offset[1], half_height_m + clearance + PAD_DEPTH_M]
+        return self.env.unwrapped.place_wrist(position, self._rng.uniform(-np.pi, np.pi))
+
     def _achieved(self) -> np.ndarray:
         base = self.env.unwrapped
         _, t = base.scene.object_poses()
@@ -96,9 +170,15 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _goal_observation(self, observation: dict, achieved: np.ndarray) -> dict:
         valid = observation.get("pose_valid", np.ones(1, dtype=np.float32))
         age = observation.get("pose_age_steps", np.zeros(1, dtype=np.float32))
+        target = np.asarray(observation["target_pose"][:3], dtype=np.float32)
+        seen = self._pose_valid(observation)
+        target_from_wrist = target - observation["gripper"][:3] if seen else np.zeros(3)
+        goal_from_target = self._desired - target if seen else np.zeros(3)
         vector = np.concatenate([observation["gripper"], observation["target_pose"],
                                  observation["target_size"], valid,
-                                 np.asarray(age, dtype=np.float32) / POSE_AGE_SCALE_STEPS])
+                                 np.asarray(age, dtype=np.float32) / POSE_AGE_SCALE_STEPS,
+                                 np.clip(target_from_wrist, -GOAL_BOUND_M, GOAL_BOUND_M),
+                                 np.clip(goal_from_target, -GOAL_BOUND_M, GOAL_BOUND_M)])
         return {"observation": vector.astype(np.float32),
                 "achieved_goal": np.clip(achieved, -GOAL_BOUND_M, GOAL_BOUND_M),
                 "desired_goal": np.clip(self._desired, -GOAL_BOUND_M, GOAL_BOUND_M)}

@@ -100,6 +100,36 @@ class ClutterPickEnv(ClutterEnv):
         self.gripper.place(start, 0.0)
         mujoco.mj_forward(self.scene.model, self.scene.data)
 
+    def place_wrist(self, position_m: np.ndarray, yaw_rad: float) -> bool:
+        """Move the gripper, open and at rest, to another start pose before the first step (a
+        start curriculum, :class:`envs.goal_wrapper.GoalPickConfig`); the position is clipped to
+        the workspace. Returns False, and leaves the gripper where it was, when it would touch
+        anything there.
+
+        Raises:
+            ValueError: a position that is not 3 finite numbers or a non-finite yaw.
+        """
+        position = np.asarray(position_m, dtype=np.float64)
+        if position.shape != (3,) or not np.isfinite(position).all() or not np.isfinite(yaw_rad):
+            raise ValueError(f"place_wrist needs a finite (3,) position and yaw, got "
+                             f"{position_m!r}, {yaw_rad!r}")
+        before = self.gripper.target
+        self.gripper.place(np.clip(position, WORKSPACE_LOW, WORKSPACE_HIGH), float(yaw_rad))
+        mujoco.mj_forward(self.scene.model, self.scene.data)
+        if not self._gripper_in_contact():
+            return True
+        self.gripper.place(*before)
+        mujoco.mj_forward(self.scene.model, self.scene.data)
+        return False
+
+    def gripper_observation(self) -> np.ndarray:
+        """The observation's ``gripper`` entry (8,) for the current state."""
+        return self.gripper.state(self._target_geoms)
+
+    def _gripper_in_contact(self) -> bool:
+        d, geoms = self.scene.data, self.gripper.geoms
+        return any(int(c.geom1) in geoms or int(c.geom2) in geoms for c in d.contact[: d.ncon])
+
     def step(self, action: np.ndarray):
         action = self._check_action(action)
         position, yaw = self.gripper.target

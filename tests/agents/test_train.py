@@ -98,8 +98,13 @@ def test_her_pick_from_scratch_resumes_with_its_episodes_and_hides_the_true_goal
     with np.load(checkpoint / "replay.npz", allow_pickle=False) as replay:
         assert replay["observations.desired_goal"].shape == (1000, 1, 3)
         np.testing.assert_array_equal(replay["ep_length"][:300, 0], 150)  # two whole episodes
-    resumed = train(_config(tmp_path, **{**overrides, "steps": 340}))
-    assert resumed["resumed_at"] == 320 and resumed["steps"] == 340
+    stage = {"steps": 360, "start_above_target": 1.0, "lift_min_m": 0.07, "episode_steps": 20}
+    resumed = train(_config(tmp_path, **{**overrides, **stage}))  # a curriculum stage
+    assert resumed["resumed_at"] == 320 and resumed["steps"] == 360
+    stages = json.loads((tmp_path / "run" / "config.json").read_text())["stages"]
+    assert [s["steps"] for s in stages] == [320, 360]
+    assert [s["config"]["start_above_target"] for s in stages] == [0.0, 1.0]
+    assert read_monitor(tmp_path / "run")["l"][-2:].tolist() == [20, 20]
     from stable_baselines3.common.buffers import DictReplayBuffer
 
     policy = load_policy(tmp_path / "run")
@@ -127,3 +132,7 @@ def test_her_needs_the_pick_env_and_sac():
         TrainConfig(her=True)
     with pytest.raises(ValueError, match="her needs"):
         TrainConfig(her=True, env="pick", algo="ppo")
+    with pytest.raises(ValueError, match="lift_min_m"):
+        TrainConfig(env="pick", lift_min_m=0.5)
+    with pytest.raises(ValueError, match="episode_steps"):
+        TrainConfig(env="pick", episode_steps=0)

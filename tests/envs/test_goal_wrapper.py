@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401  (registers the ids)
-from envs.goal_wrapper import GOAL_TOLERANCE_M, LIFT_GOAL_M, GoalPickWrapper
+from envs.goal_wrapper import GOAL_TOLERANCE_M, LIFT_GOAL_M, PAD_DEPTH_M, GoalPickConfig, GoalPickWrapper
 from envs.scene import SceneConfig
 from tests.envs.env_checks import check_without_warnings
 
@@ -25,8 +25,11 @@ def test_goals_are_the_perceived_target_lifted_and_the_true_target(env):
     # ground-truth poses here: the perceived position is the true one
     np.testing.assert_allclose(observation["desired_goal"],
                                t[base.target] + [0.0, 0.0, LIFT_GOAL_M], atol=1e-6)
-    assert observation["observation"].shape == (20,) and observation["observation"][18] == 1.0
-    assert not info["goal_reached"]
+    vector = observation["observation"]
+    assert vector.shape == (26,) and vector[18] == 1.0
+    np.testing.assert_allclose(vector[20:23], t[base.target] - vector[:3], atol=1e-6)
+    np.testing.assert_allclose(vector[23:26], [0.0, 0.0, LIFT_GOAL_M], atol=1e-6)
+    assert not info["goal_reached"] and info["start"] == "env"
     assert info["goal_distance_m"] == pytest.approx(LIFT_GOAL_M, abs=1e-6)
     assert env.observation_space.contains(observation)
 
@@ -50,3 +53,63 @@ def test_only_the_pick_env_is_accepted():
     with pytest.raises(TypeError, match="ClutterPick-v0"):
         GoalPickWrapper(grasp)
     grasp.close()
+
+
+@pytest.fixture(scope="module")
+def curriculum_env():
+    config = GoalPickConfig(start_above_target=1.0, lift_min_m=0.07)
+    env = GoalPickWrapper(gym.make("OVE6D/ClutterPick-v0", scene_config=CONFIG,
+                                   pool_per_family=1), config)
+    yield env
+    env.close()
+
+
+def test_curriculum_starts_above_the_perceived_target_and_draws_the_lift(curriculum_env):
+    env, config = curriculum_env, curriculum_env.config
+    for seed in range(3):
+        observation, info = env.reset(seed=seed)
+        base = env.unwrapped
+        assert info["start"] == "above_target"
+        wrist = observation["observation"][:3]
+        np.testing.assert_allclose(wrist, base.gripper.wrist_pose()[0], atol=1e-6)
+        points = base.scene.hull_points(base.target)
+        R, t = base.scene.object_poses()
+        assert np.abs(wrist[:2] - t[base.target][:2]).max() <= config.start_offset_m + 1e-6
+        box_top = t[base.target][2] + 0.5 * np.abs(R[base.target][2]) @ base.target_object.extents_m
+        low, high = config.start_clearance_m
+        assert low - 1e-6 <= wrist[2] - PAD_DEPTH_M - box_top <= high + 1e-6
+        assert wrist[2] - PAD_DEPTH_M - points[:, 2].max() >= low - 1e-6  # the box holds the hull
+        lift = observation["desired_goal"][2] - t[base.target][2]
+        assert config.lift_min_m - 1e-6 <= lift <= LIFT_GOAL_M + 1e-6
+        assert env.observation_space.contains(observation)
+
+
+def test_curriculum_draws_repeat_under_a_seed(curriculum_env):
+    first, _ = curriculum_env.reset(seed=5)
+    again, _ = curriculum_env.reset(seed=5)
+    for key in first:
+        np.testing.assert_array_equal(first[key], again[key])
+
+
+def test_a_start_inside_the_pile_is_refused_and_leaves_the_gripper(curriculum_env):
+    curriculum_env.reset(seed=0)
+    base = curriculum_env.unwrapped
+    before = base.gripper.wrist_pose()[0]
+    _, t = base.scene.object_poses()
+    assert not base.place_wrist(t[base.target] + [0.0, 0.0, 0.05], 0.0)  # pads in the target
+    np.testing.assert_allclose(base.gripper.wrist_pose()[0], before, atol=1e-9)
+    with pytest.raises(ValueError, match="finite"):
+        base.place_wrist(np.array([0.0, np.nan, 0.3]), 0.0)
+
+
+@pytest.mark.parametrize("bad", [{"start_above_target": 1.5}, {"lift_min_m": -0.01},
+                                 {"lift_min_m": LIFT_GOAL_M + 0.01},
+                                 {"start_clearance_m": (0.1, 0.05)}, {"start_offset_m": -1.0}])
+def test_bad_curricula_raise(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        GoalPickConfig(**bad)
+
+
+def test_config_must_be_a_goal_pick_config(env):
+    with pytest.raises(TypeError, match="GoalPickConfig"):
+        GoalPickWrapper(env.env, {"start_above_target": 1.0})
