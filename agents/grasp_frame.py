@@ -27,10 +27,10 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.env_util import is_wrapped
 
-from agents.grasping import PAD_HALF_SIZE_M, TABLE_CLEARANCE_M, TopDownGrasp
+from agents.grasping import TABLE_CLEARANCE_M, TopDownGrasp
 from agents.scripted import episode_inputs, grasp_from_observation
 from envs.grasp_v0 import ClutterGraspEnv, grasp_action
-from envs.gripper import MAX_OPENING_M
+from envs.gripper import MAX_OPENING_M, PAD_HALF_SIZE_M
 from envs.wrappers import PoseEstimationWrapper, observed_points_table
 from ove6d.transforms import matrix_from_quat_wxyz
 

@@ -18,10 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from envs.gripper import MAX_OPENING_M, PAD_OFFSET_M
+from envs.gripper import MAX_OPENING_M, PAD_HALF_SIZE_M, PAD_OFFSET_M
 from envs.scene import posed_hull_points
 
-PAD_HALF_SIZE_M = np.array([0.012, 0.006, 0.04])  # along the wrist's x, y (closing), z
 PALM_HALF_SIZE_M = np.array([0.025, 0.08, 0.015])
 TABLE_CLEARANCE_M = 0.004
 FINGER_CLEARANCE_M = 0.004

@@ -8,9 +8,9 @@ instead: absolute actions, the goal-conditioned form (:mod:`envs.goal_wrapper`: 
 target 15 cm above where it was perceived), SAC with hindsight experience replay, poses
 estimated every ``--every-k-steps`` steps (their age in the observation), resets from a scene
 bank of ``--scene-bank`` settled scenes. Curriculum stages rerun the command into the same
-``--out-dir`` with other ``--objects-max``, ``--start-above-target``, ``--lift-min-m`` and
-``--episode-steps`` (see :class:`envs.goal_wrapper.GoalPickConfig`); ``config.json`` lists
-every stage.
+``--out-dir`` with other ``--objects-max``, ``--start-above-target``, ``--start-grasped``,
+``--lift-min-m`` and ``--episode-steps`` (see :class:`envs.goal_wrapper.GoalPickConfig`);
+``config.json`` lists every stage.
 
 Writes into ``--out-dir``: ``policy.zip``, ``policy.safetensors`` (the policy's weights
 alone: loads without unpickling, which is how ``agents.evaluate`` reads them), ``config.json``
@@ -94,6 +94,9 @@ class TrainConfig:
     start_above_target: float = field(default=0.0, metadata={
         "help": "pick curriculum: probability an episode starts with the wrist just above the "
                 "perceived target"})
+    start_grasped: float = field(default=0.0, metadata={
+        "help": "pick curriculum: probability an episode starts with the fingers closed on the "
+                "target"})
     lift_min_m: float = field(default=LIFT_GOAL_M, metadata={
         "help": "pick curriculum: the goal lies U(lift_min_m, 0.15) m above the perceived target"})
     episode_steps: int = field(default=150, metadata={
@@ -124,7 +127,7 @@ class TrainConfig:
     def goal_config(self) -> GoalPickConfig:
         """The pick curriculum stage's start and goal draws."""
         return GoalPickConfig(start_above_target=self.start_above_target,
-                              lift_min_m=self.lift_min_m)
+                              start_grasped=self.start_grasped, lift_min_m=self.lift_min_m)
 
     @property
     def policy_kwargs(self) -> dict:
@@ -270,14 +273,17 @@ class BudgetCallback(BaseCallback):
     def _on_step(self) -> bool:
         now = time.perf_counter()
         if self.budget_s:
-            self.bar.n = round(min(now - self.start, self.budget_s) / 60, 1)
-            self.bar.refresh()
+            minutes = round(min(now - self.start, self.budget_s) / 60, 1)
+            if minutes != self.bar.n:  # a redraw per tenth of a minute, not per step
+                self.bar.n = minutes
+                self.bar.refresh()
         else:
             self.bar.update(self.training_env.num_envs)
         ends = [i["episode"] for i in self.locals.get("infos", []) if "episode" in i]
         self.recent.extend(float(e.get("is_success", 0.0)) for e in ends)
         if ends:
-            self.bar.set_postfix(steps=self.num_timesteps, success=f"{np.mean(self.recent):.2f}")
+            self.bar.set_postfix(steps=self.num_timesteps, success=f"{np.mean(self.recent):.2f}",
+                                 refresh=False)
         if now - self.last_checkpoint >= self.checkpoint_s:
             save_checkpoint(self.model, self.out)
             self.last_checkpoint = now

@@ -25,6 +25,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from envs.gripper import PAD_HALF_SIZE_M, PAD_OFFSET_M, narrowest_width
 from envs.pick_v0 import ClutterPickEnv
 from envs.wrappers import MAX_POSE_AGE_STEPS
 from ove6d.transforms import matrix_from_quat_wxyz
@@ -37,8 +38,12 @@ POLICY_KEYS = ("observation", "desired_goal")
 OBSERVATION_PARTS = ("gripper", "target_pose", "target_size", "pose_valid", "pose_age",
                      "target_from_wrist", "goal_from_target")
 OBSERVATION_SIZE = 8 + 7 + 3 + 1 + 1 + 3 + 3
-PAD_DEPTH_M = 0.095
-"""How far the pads reach below the wrist (``assets/tabletop.xml``)."""
+PAD_DEPTH_M = PAD_OFFSET_M + PAD_HALF_SIZE_M[2]
+"""How far the pads reach below the wrist."""
+GRIP_DEPTH_M = 0.03
+"""A grasped start's pad centres: this far below the perceived target's top (at most down to
+the pads' half height plus :data:`GRIP_TABLE_CLEARANCE_M` above the table)."""
+GRIP_TABLE_CLEARANCE_M = 0.004
 POSE_AGE_SCALE_STEPS = 150.0  # pose_age = steps since the estimate / this (an episode's length)
 GOAL_BOUND_M = 2.0
 """Bound of positions in the observation (the workspace is ±1.5 m, 2 m high)."""
@@ -51,20 +56,28 @@ class GoalPickConfig:
     Convention: table frame, metres. ``start_above_target``: the probability that an episode
     starts with the open gripper above the perceived target (its pads ``start_clearance_m``
     above the target's perceived top, ±``start_offset_m`` sideways, a random yaw) instead of
-    the env's start above the pile; a pose estimate that failed, or a start that would touch
-    anything, keeps the env's. ``lift_min_m``: the goal lies U(``lift_min_m``,
-    :data:`LIFT_GOAL_M`) above the perceived target (the default: always the full lift).
+    the env's start above the pile. ``start_grasped``: the probability that it starts with the
+    fingers closed on the target, across its narrowest horizontal width at the perceived pose
+    (HER's pick-and-place starts half its training episodes from a grasped state). A pose
+    estimate that failed, or a start that would touch anything, keeps the env's.
+    ``lift_min_m``: the goal lies U(``lift_min_m``, :data:`LIFT_GOAL_M`) above the perceived
+    target (the default: always the full lift).
     """
 
     start_above_target: float = 0.0
+    start_grasped: float = 0.0
     start_clearance_m: tuple[float, float] = (0.02, 0.10)
     start_offset_m: float = 0.02
     lift_min_m: float = LIFT_GOAL_M
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.start_above_target <= 1.0:
-            raise ValueError(f"start_above_target must be a probability in [0, 1], got "
-                             f"{self.start_above_target}")
+        for name in ("start_above_target", "start_grasped"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be a probability in [0, 1], got "
+                                 f"{getattr(self, name)}")
+        if self.start_above_target + self.start_grasped > 1.0:
+            raise ValueError(f"start_above_target + start_grasped must be <= 1, got "
+                             f"{self.start_above_target} + {self.start_grasped}")
         low, high = self.start_clearance_m
         if not 0.0 <= low <= high:
             raise ValueError(f"start_clearance_m must be (low, high) with 0 <= low <= high, "
@@ -96,7 +109,8 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     the perceived target's position minus the wrist's (3; 0 while the pose is not valid) and
     the goal minus the perceived target (3), differences a small network learns from faster.
     Episodes start as ``config`` says (:class:`GoalPickConfig`); ``info["start"]`` says
-    which start an episode got (``"env"`` or ``"above_target"``).
+    which start an episode got: ``"env"``, ``"above_target"``, ``"grasped"`` or
+    ``"grasp_missed"`` (the fingers closed there but not both on the target).
 
     Raises:
         TypeError: the innermost env is not ``OVE6D/ClutterPick-v0``'s, or ``config`` is not
@@ -125,11 +139,9 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if self.config.lift_min_m < LIFT_GOAL_M else LIFT_GOAL_M
         self._desired = (np.asarray(observation["target_pose"][:3], dtype=np.float32)
                          + np.float32([0.0, 0.0, lift]))
-        start = "env"
-        if self._rng.random() < self.config.start_above_target and self._pose_valid(observation):
-            if self._start_above(observation):
-                observation = {**observation, "gripper": self.env.unwrapped.gripper_observation()}
-                start = "above_target"
+        start = self._start(observation)
+        if start != "env":
+            observation = {**observation, "gripper": self.env.unwrapped.gripper_observation()}
         achieved = self._achieved()
         info = {**info, "start": start}
         return self._goal_observation(observation, achieved), self._goal_info(info, achieved)
@@ -152,15 +164,39 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _pose_valid(observation: dict) -> bool:
         return bool(observation.get("pose_valid", np.ones(1))[0] > 0.5)
 
-    def _start_above(self, observation: dict) -> bool:
-        """Place the wrist above the perceived target (see :class:`GoalPickConfig`)."""
+    def _start(self, observation: dict) -> str:
+        """Draw the episode's start (see :class:`GoalPickConfig`) and put the gripper there."""
+        draw = self._rng.random()
+        config, base = self.config, self.env.unwrapped
+        if not self._pose_valid(observation) or draw >= config.start_above_target + \
+                config.start_grasped:
+            return "env"
         pose = np.asarray(observation["target_pose"], dtype=np.float64)
         R = matrix_from_quat_wxyz(pose[3:])
+        if draw < config.start_grasped:
+            position, yaw = self._grip_pose(R, pose[:3])
+            held = base.grip_at(position, yaw)
+            return "env" if held is None else "grasped" if held else "grasp_missed"
         half_height_m = 0.5 * float(np.abs(R[2]) @ np.asarray(observation["target_size"]))
-        offset = self._rng.uniform(-1.0, 1.0, size=2) * self.config.start_offset_m
-        clearance = self._rng.uniform(*self.config.start_clearance_m)
+        offset = self._rng.uniform(-1.0, 1.0, size=2) * config.start_offset_m
+        clearance = self._rng.uniform(*config.start_clearance_m)
         position = pose[:3] + [offset[0], offset[1], half_height_m + clearance + PAD_DEPTH_M]
-        return self.env.unwrapped.place_wrist(position, self._rng.uniform(-np.pi, np.pi))
+        placed = base.place_wrist(position, self._rng.uniform(-np.pi, np.pi))
+        return "above_target" if placed else "env"
+
+    def _grip_pose(self, R_obj2table: np.ndarray, t_obj2table_m: np.ndarray
+                   ) -> tuple[np.ndarray, float]:
+        """Wrist position and yaw that put the pads across the target's narrowest width near its
+        top, at the perceived pose (the target's hull carried from its true pose)."""
+        base = self.env.unwrapped
+        R_true, t_true = (x[base.target] for x in base.scene.object_poses())
+        hull_obj = (base.scene.hull_points(base.target) - t_true) @ R_true
+        points = hull_obj @ R_obj2table.T + t_obj2table_m
+        z = max(points[:, 2].max() - GRIP_DEPTH_M, PAD_HALF_SIZE_M[2] + GRIP_TABLE_CLEARANCE_M)
+        band = points[points[:, 2] >= z - PAD_HALF_SIZE_M[2]]
+        _, direction, centre = narrowest_width((band if len(band) >= 3 else points)[:, :2])
+        yaw = float(np.angle(np.exp(1j * (direction - np.pi / 2))))  # wrist y axis along it
+        return np.array([centre[0], centre[1], z + PAD_OFFSET_M]), yaw
 
     def _achieved(self) -> np.ndarray:
         base = self.env.unwrapped

@@ -122,6 +122,23 @@ class ClutterPickEnv(ClutterEnv):
         mujoco.mj_forward(self.scene.model, self.scene.data)
         return False
 
+    def grip_at(self, position_m: np.ndarray, yaw_rad: float, steps: int = 5 * FRAME_SKIP
+                ) -> bool | None:
+        """Start an episode holding the target: :meth:`place_wrist` there, then close the
+        fingers for ``steps`` physics steps. Returns None, with the gripper left where it was,
+        when the open gripper would touch anything there or the physics diverged; else whether
+        both pads touch the target once closed."""
+        before = self.gripper.target
+        if not self.place_wrist(position_m, yaw_rad):
+            return None
+        self.gripper.set_fingers(1.0)
+        position, yaw = self.gripper.target
+        if self._simulate(lambda: self.gripper.move(position, yaw, steps=steps)) is not None:
+            self.gripper.place(*before)  # the state is the placed one's: objects untouched
+            mujoco.mj_forward(self.scene.model, self.scene.data)
+            return None
+        return all(self.gripper.touching(self._target_geoms))
+
     def gripper_observation(self) -> np.ndarray:
         """The observation's ``gripper`` entry (8,) for the current state."""
         return self.gripper.state(self._target_geoms)

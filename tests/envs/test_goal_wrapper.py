@@ -102,11 +102,30 @@ def test_a_start_inside_the_pile_is_refused_and_leaves_the_gripper(curriculum_en
         base.place_wrist(np.array([0.0, np.nan, 0.3]), 0.0)
 
 
+def test_grasped_starts_hold_the_target_so_lifting_reaches_the_goal():
+    config = GoalPickConfig(start_grasped=1.0)
+    env = GoalPickWrapper(gym.make("OVE6D/ClutterPick-v0", scene_config=CONFIG,
+                                   pool_per_family=1), config)
+    starts, reached = [], 0
+    for seed in range(6):
+        observation, info = env.reset(seed=seed)
+        starts.append(info["start"])
+        if info["start"] != "grasped":
+            continue
+        assert observation["observation"][6:8].tolist() == [1.0, 1.0]  # both pads on it
+        for _ in range(10):  # fingers shut, straight up: 10 x 2 cm
+            _, reward, _, _, info = env.step(np.array([0, 0, 1, 0, 1], dtype=np.float32))
+        reached += info["goal_reached"] and reward == 0.0
+    env.close()
+    assert starts.count("grasped") >= 5 and reached == starts.count("grasped")
+
+
 @pytest.mark.parametrize("bad", [{"start_above_target": 1.5}, {"lift_min_m": -0.01},
+                                 {"start_grasped": 0.6, "start_above_target": 0.6},
                                  {"lift_min_m": LIFT_GOAL_M + 0.01},
                                  {"start_clearance_m": (0.1, 0.05)}, {"start_offset_m": -1.0}])
 def test_bad_curricula_raise(bad):
-    with pytest.raises(ValueError, match=next(iter(bad))):
+    with pytest.raises(ValueError, match=next(iter(bad)) if len(bad) == 1 else "<= 1"):
         GoalPickConfig(**bad)
 
 
