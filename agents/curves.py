@@ -2,7 +2,8 @@
 
 ``python -m agents.curves RUN_DIR [RUN_DIR ...] --out-file curves.png`` plots the success rate over
 the last ``--window`` training episodes (the exploring policy, not the deterministic one that
-``agents.evaluate`` scores) against episodes and minutes.
+``agents.evaluate`` scores) against episodes and minutes; for a pick curriculum, also over the
+episodes that began at the env's own start (dashed), the task as evaluated.
 """
 
 from __future__ import annotations
@@ -17,12 +18,13 @@ import numpy as np
 
 def read_monitor(run_dir: str | Path) -> dict[str, np.ndarray]:
     """Columns of a run's episodes: reward ``r``, length ``l`` (steps), time ``t`` (s since
-    training began) and ``is_success``, from ``monitor.csv`` and, after resumed sessions, the
-    ``resumed-STEP.monitor.csv`` files in step order (their times continue the previous)."""
+    training began), ``is_success`` and the curriculum's ``start`` ("" where not logged), from
+    ``monitor.csv`` and, after resumed sessions, the ``resumed-STEP.monitor.csv`` files in step
+    order (their times continue the previous)."""
     first = Path(run_dir) / "monitor.csv"
     if not first.is_file():
         raise ValueError(f"{first} is missing: not a folder written by agents.train")
-    columns: dict[str, list] = {"r": [], "l": [], "t": [], "is_success": []}
+    columns: dict[str, list] = {"r": [], "l": [], "t": [], "is_success": [], "start": []}
     for path in [first, *sorted(Path(run_dir).glob("resumed-*.monitor.csv"))]:
         with open(path, newline="") as f:
             rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
@@ -33,10 +35,12 @@ def read_monitor(run_dir: str | Path) -> dict[str, np.ndarray]:
         columns["l"] += [int(r["l"]) for r in rows]
         columns["t"] += [offset + float(r["t"]) for r in rows]
         columns["is_success"] += [r["is_success"] == "True" for r in rows]
+        columns["start"] += [r.get("start", "") for r in rows]
     if not columns["r"]:
         raise ValueError(f"{first}: no episodes")
     return {"r": np.array(columns["r"]), "l": np.array(columns["l"]), "t": np.array(columns["t"]),
-            "is_success": np.array(columns["is_success"], dtype=float)}
+            "is_success": np.array(columns["is_success"], dtype=float),
+            "start": np.array(columns["start"], dtype=str)}
 
 
 def rolling_mean(values: np.ndarray, window: int) -> np.ndarray:
@@ -56,8 +60,14 @@ def plot_curves(run_dirs: list[str], path: str | Path, window: int = 100) -> Non
     for run in run_dirs:
         m = read_monitor(run)
         curve = 100 * rolling_mean(m["is_success"], window)
-        axes[0].plot(np.arange(1, len(curve) + 1), curve, label=Path(run).name)
-        axes[1].plot(m["t"] / 60, curve, label=Path(run).name)
+        line = axes[0].plot(np.arange(1, len(curve) + 1), curve, label=Path(run).name)[0]
+        axes[1].plot(m["t"] / 60, curve, label=Path(run).name, color=line.get_color())
+        own = np.flatnonzero(m["start"] == "env")
+        if len(own) and len(own) < len(curve):  # a curriculum: the env's own starts apart
+            own_curve = 100 * rolling_mean(m["is_success"][own], window)
+            for ax, x in zip(axes, (own + 1, m["t"][own] / 60)):
+                ax.plot(x, own_curve, "--", color=line.get_color(),
+                        label=f"{Path(run).name} (env starts)")
     axes[0].set(xlabel="training episodes", ylabel=f"success, last {window} episodes (%)")
     axes[1].set(xlabel="minutes")
     for ax in axes:

@@ -186,7 +186,8 @@ def build_vec_env(config: TrainConfig, monitor_path: Path | None = None) -> VecE
     vec = SubprocVecEnv(factories) if config.n_envs > 1 else DummyVecEnv(factories)
     vec.seed(config.seed)
     return VecMonitor(vec, str(monitor_path) if monitor_path else None,
-                      info_keywords=("is_success",))
+                      info_keywords=("is_success", "start") if config.env == "pick"
+                      else ("is_success",))
 
 
 def build_model(config: TrainConfig, env: VecEnv) -> BaseAlgorithm:

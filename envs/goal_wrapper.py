@@ -109,7 +109,7 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     the perceived target's position minus the wrist's (3; 0 while the pose is not valid) and
     the goal minus the perceived target (3), differences a small network learns from faster.
     Episodes start as ``config`` says (:class:`GoalPickConfig`); ``info["start"]`` says
-    which start an episode got: ``"env"``, ``"above_target"``, ``"grasped"`` or
+    (at every step) which start the episode got: ``"env"``, ``"above_target"``, ``"grasped"`` or
     ``"grasp_missed"`` (the fingers closed there but not both on the target).
 
     Raises:
@@ -130,6 +130,7 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.observation_space, _ = goal_spaces()
         self._desired = np.zeros(3, dtype=np.float32)
         self._rng = np.random.default_rng()
+        self._started = "env"
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         observation, info = self.env.reset(seed=seed, options=options)
@@ -139,11 +140,10 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if self.config.lift_min_m < LIFT_GOAL_M else LIFT_GOAL_M
         self._desired = (np.asarray(observation["target_pose"][:3], dtype=np.float32)
                          + np.float32([0.0, 0.0, lift]))
-        start = self._start(observation)
+        self._started = start = self._start(observation)
         if start != "env":
             observation = {**observation, "gripper": self.env.unwrapped.gripper_observation()}
         achieved = self._achieved()
-        info = {**info, "start": start}
         return self._goal_observation(observation, achieved), self._goal_info(info, achieved)
 
     def step(self, action):
@@ -221,5 +221,5 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _goal_info(self, info: dict, achieved: np.ndarray) -> dict:
         reached = bool(self.compute_reward(achieved, self._desired, info) == 0.0)
-        return {**info, "goal_reached": reached,
+        return {**info, "start": self._started, "goal_reached": reached,
                 "goal_distance_m": float(np.linalg.norm(achieved - self._desired))}

@@ -104,7 +104,12 @@ def test_her_pick_from_scratch_resumes_with_its_episodes_and_hides_the_true_goal
     stages = json.loads((tmp_path / "run" / "config.json").read_text())["stages"]
     assert [s["steps"] for s in stages] == [320, 360]
     assert [s["config"]["start_above_target"] for s in stages] == [0.0, 1.0]
-    assert read_monitor(tmp_path / "run")["l"][-2:].tolist() == [20, 20]
+    episodes = read_monitor(tmp_path / "run")
+    assert episodes["l"].tolist() == [150, 150, 20, 20]
+    assert episodes["start"][:2].tolist() == ["env", "env"]
+    assert set(episodes["start"][2:]) <= {"above_target", "env"}  # "env" where refused
+    plot_curves([str(tmp_path / "run")], tmp_path / "curves.png", window=2)
+    assert (tmp_path / "curves.png").stat().st_size > 1000
     from stable_baselines3.common.buffers import DictReplayBuffer
 
     policy = load_policy(tmp_path / "run")
