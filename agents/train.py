@@ -8,7 +8,7 @@ instead: absolute actions, the goal-conditioned form (:mod:`envs.goal_wrapper`: 
 target 15 cm above where it was perceived), SAC with hindsight experience replay, poses
 estimated every ``--every-k-steps`` steps (their age in the observation), resets from a scene
 bank of ``--scene-bank`` settled scenes. Curriculum stages rerun the command into the same
-``--out-dir`` with other ``--objects-max``, ``--start-above-target``, ``--start-grasped``,
+``--out-dir`` with other ``--objects-max``, ``--start-above-grasp``, ``--start-grasped``,
 ``--lift-min-m`` and ``--episode-steps`` (see :class:`envs.goal_wrapper.GoalPickConfig`);
 ``config.json`` lists every stage.
 
@@ -91,9 +91,9 @@ class TrainConfig:
         "help": "pick: estimate the target's pose every k steps (and at reset)"})
     scene_bank: int = field(default=1000, metadata={
         "help": "pick: settled scenes to reset from (0: settle at every reset)"})
-    start_above_target: float = field(default=0.0, metadata={
-        "help": "pick curriculum: probability an episode starts with the wrist just above the "
-                "perceived target"})
+    start_above_grasp: float = field(default=0.0, metadata={
+        "help": "pick curriculum: probability an episode starts with the open gripper at or "
+                "above a grasp of the perceived target"})
     start_grasped: float = field(default=0.0, metadata={
         "help": "pick curriculum: probability an episode starts with the fingers closed on the "
                 "target"})
@@ -126,7 +126,7 @@ class TrainConfig:
     @property
     def goal_config(self) -> GoalPickConfig:
         """The pick curriculum stage's start and goal draws."""
-        return GoalPickConfig(start_above_target=self.start_above_target,
+        return GoalPickConfig(start_above_grasp=self.start_above_grasp,
                               start_grasped=self.start_grasped, lift_min_m=self.lift_min_m)
 
     @property

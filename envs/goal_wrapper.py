@@ -12,9 +12,10 @@ them only). Reward (sparse, Fetch-style): 0 when the target is within
 :data:`GOAL_TOLERANCE_M` of the goal, else -1. ``info["is_success"]`` stays the inner env's (the
 target held by both pads 10 cm above the table); ``info["goal_reached"]`` is the goal test.
 
-Curriculum (:class:`GoalPickConfig`): training may start episodes with the wrist just above the
-*perceived* target, and draw the goal's height from a range, so that early exploration touches
-the target and hindsight goals move; the defaults are the task as evaluated.
+Curriculum (:class:`GoalPickConfig`): training may start episodes with the open gripper at or
+above a grasp of the *perceived* target, or with its fingers closed on it, and draw the goal's
+height from a range, so that early exploration moves the target and hindsight goals carry a
+signal; the defaults are the task as evaluated.
 """
 
 from __future__ import annotations
@@ -38,8 +39,6 @@ POLICY_KEYS = ("observation", "desired_goal")
 OBSERVATION_PARTS = ("gripper", "target_pose", "target_size", "pose_valid", "pose_age",
                      "target_from_wrist", "goal_from_target")
 OBSERVATION_SIZE = 8 + 7 + 3 + 1 + 1 + 3 + 3
-PAD_DEPTH_M = PAD_OFFSET_M + PAD_HALF_SIZE_M[2]
-"""How far the pads reach below the wrist."""
 GRIP_DEPTH_M = 0.03
 """A grasped start's pad centres: this far below the perceived target's top (at most down to
 the pads' half height plus :data:`GRIP_TABLE_CLEARANCE_M` above the table)."""
@@ -53,37 +52,41 @@ GOAL_BOUND_M = 2.0
 class GoalPickConfig:
     """What an episode of :class:`GoalPickWrapper` starts from and aims at.
 
-    Convention: table frame, metres. ``start_above_target``: the probability that an episode
-    starts with the open gripper above the perceived target (its pads ``start_clearance_m``
-    above the target's perceived top, ±``start_offset_m`` sideways, a random yaw) instead of
-    the env's start above the pile. ``start_grasped``: the probability that it starts with the
-    fingers closed on the target, across its narrowest horizontal width at the perceived pose
-    (HER's pick-and-place starts half its training episodes from a grasped state). A pose
-    estimate that failed, or a start that would touch anything, keeps the env's.
+    Convention: table frame, metres, radians. The grasp of an episode is the perceived target's
+    (:meth:`GoalPickWrapper.perceived_grasp`: pads across its narrowest horizontal width near
+    its top). ``start_grasped``: the probability that an episode starts with the fingers closed
+    there (HER's pick-and-place starts half its training episodes from a grasped state).
+    ``start_above_grasp``: the probability that it starts with the gripper open over the grasp,
+    raised by U(``start_clearance_m``), ±``start_offset_m`` sideways and
+    ±``start_yaw_noise_rad`` off its yaw (clearance 0: around the target, ready to close).
+    Otherwise, or when the pose estimate failed or the start would touch anything, an episode
+    starts where the env puts the gripper (above the pile).
     ``lift_min_m``: the goal lies U(``lift_min_m``, :data:`LIFT_GOAL_M`) above the perceived
     target (the default: always the full lift).
     """
 
-    start_above_target: float = 0.0
     start_grasped: float = 0.0
-    start_clearance_m: tuple[float, float] = (0.02, 0.10)
-    start_offset_m: float = 0.02
+    start_above_grasp: float = 0.0
+    start_clearance_m: tuple[float, float] = (0.0, 0.12)
+    start_offset_m: float = 0.01
+    start_yaw_noise_rad: float = 0.5
     lift_min_m: float = LIFT_GOAL_M
 
     def __post_init__(self) -> None:
-        for name in ("start_above_target", "start_grasped"):
+        for name in ("start_above_grasp", "start_grasped"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1], got "
                                  f"{getattr(self, name)}")
-        if self.start_above_target + self.start_grasped > 1.0:
-            raise ValueError(f"start_above_target + start_grasped must be <= 1, got "
-                             f"{self.start_above_target} + {self.start_grasped}")
+        if self.start_above_grasp + self.start_grasped > 1.0:
+            raise ValueError(f"start_above_grasp + start_grasped must be <= 1, got "
+                             f"{self.start_above_grasp} + {self.start_grasped}")
         low, high = self.start_clearance_m
         if not 0.0 <= low <= high:
             raise ValueError(f"start_clearance_m must be (low, high) with 0 <= low <= high, "
                              f"got {self.start_clearance_m}")
-        if self.start_offset_m < 0:
-            raise ValueError(f"start_offset_m must be >= 0, got {self.start_offset_m}")
+        for name in ("start_offset_m", "start_yaw_noise_rad"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.lift_min_m <= LIFT_GOAL_M:
             raise ValueError(f"lift_min_m must be in [0, {LIFT_GOAL_M}], got {self.lift_min_m}")
 
@@ -109,7 +112,7 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     the perceived target's position minus the wrist's (3; 0 while the pose is not valid) and
     the goal minus the perceived target (3), differences a small network learns from faster.
     Episodes start as ``config`` says (:class:`GoalPickConfig`); ``info["start"]`` says
-    (at every step) which start the episode got: ``"env"``, ``"above_target"``, ``"grasped"`` or
+    (at every step) which start the episode got: ``"env"``, ``"above_grasp"``, ``"grasped"`` or
     ``"grasp_missed"`` (the fingers closed there but not both on the target).
 
     Raises:
@@ -131,6 +134,7 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._desired = np.zeros(3, dtype=np.float32)
         self._rng = np.random.default_rng()
         self._started = "env"
+        self._observation: dict = {}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         observation, info = self.env.reset(seed=seed, options=options)
@@ -140,7 +144,8 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if self.config.lift_min_m < LIFT_GOAL_M else LIFT_GOAL_M
         self._desired = (np.asarray(observation["target_pose"][:3], dtype=np.float32)
                          + np.float32([0.0, 0.0, lift]))
-        self._started = start = self._start(observation)
+        self._observation = observation
+        self._started = start = self._start()
         if start != "env":
             observation = {**observation, "gripper": self.env.unwrapped.gripper_observation()}
         achieved = self._achieved()
@@ -148,6 +153,7 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action):
         observation, _, terminated, truncated, info = self.env.step(action)
+        self._observation = observation
         achieved = self._achieved()
         info = self._goal_info(info, achieved)
         reward = 0.0 if info["goal_reached"] else -1.0
@@ -164,39 +170,38 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _pose_valid(observation: dict) -> bool:
         return bool(observation.get("pose_valid", np.ones(1))[0] > 0.5)
 
-    def _start(self, observation: dict) -> str:
-        """Draw the episode's start (see :class:`GoalPickConfig`) and put the gripper there."""
-        draw = self._rng.random()
-        config, base = self.config, self.env.unwrapped
-        if not self._pose_valid(observation) or draw >= config.start_above_target + \
-                config.start_grasped:
-            return "env"
-        pose = np.asarray(observation["target_pose"], dtype=np.float64)
-        R = matrix_from_quat_wxyz(pose[3:])
-        if draw < config.start_grasped:
-            position, yaw = self._grip_pose(R, pose[:3])
-            held = base.grip_at(position, yaw)
-            return "env" if held is None else "grasped" if held else "grasp_missed"
-        half_height_m = 0.5 * float(np.abs(R[2]) @ np.asarray(observation["target_size"]))
-        offset = self._rng.uniform(-1.0, 1.0, size=2) * config.start_offset_m
-        clearance = self._rng.uniform(*config.start_clearance_m)
-        position = pose[:3] + [offset[0], offset[1], half_height_m + clearance + PAD_DEPTH_M]
-        placed = base.place_wrist(position, self._rng.uniform(-np.pi, np.pi))
-        return "above_target" if placed else "env"
-
-    def _grip_pose(self, R_obj2table: np.ndarray, t_obj2table_m: np.ndarray
-                   ) -> tuple[np.ndarray, float]:
-        """Wrist position and yaw that put the pads across the target's narrowest width near its
-        top, at the perceived pose (the target's hull carried from its true pose)."""
+    def perceived_grasp(self) -> tuple[np.ndarray, float] | None:
+        """Wrist position (3,) and yaw that put the open pads across the target's narrowest
+        horizontal width, their centres :data:`GRIP_DEPTH_M` below its top, at the pose the
+        policy perceives (its hull carried there from the true pose); None while that pose is
+        not valid."""
+        if not self._pose_valid(self._observation):
+            return None
+        pose = np.asarray(self._observation["target_pose"], dtype=np.float64)
         base = self.env.unwrapped
         R_true, t_true = (x[base.target] for x in base.scene.object_poses())
         hull_obj = (base.scene.hull_points(base.target) - t_true) @ R_true
-        points = hull_obj @ R_obj2table.T + t_obj2table_m
+        points = hull_obj @ matrix_from_quat_wxyz(pose[3:]).T + pose[:3]
         z = max(points[:, 2].max() - GRIP_DEPTH_M, PAD_HALF_SIZE_M[2] + GRIP_TABLE_CLEARANCE_M)
         band = points[points[:, 2] >= z - PAD_HALF_SIZE_M[2]]
         _, direction, centre = narrowest_width((band if len(band) >= 3 else points)[:, :2])
         yaw = float(np.angle(np.exp(1j * (direction - np.pi / 2))))  # wrist y axis along it
         return np.array([centre[0], centre[1], z + PAD_OFFSET_M]), yaw
+
+    def _start(self) -> str:
+        """Draw the episode's start (see :class:`GoalPickConfig`) and put the gripper there."""
+        draw, config, base = self._rng.random(), self.config, self.env.unwrapped
+        grasp = self.perceived_grasp()
+        if grasp is None or draw >= config.start_above_grasp + config.start_grasped:
+            return "env"
+        position, yaw = grasp
+        if draw < config.start_grasped:
+            held = base.grip_at(position, yaw)
+            return "env" if held is None else "grasped" if held else "grasp_missed"
+        offset = self._rng.uniform(-1.0, 1.0, size=2) * config.start_offset_m
+        raised = position + [*offset, self._rng.uniform(*config.start_clearance_m)]
+        turned = yaw + self._rng.uniform(-1.0, 1.0) * config.start_yaw_noise_rad
+        return "above_grasp" if base.place_wrist(raised, turned) else "env"
 
     def _achieved(self) -> np.ndarray:
         base = self.env.unwrapped

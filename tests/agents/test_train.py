@@ -98,16 +98,16 @@ def test_her_pick_from_scratch_resumes_with_its_episodes_and_hides_the_true_goal
     with np.load(checkpoint / "replay.npz", allow_pickle=False) as replay:
         assert replay["observations.desired_goal"].shape == (1000, 1, 3)
         np.testing.assert_array_equal(replay["ep_length"][:300, 0], 150)  # two whole episodes
-    stage = {"steps": 360, "start_above_target": 1.0, "lift_min_m": 0.07, "episode_steps": 20}
+    stage = {"steps": 360, "start_above_grasp": 1.0, "lift_min_m": 0.07, "episode_steps": 20}
     resumed = train(_config(tmp_path, **{**overrides, **stage}))  # a curriculum stage
     assert resumed["resumed_at"] == 320 and resumed["steps"] == 360
     stages = json.loads((tmp_path / "run" / "config.json").read_text())["stages"]
     assert [s["steps"] for s in stages] == [320, 360]
-    assert [s["config"]["start_above_target"] for s in stages] == [0.0, 1.0]
+    assert [s["config"]["start_above_grasp"] for s in stages] == [0.0, 1.0]
     episodes = read_monitor(tmp_path / "run")
     assert episodes["l"].tolist() == [150, 150, 20, 20]
     assert episodes["start"][:2].tolist() == ["env", "env"]
-    assert set(episodes["start"][2:]) <= {"above_target", "env"}  # "env" where refused
+    assert set(episodes["start"][2:]) <= {"above_grasp", "env"}  # "env" where refused
     plot_curves([str(tmp_path / "run")], tmp_path / "curves.png", window=2)
     assert (tmp_path / "curves.png").stat().st_size > 1000
     from stable_baselines3.common.buffers import DictReplayBuffer

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401  (registers the ids)
-from envs.goal_wrapper import GOAL_TOLERANCE_M, LIFT_GOAL_M, PAD_DEPTH_M, GoalPickConfig, GoalPickWrapper
+from envs.goal_wrapper import GOAL_TOLERANCE_M, LIFT_GOAL_M, GoalPickConfig, GoalPickWrapper
 from envs.scene import SceneConfig
 from tests.envs.env_checks import check_without_warnings
 
@@ -57,28 +57,28 @@ def test_only_the_pick_env_is_accepted():
 
 @pytest.fixture(scope="module")
 def curriculum_env():
-    config = GoalPickConfig(start_above_target=1.0, lift_min_m=0.07)
+    config = GoalPickConfig(start_above_grasp=1.0, lift_min_m=0.07)
     env = GoalPickWrapper(gym.make("OVE6D/ClutterPick-v0", scene_config=CONFIG,
                                    pool_per_family=1), config)
     yield env
     env.close()
 
 
-def test_curriculum_starts_above_the_perceived_target_and_draws_the_lift(curriculum_env):
+def test_curriculum_starts_over_the_perceived_grasp_and_draws_the_lift(curriculum_env):
     env, config = curriculum_env, curriculum_env.config
     for seed in range(3):
         observation, info = env.reset(seed=seed)
         base = env.unwrapped
-        assert info["start"] == "above_target"
-        wrist = observation["observation"][:3]
-        np.testing.assert_allclose(wrist, base.gripper.wrist_pose()[0], atol=1e-6)
-        points = base.scene.hull_points(base.target)
-        R, t = base.scene.object_poses()
-        assert np.abs(wrist[:2] - t[base.target][:2]).max() <= config.start_offset_m + 1e-6
-        box_top = t[base.target][2] + 0.5 * np.abs(R[base.target][2]) @ base.target_object.extents_m
+        assert info["start"] == "above_grasp"
+        (x, y, z), yaw = env.perceived_grasp()
+        wrist, wrist_yaw = base.gripper.wrist_pose()
+        np.testing.assert_allclose(observation["observation"][:3], wrist, atol=1e-6)
+        assert np.abs(wrist[:2] - [x, y]).max() <= config.start_offset_m + 1e-6
         low, high = config.start_clearance_m
-        assert low - 1e-6 <= wrist[2] - PAD_DEPTH_M - box_top <= high + 1e-6
-        assert wrist[2] - PAD_DEPTH_M - points[:, 2].max() >= low - 1e-6  # the box holds the hull
+        assert z + low - 1e-3 <= wrist[2] <= z + high + 1e-3  # the wrist rests where placed
+        assert abs(np.angle(np.exp(1j * (wrist_yaw - yaw)))) <= config.start_yaw_noise_rad + 1e-3
+        _, t = base.scene.object_poses()
+        np.testing.assert_allclose([x, y], t[base.target][:2], atol=0.05)  # GT poses here
         lift = observation["desired_goal"][2] - t[base.target][2]
         assert config.lift_min_m - 1e-6 <= lift <= LIFT_GOAL_M + 1e-6
         assert env.observation_space.contains(observation)
@@ -120,8 +120,9 @@ def test_grasped_starts_hold_the_target_so_lifting_reaches_the_goal():
     assert starts.count("grasped") >= 5 and reached == starts.count("grasped")
 
 
-@pytest.mark.parametrize("bad", [{"start_above_target": 1.5}, {"lift_min_m": -0.01},
-                                 {"start_grasped": 0.6, "start_above_target": 0.6},
+@pytest.mark.parametrize("bad", [{"start_above_grasp": 1.5}, {"lift_min_m": -0.01},
+                                 {"start_grasped": 0.6, "start_above_grasp": 0.6},
+                                 {"start_yaw_noise_rad": -0.1},
                                  {"lift_min_m": LIFT_GOAL_M + 0.01},
                                  {"start_clearance_m": (0.1, 0.05)}, {"start_offset_m": -1.0}])
 def test_bad_curricula_raise(bad):
