@@ -5,8 +5,10 @@ A checkpoint is the folder ``RUN/checkpoints/STEP`` (zero-padded environment ste
 ``torch.load(weights_only=True)``, which executes no code), ``replay.npz`` for off-policy
 algorithms (the replay buffer's arrays, ``allow_pickle=False``) and ``meta.json`` (steps,
 updates, episodes). A checkpoint appears whole or not at all: it is written under a temporary
-name and renamed. :func:`restore_latest` puts the newest one back into a freshly built model
-of the same configuration, so training resumes where it stopped rather than from scratch.
+name and renamed; once it is, the older checkpoints' replay buffers are deleted (they are
+tens of MB each; their policies stay). :func:`restore_latest` puts the newest one back into a
+freshly built model of the same configuration, so training resumes where it stopped rather
+than from scratch.
 """
 
 from __future__ import annotations
@@ -65,6 +67,9 @@ def save_checkpoint(model: BaseAlgorithm, run_dir: str | Path) -> Path:
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
+    for older in root.glob("[0-9]*"):  # one buffer on disk: the newest checkpoint's
+        if older != final and older.name < final.name:
+            (older / "replay.npz").unlink(missing_ok=True)
     return final
 
 

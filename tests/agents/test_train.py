@@ -67,6 +67,8 @@ def test_a_rerun_resumes_sac_from_its_numbered_checkpoint(tmp_path):
     second = train(_config(tmp_path, steps=10))
     assert second["resumed_at"] == 6 and second["steps"] == 10
     assert latest_checkpoint(tmp_path / "run").name == f"{10:010d}"
+    assert not (checkpoint / "replay.npz").exists()  # one buffer kept: the newest's
+    assert (checkpoint / "state.pt").is_file()
     assert len(read_monitor(tmp_path / "run")["is_success"]) == 10  # both sessions' episodes
     assert (tmp_path / "run" / f"resumed-{6:010d}.monitor.csv").is_file()
     with pytest.raises(ValueError, match="another algorithm"):
