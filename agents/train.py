@@ -121,7 +121,7 @@ class TrainConfig:
             raise ValueError("minutes must be >= 0 and checkpoint_minutes > 0")
         if not self.net_arch or min(self.net_arch) < 1:
             raise ValueError(f"net_arch must be positive layer widths, got {self.net_arch}")
-        self.goal_config  # noqa: B018  (raises on a bad curriculum)
+        _ = self.goal_config  # builds, so checks, the curriculum
 
     @property
     def goal_config(self) -> GoalPickConfig:
