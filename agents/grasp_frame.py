@@ -27,10 +27,10 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.env_util import is_wrapped
 
-from agents.grasping import TABLE_CLEARANCE_M, TopDownGrasp
+from agents.grasping import TopDownGrasp
 from agents.scripted import episode_inputs, grasp_from_observation
 from envs.grasp_v0 import ClutterGraspEnv, grasp_action
-from envs.gripper import MAX_OPENING_M, PAD_HALF_SIZE_M
+from envs.gripper import LOWEST_PAD_CENTRE_M, MAX_OPENING_M
 from envs.wrappers import PoseEstimationWrapper, observed_points_table
 from ove6d.transforms import matrix_from_quat_wxyz
 
@@ -83,7 +83,7 @@ class GraspFrameWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         across = np.array([-np.sin(g.yaw_rad), np.cos(g.yaw_rad)])  # the closing direction
         along = np.array([np.cos(g.yaw_rad), np.sin(g.yaw_rad)])
         xy = g.position_m[:2] + OFFSET_M * (a[0] * across + a[1] * along)
-        z = max(g.position_m[2] + OFFSET_M * a[2], PAD_HALF_SIZE_M[2] + TABLE_CLEARANCE_M)
+        z = max(g.position_m[2] + OFFSET_M * a[2], LOWEST_PAD_CENTRE_M)
         return np.array([*xy, z]), float(g.yaw_rad + YAW_OFFSET_RAD * a[3])
 
     def _plan(self, observation: dict, info: dict) -> TopDownGrasp:
@@ -95,7 +95,7 @@ class GraspFrameWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         points = observed_points_table(frame, mask)
         if len(points) == 0:
             return TopDownGrasp(np.array([0.0, 0.0, 0.05]), 0.0, MAX_OPENING_M, 0)
-        z = max(points[:, 2].max() - FALLBACK_DEPTH_M, PAD_HALF_SIZE_M[2] + TABLE_CLEARANCE_M)
+        z = max(points[:, 2].max() - FALLBACK_DEPTH_M, LOWEST_PAD_CENTRE_M)
         return TopDownGrasp(np.array([*points[:, :2].mean(axis=0), z]), 0.0, MAX_OPENING_M, 0)
 
     @staticmethod

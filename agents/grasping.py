@@ -18,11 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from envs.gripper import MAX_OPENING_M, PAD_HALF_SIZE_M, PAD_OFFSET_M
+from envs.gripper import LOWEST_PAD_CENTRE_M, MAX_OPENING_M, PAD_HALF_SIZE_M, PAD_OFFSET_M
 from envs.scene import posed_hull_points
 
 PALM_HALF_SIZE_M = np.array([0.025, 0.08, 0.015])
-TABLE_CLEARANCE_M = 0.004
 FINGER_CLEARANCE_M = 0.004
 
 
@@ -57,11 +56,11 @@ def plan_top_down_grasp(mesh: trimesh.Trimesh, R_obj2table: np.ndarray,
         obstacles: (P, 3) points of everything else (see :func:`obstacle_points`).
         opening_m: finger gap while descending; the object must be narrower by a clearance.
         depth_m: how far below the object's top the pad centres go (less for flat objects:
-            the pads stay ``TABLE_CLEARANCE_M`` above the table).
+            the pads stay ``envs.gripper.TABLE_CLEARANCE_M`` above the table).
     """
     points = posed_hull_points(mesh, R_obj2table, t_obj2table_m)
     top = float(points[:, 2].max())
-    z = max(top - depth_m, PAD_HALF_SIZE_M[2] + TABLE_CLEARANCE_M)
+    z = max(top - depth_m, LOWEST_PAD_CENTRE_M)
     band = points[points[:, 2] >= z - PAD_HALF_SIZE_M[2]][:, :2]  # what the pads can touch
     if len(band) < 3:
         band = points[:, :2]

@@ -26,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.gripper import PAD_HALF_SIZE_M, PAD_OFFSET_M, narrowest_width
+from envs.gripper import LOWEST_PAD_CENTRE_M, PAD_HALF_SIZE_M, PAD_OFFSET_M, narrowest_width
 from envs.pick_v0 import ClutterPickEnv
 from envs.wrappers import MAX_POSE_AGE_STEPS
 from ove6d.transforms import matrix_from_quat_wxyz
@@ -41,8 +41,7 @@ OBSERVATION_PARTS = ("gripper", "target_pose", "target_size", "pose_valid", "pos
 OBSERVATION_SIZE = 8 + 7 + 3 + 1 + 1 + 3 + 3
 GRIP_DEPTH_M = 0.03
 """A grasped start's pad centres: this far below the perceived target's top (at most down to
-the pads' half height plus :data:`GRIP_TABLE_CLEARANCE_M` above the table)."""
-GRIP_TABLE_CLEARANCE_M = 0.004
+:data:`envs.gripper.LOWEST_PAD_CENTRE_M`)."""
 POSE_AGE_SCALE_STEPS = 150.0  # pose_age = steps since the estimate / this (an episode's length)
 GOAL_BOUND_M = 2.0
 """Bound of positions in the observation (the workspace is ±1.5 m, 2 m high)."""
@@ -182,7 +181,7 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         R_true, t_true = (x[base.target] for x in base.scene.object_poses())
         hull_obj = (base.scene.hull_points(base.target) - t_true) @ R_true
         points = hull_obj @ matrix_from_quat_wxyz(pose[3:]).T + pose[:3]
-        z = max(points[:, 2].max() - GRIP_DEPTH_M, PAD_HALF_SIZE_M[2] + GRIP_TABLE_CLEARANCE_M)
+        z = max(points[:, 2].max() - GRIP_DEPTH_M, LOWEST_PAD_CENTRE_M)
         band = points[points[:, 2] >= z - PAD_HALF_SIZE_M[2]]
         _, direction, centre = narrowest_width((band if len(band) >= 3 else points)[:, :2])
         yaw = float(np.angle(np.exp(1j * (direction - np.pi / 2))))  # wrist y axis along it

@@ -14,6 +14,8 @@ import numpy as np
 MAX_OPENING_M = 0.12  # gap between the pads, open
 PAD_OFFSET_M = 0.055  # pad centres below the wrist origin
 PAD_HALF_SIZE_M = np.array([0.012, 0.006, 0.04])  # along the wrist's x, y (closing), z
+TABLE_CLEARANCE_M = 0.004  # pads stay this far above the table
+LOWEST_PAD_CENTRE_M = PAD_HALF_SIZE_M[2] + TABLE_CLEARANCE_M  # table frame z
 FINGER_TRAVEL_M = 0.064  # joint range; pads meet at 0.06
 
 
