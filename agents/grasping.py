@@ -18,7 +18,14 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from envs.gripper import LOWEST_PAD_CENTRE_M, MAX_OPENING_M, PAD_HALF_SIZE_M, PAD_OFFSET_M
+from envs.gripper import (
+    MAX_OPENING_M,
+    PAD_HALF_SIZE_M,
+    PAD_OFFSET_M,
+    closing_directions,
+    footprint_widths,
+    pad_band,
+)
 from envs.scene import posed_hull_points
 
 PALM_HALF_SIZE_M = np.array([0.025, 0.08, 0.015])
@@ -58,19 +65,9 @@ def plan_top_down_grasp(mesh: trimesh.Trimesh, R_obj2table: np.ndarray,
         depth_m: how far below the object's top the pad centres go (less for flat objects:
             the pads stay ``envs.gripper.TABLE_CLEARANCE_M`` above the table).
     """
-    points = posed_hull_points(mesh, R_obj2table, t_obj2table_m)
-    top = float(points[:, 2].max())
-    z = max(top - depth_m, LOWEST_PAD_CENTRE_M)
-    band = points[points[:, 2] >= z - PAD_HALF_SIZE_M[2]][:, :2]  # what the pads can touch
-    if len(band) < 3:
-        band = points[:, :2]
-    phi = np.linspace(0.0, np.pi, angles, endpoint=False)
-    d = np.stack([np.cos(phi), np.sin(phi)], axis=1)  # closing directions (A, 2)
-    n = np.stack([-d[:, 1], d[:, 0]], axis=1)
-    across, along = band @ d.T, band @ n.T  # (V, A)
-    widths = across.max(axis=0) - across.min(axis=0)
-    centres = (d * ((across.max(0) + across.min(0)) / 2)[:, None]
-               + n * ((along.max(0) + along.min(0)) / 2)[:, None])
+    z, band = pad_band(posed_hull_points(mesh, R_obj2table, t_obj2table_m), depth_m)
+    phi, widths, centres = footprint_widths(band, angles)  # what the pads can touch
+    _, d, n = closing_directions(angles)
     fits = widths <= opening_m - 2 * FINGER_CLEARANCE_M
     if not fits.any():
         return None

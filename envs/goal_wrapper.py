@@ -26,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.gripper import LOWEST_PAD_CENTRE_M, PAD_HALF_SIZE_M, PAD_OFFSET_M, narrowest_width
+from envs.gripper import PAD_OFFSET_M, narrowest_width, pad_band
 from envs.pick_v0 import ClutterPickEnv
 from envs.wrappers import MAX_POSE_AGE_STEPS
 from ove6d.transforms import matrix_from_quat_wxyz
@@ -181,9 +181,8 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         R_true, t_true = (x[base.target] for x in base.scene.object_poses())
         hull_obj = (base.scene.hull_points(base.target) - t_true) @ R_true
         points = hull_obj @ matrix_from_quat_wxyz(pose[3:]).T + pose[:3]
-        z = max(points[:, 2].max() - GRIP_DEPTH_M, LOWEST_PAD_CENTRE_M)
-        band = points[points[:, 2] >= z - PAD_HALF_SIZE_M[2]]
-        _, direction, centre = narrowest_width((band if len(band) >= 3 else points)[:, :2])
+        z, band = pad_band(points, GRIP_DEPTH_M)
+        _, direction, centre = narrowest_width(band)
         yaw = float(np.angle(np.exp(1j * (direction - np.pi / 2))))  # wrist y axis along it
         return np.array([centre[0], centre[1], z + PAD_OFFSET_M]), yaw
 

@@ -115,18 +115,42 @@ class Gripper:
                         dtype=np.float32)
 
 
+def closing_directions(angles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``angles`` horizontal closing directions evenly over [0, π): angles (A,), unit vectors
+    across the fingers (A, 2) and along them (A, 2; the first turned by +90°)."""
+    phi = np.linspace(0.0, np.pi, angles, endpoint=False)
+    d = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    return phi, d, np.stack([-d[:, 1], d[:, 0]], axis=1)
+
+
+def footprint_widths(points_xy: np.ndarray, angles: int = 90
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A horizontal footprint's extent across the fingers for each closing direction
+    (:func:`closing_directions`): ``(phi (A,), widths_m (A,), centres_xy (A, 2))``, a centre
+    being the middle of the footprint's extents across and along that direction."""
+    phi, d, n = closing_directions(angles)
+    points = np.asarray(points_xy, dtype=np.float64)
+    across, along = points @ d.T, points @ n.T  # (V, A)
+    widths = across.max(axis=0) - across.min(axis=0)
+    centres = (d * ((across.max(0) + across.min(0)) / 2)[:, None]
+               + n * ((along.max(0) + along.min(0)) / 2)[:, None])
+    return phi, widths, centres
+
+
 def narrowest_width(points_xy: np.ndarray, angles: int = 90
                     ) -> tuple[float, float, np.ndarray]:
     """Narrowest extent of a horizontal footprint: ``(width_m, direction_rad, centre_xy)``,
     the direction being the one the fingers would close along (in [0, π))."""
-    phi = np.linspace(0.0, np.pi, angles, endpoint=False)
-    directions = np.stack([np.cos(phi), np.sin(phi)], axis=1)
-    projections = np.asarray(points_xy) @ directions.T  # (V, A)
-    widths = projections.max(axis=0) - projections.min(axis=0)
+    phi, widths, centres = footprint_widths(points_xy, angles)
     best = int(np.argmin(widths))
-    d = directions[best]
-    n = np.array([-d[1], d[0]])
-    along = np.asarray(points_xy) @ n
-    centre = d * (projections[:, best].max() + projections[:, best].min()) / 2 + \
-        n * (along.max() + along.min()) / 2
-    return float(widths[best]), float(phi[best]), centre
+    return float(widths[best]), float(phi[best]), centres[best]
+
+
+def pad_band(points_m: np.ndarray, depth_m: float) -> tuple[float, np.ndarray]:
+    """Where the pads of a top-down grasp close on an object's (table-frame, (V, 3)) hull
+    points: their centres' height ``depth_m`` below its top (never below
+    :data:`LOWEST_PAD_CENTRE_M`) and the footprint (B, 2) of the points the pads reach there
+    (all points' when fewer than 3 are in reach)."""
+    z = max(float(points_m[:, 2].max()) - depth_m, LOWEST_PAD_CENTRE_M)
+    band = points_m[points_m[:, 2] >= z - PAD_HALF_SIZE_M[2]]
+    return z, (band if len(band) >= 3 else points_m)[:, :2]
