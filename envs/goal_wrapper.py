@@ -2,10 +2,11 @@
 that hindsight experience replay (SB3's ``HerReplayBuffer``) can relabel its episodes.
 
 Convention: table frame, metres. The goal is a position of the target's object frame origin
-(its bounding-box centre, :mod:`ove6d.objects`): ``desired_goal`` is where the target was
-*perceived* at reset (the ``target_pose`` the inner env reports: an estimate behind
-:class:`~envs.wrappers.PoseEstimationWrapper`, ground truth without it) raised by
-:data:`LIFT_GOAL_M`; ``achieved_goal`` is where the target truly is (the simulator's pose).
+(its bounding-box centre, :mod:`ove6d.objects`): ``desired_goal`` is where the target was first
+*perceived* (the ``target_pose`` the inner env reports: an estimate behind
+:class:`~envs.wrappers.PoseEstimationWrapper`, ground truth without it; at reset, or at the
+first valid estimate when the one at reset failed) raised by :data:`LIFT_GOAL_M`;
+``achieved_goal`` is where the target truly is (the simulator's pose).
 ``achieved_goal`` is privileged — HER needs it to recompute rewards — so a policy must not read
 it: :data:`POLICY_KEYS` are the keys a policy may see (``agents.train`` builds its features from
 them only). Reward (sparse, Fetch-style): 0 when the target is within
@@ -131,6 +132,8 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.config = config or GoalPickConfig()
         self.observation_space, _ = goal_spaces()
         self._desired = np.zeros(3, dtype=np.float32)
+        self._lift_m = np.float32(LIFT_GOAL_M)
+        self._anchored = False
         self._rng = np.random.default_rng()
         self._started = "env"
         self._observation: dict = {}
@@ -139,10 +142,10 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         observation, info = self.env.reset(seed=seed, options=options)
         if seed is not None:  # the curriculum's draws: their own stream, seeded with the episode
             self._rng = np.random.default_rng([seed, 0x60A1])
-        lift = self._rng.uniform(self.config.lift_min_m, LIFT_GOAL_M) \
-            if self.config.lift_min_m < LIFT_GOAL_M else LIFT_GOAL_M
-        self._desired = (np.asarray(observation["target_pose"][:3], dtype=np.float32)
-                         + np.float32([0.0, 0.0, lift]))
+        self._lift_m = np.float32(self._rng.uniform(self.config.lift_min_m, LIFT_GOAL_M))
+        self._desired = np.float32([0.0, 0.0, self._lift_m])
+        self._anchored = False
+        self._anchor_goal(observation)
         self._observation = observation
         self._started = start = self._start()
         if start != "env":
@@ -152,6 +155,7 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action):
         observation, _, terminated, truncated, info = self.env.step(action)
+        self._anchor_goal(observation)
         self._observation = observation
         achieved = self._achieved()
         info = self._goal_info(info, achieved)
@@ -206,15 +210,23 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         _, t = base.scene.object_poses()
         return t[base.target].astype(np.float32)
 
+    def _anchor_goal(self, observation: dict) -> None:
+        """Put the goal the episode's lift above the target where it is first perceived: at
+        reset, or at the first valid estimate after a failed one (until then it lies that
+        lift above the table frame's origin, and the policy sees ``pose_valid`` 0)."""
+        if not self._anchored and self._pose_valid(observation):
+            target = np.asarray(observation["target_pose"][:3], dtype=np.float32)
+            self._desired = target + np.float32([0.0, 0.0, self._lift_m])
+            self._anchored = True
+
     def _goal_observation(self, observation: dict, achieved: np.ndarray) -> dict:
-        valid = observation.get("pose_valid", np.ones(1, dtype=np.float32))
+        seen = self._pose_valid(observation)
         age = observation.get("pose_age_steps", np.zeros(1, dtype=np.float32))
         target = np.asarray(observation["target_pose"][:3], dtype=np.float32)
-        seen = self._pose_valid(observation)
         target_from_wrist = target - observation["gripper"][:3] if seen else np.zeros(3)
         goal_from_target = self._desired - target if seen else np.zeros(3)
         vector = np.concatenate([observation["gripper"], observation["target_pose"],
-                                 observation["target_size"], valid,
+                                 observation["target_size"], np.float32([seen]),
                                  np.asarray(age, dtype=np.float32) / POSE_AGE_SCALE_STEPS,
                                  np.clip(target_from_wrist, -GOAL_BOUND_M, GOAL_BOUND_M),
                                  np.clip(goal_from_target, -GOAL_BOUND_M, GOAL_BOUND_M)])

@@ -133,3 +133,34 @@ def test_bad_curricula_raise(bad):
 def test_config_must_be_a_goal_pick_config(env):
     with pytest.raises(TypeError, match="GoalPickConfig"):
         GoalPickWrapper(env.env, {"start_above_target": 1.0})
+
+
+class _NoPoseAtReset(gym.Wrapper):
+    """Perception that fails at reset and succeeds afterwards (the true pose): what the
+    pose-estimation wrapper reports when its first estimate is refused."""
+
+    def reset(self, **kwargs):
+        observation, info = self.env.reset(**kwargs)
+        pose = np.zeros(7, dtype=np.float32)
+        pose[3] = 1.0
+        return {**observation, "target_pose": pose, "pose_valid": np.zeros(1, np.float32)}, info
+
+    def step(self, action):
+        observation, *rest = self.env.step(action)
+        return {**observation, "pose_valid": np.ones(1, np.float32)}, *rest
+
+
+def test_a_goal_unseen_at_reset_is_placed_at_the_first_valid_pose():
+    env = GoalPickWrapper(_NoPoseAtReset(gym.make("OVE6D/ClutterPick-v0", scene_config=CONFIG,
+                                                  pool_per_family=1)))
+    observation, _ = env.reset(seed=0)
+    np.testing.assert_allclose(observation["desired_goal"], [0.0, 0.0, LIFT_GOAL_M])
+    assert observation["observation"][18] == 0.0
+    np.testing.assert_array_equal(observation["observation"][20:26], 0.0)
+    observation, *_ = env.step(np.zeros(5, dtype=np.float32))
+    base = env.unwrapped
+    _, t = base.scene.object_poses()
+    np.testing.assert_allclose(observation["desired_goal"],
+                               t[base.target] + [0.0, 0.0, LIFT_GOAL_M], atol=1e-3)
+    assert observation["observation"][18] == 1.0
+    env.close()
