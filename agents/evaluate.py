@@ -80,8 +80,8 @@ def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int
             "episodes": episodes,
             "success_rate": float(np.mean([e["success"] for e in log])),
             "diverged": sum(e["divergence"] is not None for e in log),
-            "pose_errors": pose_statistics(log), "seconds": time.perf_counter() - start,
-            "per_episode": log}
+            "pose_errors": pose_statistics(log), "by_family": family_statistics(log),
+            "seconds": time.perf_counter() - start, "per_episode": log}
 
 
 def _play(work: tuple[Agent, str, str, range, dict, bool]) -> list[dict]:
@@ -112,6 +112,7 @@ def _play(work: tuple[Agent, str, str, range, dict, bool]) -> list[dict]:
                 observation, _, terminated, truncated, info = env.step(action)
                 done = terminated or truncated
             log.append({"seed": seed, "target": info["target_name"],
+                        "family": env.unwrapped.target_object.family,
                         "success": bool(info["is_success"]), "divergence": info["divergence"],
                         **{k: estimate.get(k) for k in ("status", "valid", "add_correct",
                                                         "translation_error_m",
@@ -133,6 +134,16 @@ def pose_statistics(log: list[dict]) -> dict:
             "median_rotation_error_deg": float(np.median([e["rotation_error_deg"]
                                                           for e in valid])),
             "median_time_ms": float(np.median([e["time_ms"] for e in valid]))}
+
+
+def family_statistics(log: list[dict]) -> dict[str, dict[str, int]]:
+    """Episodes and successes per target family, most episodes first."""
+    counts: dict[str, dict[str, int]] = {}
+    for entry in log:
+        family = counts.setdefault(entry["family"], {"episodes": 0, "successes": 0})
+        family["episodes"] += 1
+        family["successes"] += int(entry["success"])
+    return dict(sorted(counts.items(), key=lambda item: (-item[1]["episodes"], item[0])))
 
 
 def plot_success(results: list[dict], path: Path) -> None:
@@ -174,6 +185,18 @@ def format_table(results: list[dict]) -> str:
         lines.append(f"| {Path(r['policy']).name} | {r['env']} | {r['poses']} | {r['episodes']} "
                      f"| {100 * r['success_rate']:.0f} % | {recall} | {errors} | "
                      f"{r['diverged']} |")
+    return "\n".join(lines)
+
+
+def format_families(results: list[dict]) -> str:
+    """Successes / episodes per target family, one row per result."""
+    families = list(dict.fromkeys(f for r in results for f in r["by_family"]))
+    lines = ["| policy | poses | " + " | ".join(families) + " |",
+             "| --- | --- |" + " ---: |" * len(families)]
+    for r in results:
+        cells = [f"{r['by_family'][f]['successes']}/{r['by_family'][f]['episodes']}"
+                 if f in r["by_family"] else "–" for f in families]
+        lines.append(f"| {Path(r['policy']).name} | {r['poses']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -221,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     (out / "results.json").write_text(json.dumps(results, indent=2))
     plot_success(results, out / "success.png")
     print(format_table(results))
+    print(format_families(results))
     print(f"results: {out / 'results.json'}, plot: {out / 'success.png'}")
     return 0
 

@@ -2,13 +2,21 @@ import json
 
 import pytest
 
-from agents.evaluate import Agent, main, pose_statistics, run_episodes
+from agents.evaluate import (
+    Agent,
+    family_statistics,
+    format_families,
+    main,
+    pose_statistics,
+    run_episodes,
+)
 
 
 def test_scripted_episodes_report_success_and_pose_errors():
     result = run_episodes(Agent("scripted"), "OVE6D/ClutterGrasp-v0", "gt", episodes=2,
                           objects_max=3, progress=False)
     assert result["episodes"] == 2 and len(result["per_episode"]) == 2
+    assert sum(f["episodes"] for f in result["by_family"].values()) == 2
     assert 0.0 <= result["success_rate"] <= 1.0
     errors = result["pose_errors"]
     assert errors["valid_rate"] == 1.0 and errors["add_recall"] == 1.0
@@ -25,6 +33,19 @@ def test_pose_statistics_on_a_hand_made_log():
     assert stats == {"valid_rate": 0.5, "add_recall": 0.5, "median_translation_error_m": 0.003,
                      "median_rotation_error_deg": 2.0, "median_time_ms": 40.0}
     assert pose_statistics([{"valid": False}]) == {"valid_rate": 0.0}
+
+
+def test_family_statistics_on_a_hand_made_log():
+    log = [{"family": "box", "success": False}, {"family": "can", "success": True},
+           {"family": "box", "success": True}, {"family": "box", "success": False}]
+    by_family = family_statistics(log)
+    assert by_family == {"box": {"episodes": 3, "successes": 1},
+                         "can": {"episodes": 1, "successes": 1}}
+    assert list(by_family) == ["box", "can"]  # most episodes first
+    table = format_families([{"policy": "runs/a", "poses": "gt", "by_family": by_family},
+                             {"policy": "runs/b", "poses": "gt", "by_family": {"can": {
+                                 "episodes": 2, "successes": 0}}}])
+    assert table.splitlines()[2:] == ["| a | gt | 1/3 | 1/1 |", "| b | gt | – | 0/2 |"]
 
 
 def test_cli_writes_results_and_plot(tmp_path):
