@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -84,6 +85,21 @@ def test_shipped_policies_load_by_name_with_their_own_architecture():
         assert policy.actor.latent_pi[0].out_features == 128
     with pytest.raises(ValueError, match="shipped policies"):
         load_policy("no-such-policy")
+
+
+def test_the_shipped_her_pick_run_acts_in_todays_goal_spaces_within_its_budget():
+    from envs.goal_wrapper import goal_spaces
+
+    run = Path(__file__).parents[2] / "training" / "her-pick"
+    policy = load_policy(run)
+    assert policy.actor.latent_pi[0].out_features == 256
+    observations = {k: np.stack([space.sample() for _ in range(3)])
+                    for k, space in goal_spaces()[0].spaces.items()}
+    actions = policy.predict(observations, deterministic=True)[0]
+    assert actions.shape == (3, 5) and np.abs(actions).max() <= 1.0
+    written = json.loads((run / "config.json").read_text())
+    assert sum(s["config"]["minutes"] for s in written["stages"]) <= 240  # the 4 h budget
+    assert written["stages"][-1]["steps"] == written["steps"]
 
 
 def test_her_pick_from_scratch_resumes_with_its_episodes_and_hides_the_true_goal(tmp_path,
