@@ -252,7 +252,6 @@ class ClutterEnv(gym.Env):
         width, _, _ = narrowest_width(self.scene.hull_points(k)[:, :2])
         return width <= MAX_OPENING_M - 0.01
 
-
     def _reward_parts(self) -> dict:
         """Dense terms: ``reach`` −distance from the pad centre to the target's centre,
         ``grasp`` 1 when both pads touch it, ``lift`` its height gain up to the success
