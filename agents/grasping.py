@@ -66,8 +66,8 @@ def plan_top_down_grasp(mesh: trimesh.Trimesh, R_obj2table: np.ndarray,
             the pads stay ``envs.gripper.TABLE_CLEARANCE_M`` above the table).
     """
     z, band = pad_band(posed_hull_points(mesh, R_obj2table, t_obj2table_m), depth_m)
-    phi, widths, centres = footprint_widths(band, angles)  # what the pads can touch
-    _, d, n = closing_directions(angles)
+    phi, d, n = closing_directions(angles)
+    widths, centres = footprint_widths(band, d, n)  # of what the pads can touch
     fits = widths <= opening_m - 2 * FINGER_CLEARANCE_M
     if not fits.any():
         return None

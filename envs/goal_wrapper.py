@@ -29,6 +29,7 @@ from gymnasium import spaces
 
 from envs.gripper import PAD_OFFSET_M, narrowest_width, pad_band
 from envs.pick_v0 import ClutterPickEnv
+from envs.scene import posed_hull_points
 from envs.wrappers import MAX_POSE_AGE_STEPS
 from ove6d.transforms import matrix_from_quat_wxyz
 
@@ -176,15 +177,12 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def perceived_grasp(self) -> tuple[np.ndarray, float] | None:
         """Wrist position (3,) and yaw that put the open pads across the target's narrowest
         horizontal width, their centres :data:`GRIP_DEPTH_M` below its top, at the pose the
-        policy perceives (its hull carried there from the true pose); None while that pose is
-        not valid."""
+        policy perceives (the target's mesh hull there); None while that pose is not valid."""
         if not self._pose_valid(self._observation):
             return None
         pose = np.asarray(self._observation["target_pose"], dtype=np.float64)
-        base = self.env.unwrapped
-        R_true, t_true = (x[base.target] for x in base.scene.object_poses())
-        hull_obj = (base.scene.hull_points(base.target) - t_true) @ R_true
-        points = hull_obj @ matrix_from_quat_wxyz(pose[3:]).T + pose[:3]
+        points = posed_hull_points(self.env.unwrapped.target_object.mesh,
+                                   matrix_from_quat_wxyz(pose[3:]), pose[:3])
         z, band = pad_band(points, GRIP_DEPTH_M)
         _, direction, centre = narrowest_width(band)
         yaw = float(np.angle(np.exp(1j * (direction - np.pi / 2))))  # wrist y axis along it

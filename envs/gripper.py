@@ -123,25 +123,26 @@ def closing_directions(angles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return phi, d, np.stack([-d[:, 1], d[:, 0]], axis=1)
 
 
-def footprint_widths(points_xy: np.ndarray, angles: int = 90
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A horizontal footprint's extent across the fingers for each closing direction
-    (:func:`closing_directions`): ``(phi (A,), widths_m (A,), centres_xy (A, 2))``, a centre
-    being the middle of the footprint's extents across and along that direction."""
-    phi, d, n = closing_directions(angles)
+def footprint_widths(points_xy: np.ndarray, across: np.ndarray, along: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """A horizontal footprint's extent across the fingers for each closing direction of
+    :func:`closing_directions` (its ``across`` and ``along`` unit vectors, (A, 2) each):
+    ``(widths_m (A,), centres_xy (A, 2))``, a centre being the middle of the footprint's
+    extents across and along that direction."""
     points = np.asarray(points_xy, dtype=np.float64)
-    across, along = points @ d.T, points @ n.T  # (V, A)
-    widths = across.max(axis=0) - across.min(axis=0)
-    centres = (d * ((across.max(0) + across.min(0)) / 2)[:, None]
-               + n * ((along.max(0) + along.min(0)) / 2)[:, None])
-    return phi, widths, centres
+    u, v = points @ across.T, points @ along.T  # (V, A)
+    widths = u.max(axis=0) - u.min(axis=0)
+    centres = (across * ((u.max(0) + u.min(0)) / 2)[:, None]
+               + along * ((v.max(0) + v.min(0)) / 2)[:, None])
+    return widths, centres
 
 
 def narrowest_width(points_xy: np.ndarray, angles: int = 90
                     ) -> tuple[float, float, np.ndarray]:
     """Narrowest extent of a horizontal footprint: ``(width_m, direction_rad, centre_xy)``,
     the direction being the one the fingers would close along (in [0, π))."""
-    phi, widths, centres = footprint_widths(points_xy, angles)
+    phi, across, along = closing_directions(angles)
+    widths, centres = footprint_widths(points_xy, across, along)
     best = int(np.argmin(widths))
     return float(widths[best]), float(phi[best]), centres[best]
 

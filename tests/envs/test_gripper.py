@@ -1,7 +1,13 @@
 import numpy as np
 import pytest
 
-from envs.gripper import LOWEST_PAD_CENTRE_M, footprint_widths, narrowest_width, pad_band
+from envs.gripper import (
+    LOWEST_PAD_CENTRE_M,
+    closing_directions,
+    footprint_widths,
+    narrowest_width,
+    pad_band,
+)
 
 
 def _rectangle(width_m: float, length_m: float, yaw_rad: float, centre_xy) -> np.ndarray:
@@ -21,7 +27,8 @@ def test_narrowest_width_of_a_turned_rectangle():
 
 def test_footprint_widths_per_direction():
     points = _rectangle(0.04, 0.10, 0.0, [0.0, 0.0])  # long side along x
-    phi, widths, centres = footprint_widths(points, angles=4)  # 0°, 45°, 90°, 135°
+    phi, across, along = closing_directions(4)  # 0°, 45°, 90°, 135°
+    widths, centres = footprint_widths(points, across, along)
     np.testing.assert_allclose(phi, np.radians([0, 45, 90, 135]))
     diagonal = (0.10 + 0.04) / np.sqrt(2)  # a rectangle's extent along 45°
     np.testing.assert_allclose(widths, [0.10, diagonal, 0.04, diagonal], atol=1e-12)
