@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
-from envs.gripper import MAX_OPENING_M, narrowest_width
+from envs.gripper import MAX_OPENING_M, narrowest_width, planar_outline
 from envs.scene import (
     CLUTTER_PRESETS,
     ClutterLevel,
@@ -249,7 +249,7 @@ class ClutterEnv(gym.Env):
         return obs
 
     def _graspable(self, k: int) -> bool:
-        width, _, _ = narrowest_width(self.scene.hull_points(k)[:, :2])
+        width, _, _ = narrowest_width(planar_outline(self.scene.hull_points(k)[:, :2]))
         return width <= MAX_OPENING_M - 0.01
 
     def _reward_parts(self) -> dict:

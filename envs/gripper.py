@@ -8,6 +8,7 @@ gripper is symmetric under a half-turn of yaw. Finger command: 0 = fully open, 1
 
 from __future__ import annotations
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -145,6 +146,14 @@ def narrowest_width(points_xy: np.ndarray, angles: int = 90
     widths, centres = footprint_widths(points_xy, across, along)
     best = int(np.argmin(widths))
     return float(widths[best]), float(phi[best]), centres[best]
+
+
+def planar_outline(points_xy: np.ndarray) -> np.ndarray:
+    """The vertices (V', 2) of the convex hull of ``points_xy`` (V, 2): a footprint's extent in
+    every direction, from a fraction of the points (a superquadric's hull has ~2,000 vertices,
+    its outline ~80)."""
+    points = np.asarray(points_xy, dtype=np.float64)
+    return points[cv2.convexHull(points.astype(np.float32), returnPoints=False)[:, 0]]
 
 
 def pad_band(points_m: np.ndarray, depth_m: float) -> tuple[float, np.ndarray]:

@@ -31,7 +31,7 @@ from ove6d.bop import bbox_xywh
 from ove6d.camera import Camera, mujoco_camera_rotation
 from ove6d.config import check_fields
 from ove6d.objects.library import TabletopObject
-from ove6d.render import MeshRenderer, configure_camera, palette_rgba, render_depth
+from ove6d.render import MeshRenderer, configure_camera, measurement_renderer, palette_rgba, render_depth
 from ove6d.transforms import look_at_rotation, quat_wxyz_from_matrix, random_rotations
 
 ASSET = "tabletop.xml"
@@ -216,7 +216,8 @@ class ClutterScene:
         self._option = mujoco.MjvOption()
         self._option.geomgroup[_HIDDEN_GROUP] = 0
         self._option.geomgroup[_COLLISION_GROUP] = 0
-        self._renderer: mujoco.Renderer | None = None
+        self._renderer: mujoco.Renderer | None = None  # depth and labels
+        self._rgb_renderer: mujoco.Renderer | None = None  # colour, multisampled
         self._mesh_renderer: MeshRenderer | None = None
         self._hulls: dict[int, np.ndarray] = {}
         self.active: list[int] = []
@@ -385,7 +386,7 @@ class ClutterScene:
         renderer = self._prepare_renderer()
         depth = render_depth(renderer, self.data, self.camera, self._camera_id, self._option)
         labels = self._labels(renderer)
-        image = self._rgb(renderer) if rgb else None
+        image = self._rgb() if rgb else None
         R, t = self._poses_in_camera()
         count = len(self.active)
         if full_masks:
@@ -408,13 +409,15 @@ class ClutterScene:
 
     def render_rgb(self) -> np.ndarray:
         """(H, W, 3) uint8 colour image through the depth camera."""
-        return self._rgb(self._prepare_renderer())
+        self._prepare_renderer()
+        return self._rgb()
 
     def close(self) -> None:
         """Free the GL contexts."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        for renderer in (self._renderer, self._rgb_renderer):
+            if renderer is not None:
+                renderer.close()
+        self._renderer = self._rgb_renderer = None
         if self._mesh_renderer is not None:
             self._mesh_renderer.close()
             self._mesh_renderer = None
@@ -476,7 +479,8 @@ class ClutterScene:
     def _prepare_renderer(self) -> mujoco.Renderer:
         """The scene's renderer, with the camera and kinematics up to date."""
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.camera.height, self.camera.width)
+            self._renderer = measurement_renderer(self.model, self.camera.height,
+                                                  self.camera.width)
         mujoco.mj_kinematics(self.model, self.data)  # poses from qpos (rendering needs no more)
         configure_camera(self.model, self._camera_id, self.camera)
         mujoco.mj_camlight(self.model, self.data)
@@ -500,7 +504,12 @@ class ClutterScene:
         R_t2c, t_t2c = self.R_cam2table.T, -self.R_cam2table.T @ self.t_cam2table_m
         return R_t2c @ R_world, t_world @ R_t2c.T + t_t2c
 
-    def _rgb(self, renderer: mujoco.Renderer) -> np.ndarray:
+    def _rgb(self) -> np.ndarray:
+        """(H, W, 3) uint8 through the camera :meth:`_prepare_renderer` configured."""
+        if self._rgb_renderer is None:
+            self._rgb_renderer = mujoco.Renderer(self.model, self.camera.height,
+                                                 self.camera.width)
+        renderer = self._rgb_renderer
         renderer.update_scene(self.data, camera=self._camera_id, scene_option=self._option)
         return renderer.render().copy()
 
@@ -511,17 +520,19 @@ class ClutterScene:
         alone in a window around its projected convex hull, on the pixel grid of a canvas three
         times as wide and tall centred on the image (as BOP's ``calc_gt_info``), so that a part
         beyond the image border counts too; a window costs a fraction of a full image."""
-        renderer = self._object_renderer()
         W, H = self.camera.width, self.camera.height
-        masks = np.zeros((len(self.active), H, W), dtype=bool)
-        counts, boxes = [], []
+        corners, windows = [], []
         for k, index in enumerate(self.active):
             x0, y0, x1, y1 = self._silhouette_window(self._hull(index) @ R[k].T + t[k])
-            window = replace(self.camera, width=_window_size(x1 - x0, 3 * W),
-                             height=_window_size(y1 - y0, 3 * H), cx=self.camera.cx - x0,
-                             cy=self.camera.cy - y0)
-            whole = renderer.render_depth_batch(window, R[k : k + 1], t[k : k + 1], index)[0] > 0
-            whole = whole[: 2 * H - y0, : 2 * W - x0]  # the canvas ends at (2W, 2H)
+            corners.append((x0, y0))
+            windows.append(replace(self.camera, width=_window_size(x1 - x0, 3 * W),
+                                   height=_window_size(y1 - y0, 3 * H), cx=self.camera.cx - x0,
+                                   cy=self.camera.cy - y0))
+        depths = self._object_renderer().render_depth_each(windows, R, t, self.active)
+        masks = np.zeros((len(self.active), H, W), dtype=bool)
+        counts, boxes = [], []
+        for k, ((x0, y0), depth) in enumerate(zip(corners, depths)):
+            whole = depth[: 2 * H - y0, : 2 * W - x0] > 0  # the canvas ends at (2W, 2H)
             ix0, iy0 = max(x0, 0), max(y0, 0)  # the part of the window inside the image
             ix1, iy1 = max(ix0, min(x0 + whole.shape[1], W)), max(iy0, min(y0 + whole.shape[0], H))
             masks[k, iy0:iy1, ix0:ix1] = whole[iy0 - y0 : iy1 - y0, ix0 - x0 : ix1 - x0]

@@ -42,6 +42,8 @@ from ove6d.cache import cache_dir
 BANK_FORMAT = 3
 """Bumped whenever the way a scene is settled changes (old banks are then not read)."""
 MAX_SIZE = 1_000_000
+MEMORY_ENTRIES = 4096
+"""Entries a bank keeps in memory once read (a few kB each), so a reset reads no file."""
 
 
 def bank_key(scene: ClutterScene) -> str:
@@ -84,6 +86,7 @@ class SceneBank:
         check_bank_arguments(size, seed)
         self.scene, self.size, self.seed = scene, int(size), int(seed)
         self.folder = Path(root or cache_dir("scene_bank")) / bank_key(scene)
+        self._memory: dict[int, SettledScene] = {}  # oldest first, at most MEMORY_ENTRIES
 
     def path(self, index: int) -> Path:
         return self.folder / f"{self.seed}-{index}.npz"
@@ -93,23 +96,39 @@ class SceneBank:
         left in an arbitrary state (call :meth:`ClutterScene.restore`)."""
         if not 0 <= index < self.size:
             raise ValueError(f"scene index must be in [0, {self.size}), got {index}")
-        settled = self._read(index)
+        settled = self._memory.get(index)
         if settled is None:
-            self.scene.reset(np.random.default_rng([self.seed, index]))
-            settled = self.scene.settled_state()
-            self._write(index, settled)
+            settled = self._read(index)
+            if settled is None:
+                settled = self._settle(index)
+            self._remember(index, settled)
         return settled
 
     def fill(self, progress: bool = False) -> int:
-        """Settle every missing entry; returns how many were settled."""
+        """Settle every entry missing on disk; returns how many were settled."""
         missing = [i for i in range(self.size) if self._read(i) is None]
         for i in tqdm(missing, desc="settling scenes", unit="scene", disable=not progress):
-            self.get(i)
+            self._remember(i, self._settle(i))
         return len(missing)
 
     def stored(self) -> int:
         """Entries present on disk and matching the scene."""
         return sum(self._read(i) is not None for i in range(self.size))
+
+    def _settle(self, index: int) -> SettledScene:
+        """Settle entry ``index`` now and store it."""
+        self.scene.reset(np.random.default_rng([self.seed, index]))
+        settled = self.scene.settled_state()
+        self._write(index, settled)
+        return settled
+
+    def _remember(self, index: int, settled: SettledScene) -> None:
+        self._memory.pop(index, None)
+        if len(self._memory) >= MEMORY_ENTRIES:
+            del self._memory[next(iter(self._memory))]
+        for array in (settled.active, settled.qpos, settled.qvel):
+            array.setflags(write=False)  # shared by every restore of this entry
+        self._memory[index] = settled
 
     # ------------------------------------------------------------------ files
     def _write(self, index: int, settled: SettledScene) -> None:

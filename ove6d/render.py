@@ -86,7 +86,7 @@ class MeshRenderer:
         """
         indices = list(range(self.num_meshes)) if indices is None else [int(i) for i in indices]
         R, t = _check_poses(R_obj2cam, t_obj2cam_m, len(indices))
-        self._place(indices, R, t)
+        self._place(indices, t, quat_wxyz_from_matrix(R))
         renderer = self._prepare(camera)
         depth = self._depth(renderer, camera)
         renderer.enable_segmentation_rendering()
@@ -110,9 +110,33 @@ class MeshRenderer:
         R, t = _check_poses(R_obj2cam, t_obj2cam_m)
         renderer = self._prepare(camera)
         out = np.empty((len(R), camera.height, camera.width), dtype=np.float32)
+        quats = quat_wxyz_from_matrix(R)
         for b in range(len(R)):
-            self._place([index], R[b : b + 1], t[b : b + 1])
+            self._place([index], t[b : b + 1], quats[b : b + 1])
             out[b] = self._depth(renderer, camera)
+        return out
+
+    def render_depth_each(self, cameras: Sequence[Camera], R_obj2cam: np.ndarray,
+                          t_obj2cam_m: np.ndarray, indices: Sequence[int]) -> list[np.ndarray]:
+        """Depth images of B meshes, each alone, at its own pose through its own camera: a list
+        of B (H_b, W_b) float32 images (a scene's unoccluded silhouettes, each in a small
+        window of the image, in one call).
+
+        Args:
+            cameras: B cameras (image sizes may differ).
+            R_obj2cam: (B, 3, 3) rotations; t_obj2cam_m: (B, 3) translations.
+            indices: B mesh indices.
+        """
+        if len(cameras) != len(indices):
+            raise ValueError(f"expected one camera per mesh, got {len(cameras)} cameras and "
+                             f"{len(indices)} meshes")
+        R, t = _check_poses(R_obj2cam, t_obj2cam_m, len(indices))
+        quats = quat_wxyz_from_matrix(R)
+        out = []
+        for b, (camera, index) in enumerate(zip(cameras, indices)):
+            renderer = self._prepare(camera)
+            self._place([int(index)], t[b : b + 1], quats[b : b + 1])
+            out.append(self._depth(renderer, camera))
         return out
 
     def close(self) -> None:
@@ -127,14 +151,14 @@ class MeshRenderer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _place(self, indices: list[int], R: np.ndarray, t: np.ndarray) -> None:
+    def _place(self, indices: list[int], t: np.ndarray, quat_wxyz: np.ndarray) -> None:
         for i in indices:
             if not 0 <= i < self.num_meshes:
                 raise ValueError(f"mesh index {i} out of range for {self.num_meshes} meshes")
         self.model.geom_group[self._geom_ids] = _HIDDEN_GROUP
         self.model.geom_group[self._geom_ids[indices]] = 0
         self.data.mocap_pos[indices] = t
-        self.data.mocap_quat[indices] = quat_wxyz_from_matrix(R)
+        self.data.mocap_quat[indices] = quat_wxyz
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)
 
@@ -147,11 +171,24 @@ class MeshRenderer:
         configure_camera(self.model, 0, camera)
         key = (camera.height, camera.width)
         if key not in self._renderers:
-            self._renderers[key] = mujoco.Renderer(self.model, camera.height, camera.width)
+            self._renderers[key] = measurement_renderer(self.model, camera.height, camera.width)
         return self._renderers[key]
 
     def _depth(self, renderer: mujoco.Renderer, camera: Camera) -> np.ndarray:
         return render_depth(renderer, self.data, camera, 0, self._option)
+
+
+def measurement_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+    """A ``mujoco.Renderer`` for depth and segmentation passes: its offscreen buffer has no
+    multisampling. Those passes read the very same pixels with or without it (tested), and
+    Mesa's llvmpipe draws a single-sample buffer about a third faster; colour images keep the
+    model's ``offsamples``."""
+    samples = model.vis.quality.offsamples
+    model.vis.quality.offsamples = 0  # read when the GL context is made
+    try:
+        return mujoco.Renderer(model, height, width)
+    finally:
+        model.vis.quality.offsamples = samples
 
 
 def configure_camera(model: mujoco.MjModel, camera_id: int, camera: Camera) -> None:

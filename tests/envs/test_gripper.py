@@ -7,6 +7,7 @@ from envs.gripper import (
     footprint_widths,
     narrowest_width,
     pad_band,
+    planar_outline,
 )
 
 
@@ -55,3 +56,14 @@ def test_pad_band_falls_back_to_the_whole_footprint_under_a_point():
     pyramid = np.array([[0.0, 0.0, 0.2], [0.05, 0.0, 0.0], [-0.05, 0.03, 0.0], [-0.05, -0.03, 0.0]])
     _, band = pad_band(pyramid, depth_m=0.03)  # only the apex is in reach
     np.testing.assert_allclose(band, pyramid[:, :2])
+
+
+def test_planar_outline_keeps_the_extent_in_every_direction(rng):
+    square = _rectangle(0.04, 0.04, 0.3, [0.1, -0.2])
+    inside = rng.uniform(-0.015, 0.015, (200, 2)) + [0.1, -0.2]
+    outline = planar_outline(np.concatenate([inside, square]))
+    assert sorted(map(tuple, outline)) == sorted(map(tuple, square))
+    cloud = rng.normal(size=(2000, 2)) * [0.05, 0.02]
+    phi, across, along = closing_directions(90)
+    np.testing.assert_allclose(footprint_widths(planar_outline(cloud), across, along)[0],
+                               footprint_widths(cloud, across, along)[0], atol=1e-12)

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401  (registers the ids)
+from envs import scene_bank
 from envs.scene import ClutterScene, SceneConfig
 from envs.scene_bank import SceneBank, bank_key
 from ove6d.camera import Camera
@@ -51,12 +52,28 @@ def test_damaged_or_foreign_entries_are_settled_again(scene, tmp_path):
     for damage in (b"not a zip", b""):
         bank.path(0).write_bytes(damage)
         assert bank.stored() == 0
-        np.testing.assert_array_equal(bank.get(0).qpos, expected)
+        reader = SceneBank(scene, size=2, root=tmp_path)  # nothing read yet
+        np.testing.assert_array_equal(reader.get(0).qpos, expected)
+        assert bank.stored() == 1
     np.savez(bank.path(0), active=np.array([0, 1]), qpos=np.zeros(3), qvel=np.zeros(3),
              settle_steps=np.int64(1))  # another model's shapes
     assert bank.stored() == 0
-    np.testing.assert_array_equal(bank.get(0).qpos, expected)
+    np.testing.assert_array_equal(SceneBank(scene, size=2, root=tmp_path).get(0).qpos, expected)
     assert bank.fill() == 1 and bank.fill() == 0 and bank.stored() == 2
+
+
+def test_entries_read_once_are_kept_in_bounded_memory(scene, tmp_path, monkeypatch):
+    monkeypatch.setattr(scene_bank, "MEMORY_ENTRIES", 2)
+    bank = SceneBank(scene, size=3, root=tmp_path)
+    assert bank.fill() == 3
+    first = bank.get(0)
+    bank.path(0).unlink()  # a kept entry needs no file
+    assert bank.get(0) is first and not first.qpos.flags.writeable
+    bank.get(1)
+    bank.get(2)  # the oldest kept entry (0) is dropped
+    assert len(bank._memory) == 2
+    np.testing.assert_array_equal(bank.get(0).qpos, first.qpos)  # settled again
+    assert bank.path(0).exists()
 
 
 def test_the_key_follows_what_settling_depends_on(pool, scene):

@@ -1,10 +1,11 @@
+import mujoco
 import numpy as np
 import pytest
 import trimesh
 
 from ove6d.camera import Camera, crop_image
 from ove6d.objects.library import make_object
-from ove6d.render import MeshRenderer
+from ove6d.render import MeshRenderer, configure_camera, measurement_renderer, render_depth
 from ove6d.transforms import random_rotations
 
 CAMERAS = [
@@ -91,6 +92,44 @@ def test_batch_depth_equals_single_renders(mug, rng):
         for i in range(4):
             single = renderer.render(camera, R[i : i + 1], np.array([[0.0, 0.0, 0.7]]))
             np.testing.assert_array_equal(batch[i], single.depth_m)
+
+
+def test_depth_each_equals_batch_renders_through_each_camera(mug, rng):
+    other = make_object("can", 1)
+    cameras = [Camera(64, 64, 200.0, 200.0, 31.5, 31.5), Camera(128, 96, 250.0, 240.0, 70.2, 40.8)]
+    R, t = random_rotations(rng, 2), np.array([[0.0, 0.0, 0.7], [0.01, -0.02, 0.6]])
+    with MeshRenderer([mug.mesh, other.mesh], 128, 128) as renderer:
+        each = renderer.render_depth_each(cameras, R, t, [1, 0])
+        for camera, image, k, index in zip(cameras, each, range(2), [1, 0]):
+            assert image.shape == camera.shape and (image > 0).sum() > 100
+            np.testing.assert_array_equal(
+                image, renderer.render_depth_batch(camera, R[k : k + 1], t[k], index)[0])
+        with pytest.raises(ValueError, match="one camera per mesh"):
+            renderer.render_depth_each(cameras, R, t, [0])
+
+
+def test_depth_and_segmentation_need_no_multisampling(mug, rng):
+    """The measurement renderer's single-sample buffer reads the pixels a 4-sample one does."""
+    camera = Camera(160, 120, 150.0, 150.0, 79.5, 59.5)
+    with MeshRenderer([mug.mesh], 160, 120) as meshes:
+        meshes.render(camera, random_rotations(rng, 1), np.array([[0.0, 0.0, 0.3]]))
+        model, data = meshes.model, meshes.data
+        configure_camera(model, 0, camera)
+        assert model.vis.quality.offsamples == 4
+        single = measurement_renderer(model, 120, 160)
+        assert model.vis.quality.offsamples == 4  # the model is left as it was
+        multi = mujoco.Renderer(model, 120, 160)
+        option = mujoco.MjvOption()
+        depths = [render_depth(r, data, camera, 0, option) for r in (single, multi)]
+        labels = []
+        for r in (single, multi):
+            r.enable_segmentation_rendering()
+            r.update_scene(data, camera=0, scene_option=option)
+            labels.append(r.render())
+            r.close()
+    assert (depths[0] > 0).sum() > 500
+    np.testing.assert_array_equal(depths[0], depths[1])
+    np.testing.assert_array_equal(labels[0], labels[1])
 
 
 def test_crop_camera_render_matches_cropped_full_frame(mug):
