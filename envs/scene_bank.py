@@ -7,7 +7,8 @@ the generator ``np.random.default_rng([seed, i])``, stored as a :class:`SettledS
 objects, ``qpos``, ``qvel``). Entries are made lazily (the first time they are drawn) or all
 at once (:meth:`SceneBank.fill`, ``python -m envs.scene_bank``), and every path goes through
 :meth:`ClutterScene.restore`, so an episode is the same whether its scene was settled now or
-read from disk.
+read from disk. An entry read or settled once stays in memory (at most
+:data:`MEMORY_ENTRIES`, the oldest dropped first), so a warm bank's reset opens no file.
 
 Layout: ``cache_dir("scene_bank")/<key>/<seed>-<i>.npz``, the key a SHA-256 of everything the
 settled state depends on (the compiled model's bytes, the scene config, the MuJoCo version,
