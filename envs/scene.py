@@ -409,7 +409,7 @@ class ClutterScene:
 
     def render_rgb(self) -> np.ndarray:
         """(H, W, 3) uint8 colour image through the depth camera."""
-        self._prepare_renderer()
+        self._update_view()
         return self._rgb()
 
     def close(self) -> None:
@@ -477,14 +477,18 @@ class ClutterScene:
             self.data.qvel[v : v + 6] = 0.0
 
     def _prepare_renderer(self) -> mujoco.Renderer:
-        """The scene's renderer, with the camera and kinematics up to date."""
+        """The scene's depth and labels renderer, with the camera and kinematics up to date."""
         if self._renderer is None:
             self._renderer = measurement_renderer(self.model, self.camera.height,
                                                   self.camera.width)
-        mujoco.mj_kinematics(self.model, self.data)  # poses from qpos (rendering needs no more)
+        self._update_view()
+        return self._renderer
+
+    def _update_view(self) -> None:
+        """Poses from qpos (rendering needs no more) and the camera's intrinsics and lights."""
+        mujoco.mj_kinematics(self.model, self.data)
         configure_camera(self.model, self._camera_id, self.camera)
         mujoco.mj_camlight(self.model, self.data)
-        return self._renderer
 
     def _labels(self, renderer: mujoco.Renderer) -> np.ndarray:
         """(H, W) int32 instance labels (k + 1 for scene object k, 0 elsewhere)."""
@@ -505,7 +509,7 @@ class ClutterScene:
         return R_t2c @ R_world, t_world @ R_t2c.T + t_t2c
 
     def _rgb(self) -> np.ndarray:
-        """(H, W, 3) uint8 through the camera :meth:`_prepare_renderer` configured."""
+        """(H, W, 3) uint8 through the camera :meth:`_update_view` configured."""
         if self._rgb_renderer is None:
             self._rgb_renderer = mujoco.Renderer(self.model, self.camera.height,
                                                  self.camera.width)

@@ -107,7 +107,13 @@ class SceneBank:
 
     def fill(self, progress: bool = False) -> int:
         """Settle every entry missing on disk; returns how many were settled."""
-        missing = [i for i in range(self.size) if self._read(i) is None]
+        missing = []
+        for i in range(self.size):  # what is read here is kept: resets after a fill open no file
+            settled = self._read(i)
+            if settled is None:
+                missing.append(i)
+            else:
+                self._remember(i, settled)
         for i in tqdm(missing, desc="settling scenes", unit="scene", disable=not progress):
             self._remember(i, self._settle(i))
         return len(missing)
