@@ -2,8 +2,13 @@
 
 CoACD (approximate convex decomposition) takes seconds per mesh, so results are cached on disk
 by the hash of the mesh and the parameters, as ``.npz`` files loaded without pickle. It runs in
-a child process bounded in time (``time_limit_s``, 30 s): past it the child is killed and the
-convex hulls of the mesh's connected parts stand in, with a warning (and are cached too). Its
+a fresh interpreter (``python -m ove6d.objects.coacd_worker``, the mesh passed as ``.npy``
+files): no ``multiprocessing`` child, so a caller's script without an ``if __name__ ==
+"__main__":`` guard is not run again. The worker is bounded in time (``time_limit_s``, 30 s:
+then it is killed) and in memory (``memory_limit_mb``, 2 GB of address space, ``RLIMIT_AS``
+set in the worker). When it gives no pieces — timed out, exceeded its memory ceiling, crashed
+or raised, which the warning says — the convex hulls of the mesh's connected parts stand in.
+Those are cached too (under the limits: larger limits try again), except after a crash. Its
 manifold preprocessing is off: on non-watertight meshes it ran for minutes (a 672-face open can:
 over 100 s with it, 13 s without), and MuJoCo only needs convex pieces near the surface.
 """
@@ -11,19 +16,70 @@ over 100 s with it, 13 s without), and MuJoCo only needs convex pieces near the 
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
-import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
 from ove6d.cache import cache_dir
+from ove6d.config import check_fields, check_range
 from ove6d.files import write_atomically
 from ove6d.mesh import mesh_hash
+from ove6d.objects.coacd_worker import MEMORY_EXIT, RAISED_EXIT, read_pieces, write_pieces
 
 log = logging.getLogger(__name__)
-TIME_LIMIT_S = 30.0
+PACKAGE_ROOT = Path(__file__).resolve().parents[2]
+"""The folder holding the ``ove6d`` package: the worker imports the same code as its parent."""
+WORKER_MODULE = "ove6d.objects.coacd_worker"
+"""What ``python -m`` runs to decompose (see that module for its files and exit status)."""
+OUT_OF_MEMORY_TEXT = ("std::bad_alloc", "MemoryError", "Cannot allocate memory")
+"""What a worker's output shows when an allocation failed outside Python (then it aborts)."""
+
+
+@dataclass(frozen=True)
+class DecompositionConfig:
+    """Settings of :func:`convex_decomposition`."""
+
+    threshold: float = field(default=0.05, metadata={
+        "help": "CoACD concavity threshold (smaller: more, tighter pieces)"})
+    max_parts: int = field(default=32, metadata={
+        "help": "cap on the number of pieces (-1: none)"})
+    seed: int = field(default=0, metadata={
+        "help": "CoACD's random seed (pieces are deterministic per seed)"})
+    time_limit_s: float = field(default=30.0, metadata={
+        "help": "longest the decomposition may run, s; then the hulls of the connected parts"})
+    memory_limit_mb: int = field(default=2048, metadata={
+        "help": "address-space ceiling of the decomposition's process (RLIMIT_AS), MiB; "
+                "past it the hulls of the connected parts"})
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        check_range(self, "threshold", 0.01, 1.0)
+        if self.max_parts != -1:
+            check_range(self, "max_parts", 1)
+        check_range(self, "time_limit_s", 0, 86400, low_open=True)
+        check_range(self, "memory_limit_mb", 64, 2**20)
+
+    def cache_key(self, mesh: trimesh.Trimesh) -> str:
+        """Name of the cache entry of ``mesh``'s pieces (hex); the limits do not enter it."""
+        text = f"{mesh_hash(mesh)}:{self.threshold}:{self.max_parts}:{self.seed}"
+        return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+class _NoPieces(Exception):
+    """The worker gave no pieces; the message says what happened."""
+
+    def __init__(self, what: str, cacheable: bool = True) -> None:
+        super().__init__(what)
+        self.cacheable = cacheable
 
 
 def default_cache_dir() -> Path:
@@ -31,88 +87,95 @@ def default_cache_dir() -> Path:
     return cache_dir("collision")
 
 
-def convex_decomposition(mesh: trimesh.Trimesh, threshold: float = 0.05, max_parts: int = 32,
-                         seed: int = 0, cache_dir: str | Path | None = None,
-                         time_limit_s: float = TIME_LIMIT_S) -> list[trimesh.Trimesh]:
-    """Convex pieces of ``mesh`` by CoACD, cached by mesh hash.
+def convex_decomposition(mesh: trimesh.Trimesh, config: DecompositionConfig | None = None,
+                         cache_dir: str | Path | None = None) -> list[trimesh.Trimesh]:
+    """Convex pieces of ``mesh`` by CoACD, cached by mesh hash (see the module docstring).
 
     Args:
         mesh: triangle mesh in metres (watertight or not).
-        threshold: CoACD concavity threshold (smaller: more, tighter pieces).
-        max_parts: cap on the number of pieces (-1 for none).
-        seed: CoACD's random seed (results are deterministic per seed).
+        config: CoACD's parameters and the worker's time and memory limits.
         cache_dir: where decompositions are kept; default :func:`default_cache_dir`.
-        time_limit_s: longest CoACD may run; then the convex hulls of the connected parts.
+
+    Returns:
+        Convex pieces in the mesh's frame (metres): CoACD's, or the convex hulls of the
+        connected parts when it gave none (with a warning saying why).
     """
-    key = hashlib.sha256(f"{mesh_hash(mesh)}:{threshold}:{max_parts}:{seed}".encode()).hexdigest()
+    config = config or DecompositionConfig()
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    path = cache / f"{key[:32]}.npz"
-    if path.is_file():
-        return _load_parts(path)
-    pieces = _decompose(np.asarray(mesh.vertices, dtype=np.float64),
-                        np.asarray(mesh.faces, dtype=np.int64), threshold, max_parts, seed,
-                        time_limit_s)
-    if pieces is None:
-        log.warning("CoACD did not decompose a %d-face mesh within %.0f s: using the convex "
-                    "hulls of its connected parts", len(mesh.faces), time_limit_s)
+    key = config.cache_key(mesh)
+    path = cache / f"{key}.npz"
+    fallback_path = cache / f"{key}-hulls-{config.time_limit_s:g}s-{config.memory_limit_mb}MB.npz"
+    for cached in (path, fallback_path):
+        if cached.is_file():
+            return _load_parts(cached)
+    try:
+        pieces = _decompose(np.asarray(mesh.vertices, dtype=np.float64),
+                            np.asarray(mesh.faces, dtype=np.int64), config)
+    except _NoPieces as failure:
         pieces = [(c.vertices, c.faces) for c in mesh.split(only_watertight=False)]
+        log.warning("CoACD %s on a %d-face mesh: using the convex hulls of its %d connected "
+                    "part(s)", failure, len(mesh.faces), len(pieces))
+        path = fallback_path if failure.cacheable else None
     parts = [trimesh.Trimesh(np.asarray(v), np.asarray(f), process=True) for v, f in pieces]
     parts = [p.convex_hull for p in parts if len(p.faces) >= 4 and p.area > 0]
     if not parts:
         parts = [mesh.convex_hull]
-    _save_parts(path, parts)
+    if path is not None:
+        _save_parts(path, parts)
     return parts
 
 
-def _decompose(vertices: np.ndarray, faces: np.ndarray, threshold: float, max_parts: int,
-               seed: int, time_limit_s: float) -> list[tuple[np.ndarray, np.ndarray]] | None:
-    """CoACD's pieces, from a child process killed after ``time_limit_s`` (then None)."""
-    context = multiprocessing.get_context("spawn")  # no fork of a process holding GL or torch
-    receive, send = context.Pipe(duplex=False)
-    child = context.Process(target=_coacd_child, daemon=True,
-                            args=(vertices, faces, threshold, max_parts, seed, send))
-    child.start()
-    send.close()
+def _decompose(vertices: np.ndarray, faces: np.ndarray, config: DecompositionConfig
+               ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """CoACD's pieces from a :mod:`ove6d.objects.coacd_worker` process; :class:`_NoPieces`
+    saying what happened when there are none."""
+    job = {"threshold": config.threshold, "max_parts": config.max_parts, "seed": config.seed,
+           "memory_limit_mb": config.memory_limit_mb}
+    with tempfile.TemporaryDirectory(prefix="ove6d-coacd-") as tmp:
+        folder = Path(tmp)
+        np.save(folder / "vertices.npy", vertices)
+        np.save(folder / "faces.npy", faces)
+        (folder / "job.json").write_text(json.dumps(job))
+        with open(folder / "output.txt", "wb") as output:
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+                [str(PACKAGE_ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+            child = subprocess.Popen(
+                [sys.executable, "-m", WORKER_MODULE, str(folder)],
+                cwd=folder, env=env, stdin=subprocess.DEVNULL, stdout=output,
+                stderr=subprocess.STDOUT)
+            try:
+                code = child.wait(timeout=config.time_limit_s)
+            except subprocess.TimeoutExpired:
+                raise _NoPieces(f"timed out after {config.time_limit_s:g} s") from None
+            finally:
+                if child.poll() is None:
+                    child.kill()
+                    child.wait()
+        text = (folder / "output.txt").read_text(errors="replace")
+        if code == 0:
+            return read_pieces(folder / "pieces.npz")
+        if code == RAISED_EXIT:
+            raise _NoPieces("raised " + json.loads((folder / "error.json").read_text())["error"])
+    if code == MEMORY_EXIT or any(sign in text for sign in OUT_OF_MEMORY_TEXT):
+        raise _NoPieces(f"exceeded its memory ceiling of {config.memory_limit_mb} MB")
+    how = f"signal {_signal_name(-code)}" if code < 0 else f"exit code {code}"
+    last = text.strip().splitlines()[-1][:200] if text.strip() else "no output"
+    raise _NoPieces(f"crashed ({how}: {last})", cacheable=False)
+
+
+def _signal_name(number: int) -> str:
     try:
-        result = receive.recv() if receive.poll(time_limit_s) else None
-    except EOFError:  # the child died
-        result = None
-    finally:
-        child.kill()
-        child.join()
-        receive.close()
-    if isinstance(result, str):
-        log.warning("CoACD failed (%s)", result)
-        return None
-    return result
-
-
-def _coacd_child(vertices, faces, threshold, max_parts, seed, send) -> None:
-    """Run CoACD and send its pieces [(vertices, faces), ...], or the error's text."""
-    try:
-        import coacd  # imported here: only user meshes need it
-
-        coacd.set_log_level("error")
-        pieces = coacd.run_coacd(coacd.Mesh(vertices, faces), threshold=threshold,
-                                 max_convex_hull=max_parts, seed=seed, preprocess_mode="off")
-        send.send([(np.asarray(v), np.asarray(f)) for v, f in pieces])
-    except Exception as exc:  # the parent decides what to do
-        send.send(f"{type(exc).__name__}: {exc}")
-    finally:
-        send.close()
+        return signal.Signals(number).name
+    except ValueError:  # a real-time signal
+        return str(number)
 
 
 def _save_parts(path: Path, parts: list[trimesh.Trimesh]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    arrays = {}
-    for i, part in enumerate(parts):
-        arrays[f"v{i}"] = np.asarray(part.vertices, dtype=np.float64)
-        arrays[f"f{i}"] = np.asarray(part.faces, dtype=np.int64)
+    pieces = [(part.vertices, part.faces) for part in parts]
     # atomic: a concurrent reader never sees half a file
-    write_atomically(path, lambda p: np.savez_compressed(p, count=np.array(len(parts)), **arrays))
+    write_atomically(path, lambda p: write_pieces(p, pieces, compress=True))
 
 
 def _load_parts(path: Path) -> list[trimesh.Trimesh]:
-    with np.load(path, allow_pickle=False) as data:
-        return [trimesh.Trimesh(data[f"v{i}"], data[f"f{i}"], process=False)
-                for i in range(int(data["count"]))]
+    return [trimesh.Trimesh(v, f, process=False) for v, f in read_pieces(path)]

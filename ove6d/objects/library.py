@@ -16,7 +16,7 @@ import numpy as np
 import trimesh
 
 from ove6d.mesh import ObjectModel, load_mesh, recenter
-from ove6d.objects.collision import convex_decomposition
+from ove6d.objects.collision import DecompositionConfig, convex_decomposition
 from ove6d.objects.families import TABLETOP_FAMILIES
 from ove6d.objects.wide_families import WIDE_FAMILIES
 from ove6d.symmetry import Symmetry
@@ -146,10 +146,13 @@ def split_keys(split: str, per_family: int, families: tuple[str, ...] | None = N
 
 def load_user_object(path: str | Path, units: str = "m", name: str | None = None,
                      symmetry: Symmetry | None = None, density_kg_m3: float = DEFAULT_DENSITY_KG_M3,
-                     cache_dir: str | Path | None = None) -> TabletopObject:
-    """A mesh file as a tabletop object (recentred); collision pieces from CoACD, cached by mesh
-    hash; the symmetry given, else the file's (:func:`~ove6d.symmetry_detection.mesh_file_symmetry`:
-    a ``STEM.symmetry.json`` beside it, or detected)."""
+                     cache_dir: str | Path | None = None,
+                     decomposition: DecompositionConfig | None = None) -> TabletopObject:
+    """A mesh file as a tabletop object (recentred); collision pieces from CoACD
+    (:func:`~ove6d.objects.collision.convex_decomposition` with ``decomposition``: a worker
+    process bounded in time and memory, cached by mesh hash in ``cache_dir``); the symmetry
+    given, else the file's (:func:`~ove6d.symmetry_detection.mesh_file_symmetry`: a
+    ``STEM.symmetry.json`` beside it, or detected)."""
     path = Path(path)
     raw = load_mesh(path, units=units, center=False)
     mesh = recenter(raw)
@@ -158,5 +161,6 @@ def load_user_object(path: str | Path, units: str = "m", name: str | None = None
         symmetry = mesh_file_symmetry(path, mesh, shift)
     return TabletopObject(name=name or path.stem, mesh=mesh, symmetry=symmetry,
                           family="user", seed=-1,
-                          collision_parts=convex_decomposition(mesh, cache_dir=cache_dir),
+                          collision_parts=convex_decomposition(mesh, decomposition,
+                                                               cache_dir=cache_dir),
                           density_kg_m3=density_kg_m3)
