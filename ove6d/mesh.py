@@ -7,6 +7,7 @@ centre of the axis-aligned bounding box. Files are written in millimetres by def
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -275,8 +276,22 @@ def simplified(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
                            process=True)
 
 
+class _ShortSampleFilter(logging.Filter):
+    """Drops trimesh's "only got N/M samples!": fewer even samples than asked is expected."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("only got ")
+
+
 def surface_samples(mesh: trimesh.Trimesh, count: int = 3000, seed: int = 0
                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Evenly spread surface points (N ≤ count, 3) and their face normals (N, 3), seeded."""
-    points, faces = trimesh.sample.sample_surface_even(mesh, count, seed=seed)
+    """Evenly spread surface points (N ≤ count, 3; fewer where the surface is small, silently)
+    and their face normals (N, 3), seeded."""
+    quiet = _ShortSampleFilter()
+    trimesh_log = logging.getLogger(trimesh.sample.__name__)
+    trimesh_log.addFilter(quiet)
+    try:
+        points, faces = trimesh.sample.sample_surface_even(mesh, count, seed=seed)
+    finally:
+        trimesh_log.removeFilter(quiet)
     return np.asarray(points), np.asarray(mesh.face_normals[faces])

@@ -2,7 +2,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from ove6d.mesh import ObjectModel, export_mesh, load_mesh, load_object_model, mesh_diameter
+from ove6d.mesh import (
+    ObjectModel,
+    export_mesh,
+    load_mesh,
+    load_object_model,
+    mesh_diameter,
+    surface_samples,
+)
 from ove6d.objects.library import make_object
 
 
@@ -95,3 +102,13 @@ def test_bad_arguments(tmp_path):
         load_mesh(path)
     with pytest.raises(ValueError, match="units"):
         load_mesh(path, units="inch")
+
+
+def test_surface_samples_fall_short_quietly(caplog):
+    box = trimesh.creation.box((0.1, 0.1, 0.1))
+    box = trimesh.Trimesh(box.vertices, np.concatenate([box.faces] * 8), process=False)  # 8 layers
+    points, normals = surface_samples(box, 3000)
+    assert 0 < len(points) < 3000 and normals.shape == points.shape
+    assert "only got" not in caplog.text  # trimesh's line stays out of our output
+    trimesh.sample.sample_surface_even(box, 3000)  # and trimesh's own calls still log it
+    assert "only got" in caplog.text
