@@ -8,7 +8,8 @@ that load without code execution:
 - in ``FOLDER``: ``vertices.npy`` (V, 3) float64 metres, ``faces.npy`` (F, 3) int64, and
   ``job.json`` with ``threshold``, ``max_parts``, ``seed`` and ``memory_limit_mb``;
 - out: ``pieces.npz`` (``count``, then ``v0``, ``f0``, ... per convex piece) or ``error.json``
-  (``{"error": "Type: message"}``).
+  (``{"error": "Type: message"}``), and ``peak.json`` (``{"peak_rss_mb": ...}``, its resident
+  high-water mark).
 
 The worker caps its own address space (``RLIMIT_AS``) at ``memory_limit_mb`` before it reads
 the mesh or imports CoACD. Exit status: 0 pieces written, :data:`RAISED_EXIT` CoACD raised
@@ -19,25 +20,15 @@ from __future__ import annotations
 
 import json
 import os
-import resource
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from ove6d.processes import cap_address_space, peak_rss_mb
+
 RAISED_EXIT = 2
 MEMORY_EXIT = 3
-
-
-def cap_address_space(limit_mb: int) -> None:
-    """Lower this process's soft and hard ``RLIMIT_AS`` to ``limit_mb`` MiB (never raise them)."""
-    if limit_mb < 1:
-        raise ValueError(f"memory limit must be >= 1 MB, got {limit_mb}")
-    limit = limit_mb * 2**20
-    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
-    if hard != resource.RLIM_INFINITY:
-        limit = min(limit, hard)
-    resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 
 
 def decompose(folder: Path) -> None:
@@ -79,12 +70,14 @@ def main(argv: list[str] | None = None) -> int:
     folder = Path(argv[0])
     try:
         decompose(folder)
+        code = 0
     except MemoryError:
         os._exit(MEMORY_EXIT)  # nothing more to allocate: the exit status says it
     except Exception as exc:  # the parent decides what to do
         (folder / "error.json").write_text(json.dumps({"error": f"{type(exc).__name__}: {exc}"}))
-        return RAISED_EXIT
-    return 0
+        code = RAISED_EXIT
+    (folder / "peak.json").write_text(json.dumps({"peak_rss_mb": peak_rss_mb()}))
+    return code
 
 
 if __name__ == "__main__":

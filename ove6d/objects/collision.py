@@ -23,6 +23,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,12 +35,15 @@ from ove6d.config import check_fields, check_range
 from ove6d.files import write_atomically
 from ove6d.mesh import mesh_hash
 from ove6d.objects.coacd_worker import MEMORY_EXIT, RAISED_EXIT, read_pieces, write_pieces
+from ove6d.processes import peak_rss_mb
 
 log = logging.getLogger(__name__)
 PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 """The folder holding the ``ove6d`` package: the worker imports the same code as its parent."""
 WORKER_MODULE = "ove6d.objects.coacd_worker"
 """What ``python -m`` runs to decompose (see that module for its files and exit status)."""
+POLL_S = 0.05
+"""How often the parent looks at the worker (exit, time, peak memory), s."""
 OUT_OF_MEMORY_TEXT = ("std::bad_alloc", "MemoryError", "Cannot allocate memory")
 """What a worker's output shows when an allocation failed outside Python (then it aborts)."""
 
@@ -74,12 +78,25 @@ class DecompositionConfig:
         return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
-class _NoPieces(Exception):
-    """The worker gave no pieces; the message says what happened."""
+@dataclass(frozen=True)
+class WorkerRun:
+    """What one CoACD worker did.
 
-    def __init__(self, what: str, cacheable: bool = True) -> None:
-        super().__init__(what)
-        self.cacheable = cacheable
+    Attributes:
+        pieces: CoACD's convex pieces ``[(vertices (V, 3) m, faces (F, 3)), ...]``, or None.
+        failure: what happened when there are none ("timed out after 30 s", "exceeded its
+            memory ceiling of 2048 MB", "crashed (signal SIGSEGV: ...)", "raised ...").
+        cacheable: whether the outcome is the mesh's (not a crash, which may be the machine's).
+        seconds: wall time of the worker.
+        peak_mb: the worker's resident high-water mark, MiB: its own report when it exits by
+            itself, else the last of the samples taken every :data:`POLL_S` (``/proc``).
+    """
+
+    pieces: list[tuple[np.ndarray, np.ndarray]] | None
+    failure: str
+    cacheable: bool
+    seconds: float
+    peak_mb: float
 
 
 def default_cache_dir() -> Path:
@@ -108,14 +125,18 @@ def convex_decomposition(mesh: trimesh.Trimesh, config: DecompositionConfig | No
     for cached in (path, fallback_path):
         if cached.is_file():
             return _load_parts(cached)
-    try:
-        pieces = _decompose(np.asarray(mesh.vertices, dtype=np.float64),
-                            np.asarray(mesh.faces, dtype=np.int64), config)
-    except _NoPieces as failure:
+    run = _decompose(np.asarray(mesh.vertices, dtype=np.float64),
+                     np.asarray(mesh.faces, dtype=np.int64), config)
+    extra = {"coacd_worker": run}  # for callers that measure (the onboarding bench, fuzz)
+    pieces = run.pieces
+    if pieces is None:
         pieces = [(c.vertices, c.faces) for c in mesh.split(only_watertight=False)]
         log.warning("CoACD %s on a %d-face mesh: using the convex hulls of its %d connected "
-                    "part(s)", failure, len(mesh.faces), len(pieces))
-        path = fallback_path if failure.cacheable else None
+                    "part(s)", run.failure, len(mesh.faces), len(pieces), extra=extra)
+        path = fallback_path if run.cacheable else None
+    else:
+        log.info("CoACD: %d pieces of a %d-face mesh in %.1f s (worker peak %.0f MB)",
+                 len(pieces), len(mesh.faces), run.seconds, run.peak_mb, extra=extra)
     parts = [trimesh.Trimesh(np.asarray(v), np.asarray(f), process=True) for v, f in pieces]
     parts = [p.convex_hull for p in parts if len(p.faces) >= 4 and p.area > 0]
     if not parts:
@@ -126,9 +147,8 @@ def convex_decomposition(mesh: trimesh.Trimesh, config: DecompositionConfig | No
 
 
 def _decompose(vertices: np.ndarray, faces: np.ndarray, config: DecompositionConfig
-               ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """CoACD's pieces from a :mod:`ove6d.objects.coacd_worker` process; :class:`_NoPieces`
-    saying what happened when there are none."""
+               ) -> WorkerRun:
+    """Run a :mod:`ove6d.objects.coacd_worker` process on the mesh, within the limits."""
     job = {"threshold": config.threshold, "max_parts": config.max_parts, "seed": config.seed,
            "memory_limit_mb": config.memory_limit_mb}
     with tempfile.TemporaryDirectory(prefix="ove6d-coacd-") as tmp:
@@ -136,31 +156,43 @@ def _decompose(vertices: np.ndarray, faces: np.ndarray, config: DecompositionCon
         np.save(folder / "vertices.npy", vertices)
         np.save(folder / "faces.npy", faces)
         (folder / "job.json").write_text(json.dumps(job))
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+            [str(PACKAGE_ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+        start = time.perf_counter()
         with open(folder / "output.txt", "wb") as output:
-            env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-                [str(PACKAGE_ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
-            child = subprocess.Popen(
-                [sys.executable, "-m", WORKER_MODULE, str(folder)],
-                cwd=folder, env=env, stdin=subprocess.DEVNULL, stdout=output,
-                stderr=subprocess.STDOUT)
+            child = subprocess.Popen([sys.executable, "-m", WORKER_MODULE, str(folder)],
+                                     cwd=folder, env=env, stdin=subprocess.DEVNULL,
+                                     stdout=output, stderr=subprocess.STDOUT)
+            peak_mb = 0.0
             try:
-                code = child.wait(timeout=config.time_limit_s)
-            except subprocess.TimeoutExpired:
-                raise _NoPieces(f"timed out after {config.time_limit_s:g} s") from None
+                while (code := child.poll()) is None and \
+                        time.perf_counter() - start < config.time_limit_s:
+                    peak_mb = max(peak_mb, peak_rss_mb(child.pid))
+                    time.sleep(POLL_S)
             finally:
                 if child.poll() is None:
                     child.kill()
                     child.wait()
+        seconds = time.perf_counter() - start
+
+        def failed(what: str, cacheable: bool = True) -> WorkerRun:
+            return WorkerRun(None, what, cacheable, seconds, peak_mb)
+
+        if code is None:
+            return failed(f"timed out after {config.time_limit_s:g} s")
+        if (folder / "peak.json").is_file():  # its own last word: later than the last sample
+            peak_mb = max(peak_mb, json.loads((folder / "peak.json").read_text())["peak_rss_mb"])
         text = (folder / "output.txt").read_text(errors="replace")
         if code == 0:
-            return read_pieces(folder / "pieces.npz")
+            return WorkerRun(read_pieces(folder / "pieces.npz"), "", True, seconds, peak_mb)
         if code == RAISED_EXIT:
-            raise _NoPieces("raised " + json.loads((folder / "error.json").read_text())["error"])
+            error = json.loads((folder / "error.json").read_text())["error"]
+            return failed(f"raised {error}")
     if code == MEMORY_EXIT or any(sign in text for sign in OUT_OF_MEMORY_TEXT):
-        raise _NoPieces(f"exceeded its memory ceiling of {config.memory_limit_mb} MB")
+        return failed(f"exceeded its memory ceiling of {config.memory_limit_mb} MB")
     how = f"signal {_signal_name(-code)}" if code < 0 else f"exit code {code}"
     last = text.strip().splitlines()[-1][:200] if text.strip() else "no output"
-    raise _NoPieces(f"crashed ({how}: {last})", cacheable=False)
+    return failed(f"crashed ({how}: {last})", cacheable=False)
 
 
 def _signal_name(number: int) -> str:

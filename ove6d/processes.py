@@ -1,0 +1,40 @@
+"""Memory of processes: a ceiling on one's address space, and resident high-water marks.
+
+Linux only (``/proc``). Used by the CoACD worker of onboarding and by the benchmarks and fuzz
+harness that measure it.
+"""
+
+from __future__ import annotations
+
+import resource
+from pathlib import Path
+
+
+def cap_address_space(limit_mb: int) -> None:
+    """Lower this process's soft and hard ``RLIMIT_AS`` to ``limit_mb`` MiB (never raise them):
+    past it allocations fail (``MemoryError``, ``std::bad_alloc``) instead of the machine
+    running out of memory."""
+    if limit_mb < 1:
+        raise ValueError(f"memory limit must be >= 1 MB, got {limit_mb}")
+    limit = limit_mb * 2**20
+    _, hard = resource.getrlimit(resource.RLIMIT_AS)
+    if hard != resource.RLIM_INFINITY:
+        limit = min(limit, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+
+def peak_rss_mb(pid: int | str = "self") -> float:
+    """Resident high-water mark (``VmHWM``) of process ``pid``, MiB; 0 when it is gone or
+    unreadable (an exited process, another user's)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
+def reset_peak_rss() -> None:
+    """Start this process's high-water mark afresh at its current resident size."""
+    Path("/proc/self/clear_refs").write_text("5")
