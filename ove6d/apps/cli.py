@@ -140,21 +140,44 @@ def _codebook_parser(parser: argparse.ArgumentParser) -> Handler:
     return lambda args: args.handler(args)
 
 
+def _segment_parser(parser: argparse.ArgumentParser) -> Handler:
+    from ove6d.segmentation.instances import GroupingConfig
+
+    _add_depth_arguments(parser)
+    parser.add_argument("--weights", default=None, help="segmenter weights (default: shipped)")
+    parser.add_argument("--out-file", default=None,
+                        help="write the instance labels as a 16-bit PNG here (and the JSON "
+                             "beside it, same stem)")
+    add_config_arguments(parser, GroupingConfig)
+    return _segment
+
+
+def _add_depth_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--depth", required=True, help="depth image: uint16 PNG or .npy")
+    parser.add_argument("--depth-scale", type=float, default=None,
+                        help="metres per depth unit (default: 0.001 for PNG, 1 for float .npy;"
+                        " a --K JSON's depth_scale, BOP-style in mm per unit, wins)")
+    parser.add_argument("--K", required=True, dest="intrinsics",
+                        help="'fx,fy,cx,cy' or a JSON file with K or fx, fy, cx, cy")
+
+
+def _seg_export_parser(parser: argparse.ArgumentParser) -> Handler:
+    parser.add_argument("--run", required=True, help="seg-train run folder")
+    parser.add_argument("--name", required=True, help="weights name, e.g. segmenter-cpu")
+    parser.add_argument("--out-dir", default=None, help="destination (default: the package)")
+    return _seg_export
+
+
 def _estimate_parser(parser: argparse.ArgumentParser) -> Handler:
     from ove6d.estimator import EstimatorConfig
 
     _add_db_dir(parser)
     parser.add_argument("--object-id", required=True, help="object id in the database")
-    parser.add_argument("--depth", required=True, help="depth image: uint16 PNG or .npy")
-    parser.add_argument("--depth-scale", type=float, default=None,
-                        help="metres per depth unit (default: 0.001 for PNG, 1 for float .npy;"
-                        " a --K JSON's depth_scale, BOP-style in mm per unit, wins)")
+    _add_depth_arguments(parser)
     parser.add_argument("--mask", required=True,
                         help="mask image (PNG or .npy), non-zero = object")
     parser.add_argument("--mask-label", type=int, default=None,
                         help="use pixels equal to this value (instance label images)")
-    parser.add_argument("--K", required=True, dest="intrinsics",
-                        help="'fx,fy,cx,cy' or a JSON file with K or fx, fy, cx, cy")
     parser.add_argument("--weights", default=None, help="network weights (default: shipped)")
     parser.add_argument("--out-file", default=None, help="also write the JSON to this file")
     add_config_arguments(parser, EstimatorConfig)
@@ -394,22 +417,16 @@ def _export_bop(args: argparse.Namespace) -> int:
 
 
 def _estimate(args: argparse.Namespace) -> int:
-    from ove6d.camera import Camera
     from ove6d.codebook_db import CodebookDatabase
     from ove6d.estimator import EstimatorConfig, PoseEstimator
-    from ove6d.inout import load_depth, load_mask, parse_intrinsics
+    from ove6d.inout import load_mask
     from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 
     out_file = Path(args.out_file) if args.out_file else None
     if out_file is not None and (out_file.is_dir() or not out_file.parent.is_dir()):
         raise ValueError(f"--out-file {out_file}: must be a file in an existing folder")
-    K, camera_info = parse_intrinsics(args.intrinsics)
-    scale = args.depth_scale
-    if "depth_scale" in camera_info:  # BOP: millimetres per unit
-        scale = 0.001 * float(camera_info["depth_scale"])
-    depth = load_depth(args.depth, scale)
+    depth, camera = _depth_and_camera(args)
     mask = load_mask(args.mask, args.mask_label)
-    camera = Camera.from_K(K, depth.shape[1], depth.shape[0])
     network = load_network(weights_path(args.weights or DEFAULT_WEIGHTS))
     config = config_from_args(EstimatorConfig, args)
     with PoseEstimator(network, CodebookDatabase(args.db_dir), config) as estimator:
@@ -422,6 +439,80 @@ def _estimate(args: argparse.Namespace) -> int:
     print(f"{result.object_id}: {result.status}, score {result.score:.3f}; ms: {stages}",
           file=sys.stderr)
     return 0 if result.ok else EXIT_NO_ANSWER
+
+
+def _depth_and_camera(args: argparse.Namespace):
+    """The ``--depth`` image in metres and its camera from ``--K`` (and ``--depth-scale``)."""
+    from ove6d.camera import Camera
+    from ove6d.inout import load_depth, parse_intrinsics
+
+    K, camera_info = parse_intrinsics(args.intrinsics)
+    scale = args.depth_scale
+    if "depth_scale" in camera_info:  # BOP: millimetres per unit
+        scale = 0.001 * float(camera_info["depth_scale"])
+    depth = load_depth(args.depth, scale)
+    return depth, Camera.from_K(K, depth.shape[1], depth.shape[0])
+
+
+def _segment(args: argparse.Namespace) -> int:
+    import cv2
+
+    from ove6d.segmentation.instances import GroupingConfig
+    from ove6d.segmentation.segmenter import DEFAULT_SEGMENTER, InstanceSegmenter
+
+    out_file = Path(args.out_file) if args.out_file else None
+    if out_file is not None and (out_file.suffix.lower() != ".png" or not out_file.parent.is_dir()):
+        raise ValueError(f"--out-file {out_file}: must be a .png in an existing folder")
+    depth, camera = _depth_and_camera(args)
+    segmenter = InstanceSegmenter(args.weights or DEFAULT_SEGMENTER,
+                                  config_from_args(GroupingConfig, args))
+    result = segmenter.segment(depth, camera)
+    instances = [{"label": k + 1, "score": round(float(result.scores[k]), 4),
+                  "pixels": int((result.labels == k + 1).sum())} for k in range(result.count)]
+    summary = {"status": result.status, "instances": instances,
+               "timings_ms": {k: round(v, 2) for k, v in result.timings_ms.items()}}
+    text = json.dumps(summary, indent=2)
+    print(text)
+    if out_file is not None:
+        cv2.imwrite(str(out_file), result.labels.astype("uint16"))
+        out_file.with_suffix(".json").write_text(text)
+        print(f"wrote {out_file} and {out_file.with_suffix('.json')}", file=sys.stderr)
+    return 0 if result.status == "ok" else EXIT_NO_ANSWER
+
+
+def _seg_datagen(args: argparse.Namespace) -> int:
+    from ove6d.apps.seg_datagen import SegDatagenConfig, generate
+
+    out = generate(config_from_args(SegDatagenConfig, args))
+    print(f"wrote shards and dataset.json to {out}")
+    return 0
+
+
+def _seg_train(args: argparse.Namespace) -> int:
+    from ove6d.segmentation.training import SegTrainConfig, train
+
+    print(f"run folder: {train(config_from_args(SegTrainConfig, args))}")
+    return 0
+
+
+def _seg_export(args: argparse.Namespace) -> int:
+    from ove6d.pretrained import WEIGHTS_DIR
+    from ove6d.segmentation.segmenter import export_segmenter
+
+    path = export_segmenter(args.run, args.name, args.out_dir or WEIGHTS_DIR)
+    print(f"wrote {path} with its .json config and training log")
+    return 0
+
+
+def _seg_eval(args: argparse.Namespace) -> int:
+    from ove6d.apps.seg_eval import SegEvalConfig, evaluate
+
+    config = config_from_args(SegEvalConfig, args)
+    results = evaluate(config)
+    print((Path(config.out_dir) / "table.md").read_text())
+    print(f"wrote {config.out_dir}/results.json, table.md and pictures in "
+          f"{results['seconds']:.0f} s")
+    return 0
 
 
 def _objects_list(args: argparse.Namespace) -> int:
@@ -487,6 +578,17 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Handler]]] = 
                  _config_parser("ove6d.apps.eval_net:EvalNetConfig", _eval_net)),
     "export-weights": ("copy a training run's weights into a folder (default: the package)",
                        _export_weights_parser),
+    "segment": ("instance masks from a depth image and K (label PNG + JSON); class-agnostic, "
+                "depth only, see ove6d/segmentation", _segment_parser),
+    "seg-datagen": ("write segmentation training shards from settled clutter scenes",
+                    _config_parser("ove6d.apps.seg_datagen:SegDatagenConfig", _seg_datagen)),
+    "seg-train": ("train the instance segmenter on seg-datagen shards; resumes a run folder",
+                  _config_parser("ove6d.segmentation.training:SegTrainConfig", _seg_train)),
+    "seg-export": ("copy a seg-train run's weights into a folder (default: the package)",
+                   _seg_export_parser),
+    "seg-eval": ("score instance masks from depth as UOIS does; the segmenter and the classical "
+                 "peer on the bench's clutter frames, see ove6d/apps/seg_eval.py",
+                 _config_parser("ove6d.apps.seg_eval:SegEvalConfig", _seg_eval)),
 }
 """name → (description: its first clause is the one-line help; parser builder → handler)."""
 

@@ -35,6 +35,7 @@ from ove6d.objects.library import FamilySet, family_set, make_object, split_keys
 from ove6d.pretrained import load_network, weights_path
 from ove6d.training import distributed
 from ove6d.training.augment import AugmentConfig
+from ove6d.training.checkpoint import optimizer_tensors, restore_optimizer
 from ove6d.training.datagen import load_shard, shard_paths
 from ove6d.training.distributed import World
 from ove6d.training.losses import (
@@ -344,9 +345,7 @@ def save_checkpoint(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer
     """Write model, optimizer and state atomically (temporary files, then rename)."""
     state = {k: v.contiguous() for k, v in model.state_dict().items()}
     write_atomically(out / "model.safetensors", lambda p: save_file(state, p))
-    opt = optimizer.state_dict()
-    tensors = {f"{pid}.{name}": value.contiguous() for pid, entry in opt["state"].items()
-               for name, value in entry.items() if isinstance(value, torch.Tensor)}
+    tensors = optimizer_tensors(optimizer)
     write_atomically(out / "optimizer.safetensors", lambda p: save_file(tensors, p))
     meta = {"step": step, "wall_s": wall_s, "train": asdict(config), "network": asdict(net_config),
             "triplets": asdict(triplets), "augment": asdict(augment)}
@@ -386,12 +385,7 @@ def _resume(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer, config
     if config != TrainConfig(**saved):
         _log.warning("resuming %s with changed options; the log keeps both", out)
     model.load_state_dict(load_file(out / "model.safetensors"))
-    tensors = load_file(out / "optimizer.safetensors")
-    opt = optimizer.state_dict()
-    for key, value in tensors.items():
-        pid, name = key.split(".", 1)
-        opt["state"].setdefault(int(pid), {})[name] = value
-    optimizer.load_state_dict(opt)
+    restore_optimizer(optimizer, load_file(out / "optimizer.safetensors"))
     _log.info("resuming %s at step %d", out, state["step"])
     return int(state["step"])
 

@@ -14,7 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from envs.masks import MASK_LEVELS, degrade_mask
-from envs.scene import ClutterScene
+from envs.scene import ClutterScene, SceneFrame
 from envs.sensor import apply_depth_noise
 from ove6d.apps.clutter_bench.config import BenchConfig
 from ove6d.bop import BopDataset
@@ -64,11 +64,13 @@ def object_pool(config: BenchConfig) -> list[ObjectModel]:
             for p in tqdm(files, desc="user meshes", unit="mesh", leave=False)]
 
 
-def sim_frames(config: BenchConfig, pool: list, ids: dict[str, int],
-               scenes: range | None = None) -> Iterator[Frame]:
+def sim_scene_frames(config: BenchConfig, pool: list, scenes: range | None = None
+                     ) -> Iterator[tuple[int, list, SceneFrame, np.ndarray, np.random.Generator]]:
     """Seeded clutter scenes (scene ``s`` from ``default_rng([seed, s])``), one image each,
-    for ``s`` in ``scenes`` (default: all ``config.scenes``); every object at least
-    ``min_visible`` visible is a target."""
+    for ``s`` in ``scenes`` (default: all ``config.scenes``): ``(s, objects, frame, depth_m,
+    rng)`` with the scene's objects (``frame``'s object k is ``objects[k]``), the frame's true
+    depth, labels and visible fractions, the depth with the configured sensor noise, and the
+    scene's generator as the noise left it."""
     camera = Camera.linemod()
     scene = ClutterScene(pool, config.scene_config(len(pool)), camera)
     try:
@@ -77,15 +79,22 @@ def sim_frames(config: BenchConfig, pool: list, ids: dict[str, int],
             scene.reset(rng)
             frame = scene.render()
             depth = apply_depth_noise(frame.depth_m, camera, config.depth_noise, rng)
-            keep = [k for k in range(len(scene.objects))
-                    if frame.visible_fraction[k] >= config.min_visible]
-            yield Frame(s, 0, depth, camera, [
-                Target(scene.objects[k].name, ids[scene.objects[k].name],
-                       degrade_mask(frame.mask_visible(k), config.masks, rng),
-                       frame.R_obj2cam[k], frame.t_obj2cam_m[k], float(frame.visible_fraction[k]))
-                for k in keep])
+            yield s, scene.objects, frame, depth, rng
     finally:
         scene.close()
+
+
+def sim_frames(config: BenchConfig, pool: list, ids: dict[str, int],
+               scenes: range | None = None) -> Iterator[Frame]:
+    """The frames of :func:`sim_scene_frames`; every object at least ``min_visible`` visible
+    is a target."""
+    for s, objects, frame, depth, rng in sim_scene_frames(config, pool, scenes):
+        keep = [k for k in range(len(objects)) if frame.visible_fraction[k] >= config.min_visible]
+        yield Frame(s, 0, depth, frame.camera, [
+            Target(objects[k].name, ids[objects[k].name],
+                   degrade_mask(frame.mask_visible(k), config.masks, rng),
+                   frame.R_obj2cam[k], frame.t_obj2cam_m[k], float(frame.visible_fraction[k]))
+            for k in keep])
 
 
 def bop_frames(dataset: BopDataset, images: list[tuple[int, int]], config: BenchConfig,

@@ -1,0 +1,1 @@
+"""Class-agnostic instance segmentation of tabletop depth images (masks for the estimator)."""

@@ -1,0 +1,154 @@
+"""The instance segmenter: a depth image and its camera in, object instances out.
+
+``InstanceSegmenter(weights).segment(depth_m, camera)`` checks the image, resamples it to the
+network's working width, predicts foreground, centre heatmap and offsets, and groups them into
+instances at the input's resolution (:mod:`ove6d.segmentation.instances`). Shipped weights live
+in ``ove6d/weights/<name>.safetensors`` with ``<name>.json`` (network config, training config)
+and ``<name>_train_log.csv``, loaded without unpickling.
+
+Convention: depth is z-depth in metres (0, NaN, inf = no reading); labels 0 = not an object
+(background, table, tote walls), 1..n instances by decreasing score.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from ove6d.camera import Camera
+from ove6d.pretrained import WEIGHTS_DIR, weights_id
+from ove6d.segmentation.features import (
+    MIN_VALID_FRACTION,
+    geometry_channels,
+    pad_to_stride,
+    to_working,
+)
+from ove6d.segmentation.instances import GroupingConfig, group_instances
+from ove6d.segmentation.network import SegNet, SegNetConfig
+
+DEFAULT_SEGMENTER = "segmenter-cpu"
+Status = Literal["ok", "no_objects", "no_depth"]
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """Instances of one depth image.
+
+    Attributes:
+        labels: (H, W) int32, 0 = not an object, k = instance k.
+        scores: (n,) float32 confidence of instance k + 1, in [0, 1], decreasing.
+        status: ``ok`` (instances found), ``no_objects`` (a valid image without any), or
+            ``no_depth`` (fewer than 1 % of the pixels hold a reading: nothing to segment).
+        timings_ms: ``network`` and ``grouping`` time.
+    """
+
+    labels: np.ndarray
+    scores: np.ndarray
+    status: Status
+    timings_ms: dict = field(default_factory=dict)
+
+    @property
+    def count(self) -> int:
+        return len(self.scores)
+
+    def masks(self) -> np.ndarray:
+        """(n, H, W) bool masks, instance 1 first."""
+        return self.labels[None] == np.arange(1, self.count + 1)[:, None, None]
+
+
+def load_segmenter(name: str = DEFAULT_SEGMENTER) -> SegNet:
+    """Segmentation network from shipped weights ``name`` or a ``.safetensors`` path (its
+    ``.json`` config beside it), in eval mode.
+
+    Raises:
+        FileNotFoundError: weights or config missing. ValueError: unreadable or mismatched.
+    """
+    path = Path(name)
+    if path.suffix != ".safetensors":
+        path = WEIGHTS_DIR / f"{name}.safetensors"
+    if not path.is_file():
+        shipped = sorted(p.stem for p in WEIGHTS_DIR.glob("segmenter*.safetensors"))
+        raise FileNotFoundError(f"no segmenter weights {name!r} ({path}); shipped: {shipped}")
+    meta_path = path.with_suffix(".json")
+    try:
+        meta = json.loads(meta_path.read_text())
+        network = meta["network"]
+        config = SegNetConfig(width_px=network["width_px"], channels=tuple(network["channels"]))
+    except FileNotFoundError:
+        raise
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{meta_path}: not a segmenter config ({exc})") from exc
+    model = SegNet(config)
+    try:
+        tensors = load_file(path)
+        model.load_state_dict(tensors)
+    except Exception as exc:  # safetensors' own error types, or tensors that do not fit
+        raise ValueError(f"{path}: not weights of the network in {meta_path.name} ({exc})") \
+            from exc
+    if not all(bool(t.isfinite().all()) for t in tensors.values() if t.is_floating_point()):
+        raise ValueError(f"{path}: weights hold NaN or inf")
+    model.eval()
+    model.weights_id = weights_id(path)
+    return model
+
+
+def export_segmenter(run_dir: str | Path, name: str, out_dir: str | Path = WEIGHTS_DIR) -> Path:
+    """Copy a ``seg-train`` run's model, config and log into ``out_dir/name.*``."""
+    run = Path(run_dir)
+    state = json.loads((run / "state.json").read_text())
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    save_file(load_file(run / "model.safetensors"), out / f"{name}.safetensors")
+    meta = {"network": state["network"], "step": state["step"], "train": state["train"],
+            "train_wall_s": state["wall_s"]}
+    (out / f"{name}.json").write_text(json.dumps(meta, indent=2))
+    shutil.copyfile(run / "train_log.csv", out / f"{name}_train_log.csv")
+    return out / f"{name}.safetensors"
+
+
+class InstanceSegmenter:
+    """Class-agnostic instances from depth alone (see the module docstring).
+
+    Args:
+        weights: shipped weights name or a ``.safetensors`` path; or a :class:`SegNet`.
+        grouping: how peaks and foreground become instances.
+    """
+
+    def __init__(self, weights: str | SegNet = DEFAULT_SEGMENTER,
+                 grouping: GroupingConfig | None = None) -> None:
+        self.network = weights if isinstance(weights, SegNet) else load_segmenter(weights)
+        self.network.eval()
+        self.network.to(memory_format=torch.channels_last)
+        self.grouping = grouping or GroupingConfig()
+        self.width_px = self.network.config.width_px
+
+    @torch.no_grad()
+    def segment(self, depth_m: np.ndarray, camera: Camera) -> Segmentation:
+        """Instances of ``depth_m`` (H, W) seen through ``camera``.
+
+        Raises:
+            TypeError / ValueError: see :func:`ove6d.segmentation.features.check_depth` (not
+            an image, another shape than the camera's, millimetres).
+        """
+        start = time.perf_counter()
+        working = to_working(depth_m, camera, self.width_px)
+        if working.valid_fraction < MIN_VALID_FRACTION:
+            return Segmentation(np.zeros(camera.shape, dtype=np.int32),
+                                np.zeros(0, dtype=np.float32), "no_depth")
+        h, w = working.depth_m.shape
+        inputs = pad_to_stride(geometry_channels(working.depth_m, working.camera))
+        x = torch.from_numpy(inputs[None]).contiguous(memory_format=torch.channels_last)
+        maps = self.network(x)[0, :, :h, :w]
+        network_ms = 1e3 * (time.perf_counter() - start)
+        labels, scores = group_instances(maps, camera.shape, self.grouping)
+        timings = {"network": network_ms,
+                   "grouping": 1e3 * (time.perf_counter() - start) - network_ms}
+        return Segmentation(labels, scores, "ok" if len(scores) else "no_objects", timings)
