@@ -283,6 +283,30 @@ class PoseEstimator:
         """Pose of one target (see :meth:`estimate`)."""
         return self.estimate(depth_m, camera, [(object_id, mask)])[0]
 
+    def retrieval_similarity(self, depth_m: np.ndarray, camera: Camera,
+                             targets: Sequence[tuple[str, np.ndarray]]) -> np.ndarray:
+        """(n,) float32 the best cosine similarity of each target's crop to its object's
+        codebook embeddings (the cascade's first step alone, all crops encoded in one batch),
+        -1 where the mask gives no crop. Cheap evidence of which mask shows which object.
+
+        Raises:
+            as :meth:`estimate`.
+        """
+        depth = _check_depth(depth_m, camera)
+        similarity = np.full(len(targets), -1.0, dtype=np.float32)
+        crops = []
+        for i, (object_id, mask) in enumerate(targets):
+            codebook = self.codebook(object_id)
+            _, _, crop = self._preprocess(depth, _check_mask(mask, camera, object_id), camera,
+                                          codebook)
+            if crop is not None:
+                crops.append((i, codebook, crop))
+        if crops:
+            _, embeddings = self._encode(np.stack([c.image for _, _, c in crops]))
+            for (i, codebook, _), embedding in zip(crops, embeddings):
+                similarity[i] = float(np.max(codebook.embeddings @ embedding))
+        return similarity
+
     def prepare(self, object_ids: Sequence[str]) -> None:
         """Open these codebooks and set up the hypothesis renderer (GL context included) now,
         so that the first :meth:`estimate` call is as fast as the next ones (the renderer

@@ -10,15 +10,21 @@ from envs.sensor import DepthNoiseLevel
 from ove6d.cache import default_codebook_dir
 from ove6d.config import check_fields
 from ove6d.estimator import EstimatorConfig
+from ove6d.identification import IdentifyConfig
 from ove6d.objects.library import SPLITS, per_family_for
 from ove6d.parallel import ParallelConfig
 from ove6d.pretrained import DEFAULT_WEIGHTS
+from ove6d.segmentation.segmenter import DEFAULT_SEGMENTER
 
 Method = Literal["ove6d", "ove6d+icp", "histogram", "histogram+icp", "fpfh+ransac+icp",
                  "centroid+icp"]
 METHODS: tuple[str, ...] = get_args(Method)
 """OVE6D without and with ICP; the same cascade with the non-learned histogram retrieval; the
 classic depth-only peer; the centroid with the identity rotation + ICP."""
+PEERS = ("fpfh+ransac+icp", "centroid+icp")
+"""The methods that are not OVE6D's cascade."""
+Identity = Literal["verify", "overlap"]
+PREDICTED_MASKS = "predicted"
 
 
 @dataclass(frozen=True)
@@ -44,8 +50,15 @@ class BenchConfig:
     min_visible: float = field(default=0.1, metadata={"help": "targets are at least this visible"})
     depth_noise: DepthNoiseLevel = field(default="none", metadata={"help": "depth noise level"})
     masks: str = field(default="gt", metadata={
-        "help": "gt, mild, moderate or severe; with --bop-root also mask_visib (= gt) or a "
-                "folder of masks laid out like the split (SCENE/IM_GT.png)"})
+        "help": "gt, mild, moderate or severe (the true visible masks, degraded); predicted "
+                "(the segmenter's instances, see --identity); with --bop-root also mask_visib "
+                "(= gt) or a folder of masks laid out like the split (SCENE/IM_GT.png)"})
+    identity: Identity = field(default="verify", metadata={
+        "help": "with --masks predicted, which instance is the target: chosen by OVE6D's "
+                "verification (ove6d.identification), or the one overlapping the true mask "
+                "most (isolates mask quality)"})
+    segmenter: str = field(default=DEFAULT_SEGMENTER, metadata={
+        "help": "with --masks predicted: segmenter weights, shipped name or file"})
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
     methods: tuple[Method, ...] = field(default=METHODS, metadata={"help": "methods to run"})
     overlays: int = field(default=3, metadata={"help": "frames drawn with poses"})
@@ -65,6 +78,8 @@ class BenchConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig, metadata={
         "hide": ("icp", "retrieval")})  # the methods set these
     """OVE6D's cascade settings (icp and retrieval follow the method)."""
+    identify: IdentifyConfig = field(default_factory=IdentifyConfig)
+    """How ``--identity verify`` ranks and tries instances."""
     parallel: ParallelConfig = field(default_factory=ParallelConfig)
     """Where codebooks are built and frames scored (here, or Ray tasks)."""
 
@@ -79,6 +94,15 @@ class BenchConfig:
         self.scene_config()  # objects_min <= objects_max
         if not self.methods:
             raise ValueError("BenchConfig.methods is empty")
+        if self.predicted_masks and self.identity == "verify" and \
+                not any(m not in PEERS for m in self.methods):
+            raise ValueError("--masks predicted --identity verify identifies instances with an "
+                             "OVE6D method: add one to --methods, or use --identity overlap")
+
+    @property
+    def predicted_masks(self) -> bool:
+        """The targets' masks come from the segmenter."""
+        return self.masks == PREDICTED_MASKS
 
     def resolved(self) -> BenchConfig:
         """The config with the quick preset applied."""

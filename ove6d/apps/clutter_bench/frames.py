@@ -87,12 +87,14 @@ def sim_scene_frames(config: BenchConfig, pool: list, scenes: range | None = Non
 def sim_frames(config: BenchConfig, pool: list, ids: dict[str, int],
                scenes: range | None = None) -> Iterator[Frame]:
     """The frames of :func:`sim_scene_frames`; every object at least ``min_visible`` visible
-    is a target."""
+    is a target, its mask the true visible one degraded as configured (true with
+    ``--masks predicted``: the bench replaces it, see :mod:`.predicted`)."""
+    level = "gt" if config.predicted_masks else config.masks
     for s, objects, frame, depth, rng in sim_scene_frames(config, pool, scenes):
         keep = [k for k in range(len(objects)) if frame.visible_fraction[k] >= config.min_visible]
         yield Frame(s, 0, depth, frame.camera, [
             Target(objects[k].name, ids[objects[k].name],
-                   degrade_mask(frame.mask_visible(k), config.masks, rng),
+                   degrade_mask(frame.mask_visible(k), level, rng),
                    frame.R_obj2cam[k], frame.t_obj2cam_m[k], float(frame.visible_fraction[k]))
             for k in keep])
 
@@ -101,7 +103,7 @@ def bop_frames(dataset: BopDataset, images: list[tuple[int, int]], config: Bench
                models: dict[int, ObjectModel]) -> Iterator[Frame]:
     """The dataset's images with their targets; depth noise and mask degradation as
     configured (seeded per image)."""
-    level = config.masks if config.masks in MASK_LEVELS else "gt"
+    level = config.masks if config.masks in MASK_LEVELS else "gt"  # predicted: true masks
     for scene_id, im_id in images:
         rng = np.random.default_rng([config.seed, scene_id, im_id])
         camera = dataset.camera(scene_id, im_id)

@@ -12,14 +12,13 @@ import time
 
 import numpy as np
 
-from ove6d.apps.clutter_bench.config import BenchConfig
+from ove6d.apps.clutter_bench.config import PEERS, BenchConfig
 from ove6d.apps.clutter_bench.frames import Frame
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.mesh import ObjectModel, surface_samples
 from ove6d.preprocess import initial_location
 from ove6d.registration import fpfh_ransac_pose, refine_object_pose
 
-PEERS = ("fpfh+ransac+icp", "centroid+icp")
 MIN_PEER_POINTS = 30
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import functools
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import cv2
@@ -16,6 +16,7 @@ from envs.masks import MASK_LEVELS, mask_degradation
 from ove6d.apps.clutter_bench.config import BenchConfig
 from ove6d.apps.clutter_bench.frames import Frame, bop_frames, object_pool, sim_frames
 from ove6d.apps.clutter_bench.methods import Peers, make_estimators, run_method
+from ove6d.apps.clutter_bench.predicted import PredictedMasks, identity_summary
 from ove6d.apps.clutter_bench.report import write_outputs
 from ove6d.apps.clutter_bench.scoring import aggregate, score_target
 from ove6d.bop import BopDataset, results_csv_name, write_results_csv
@@ -52,7 +53,7 @@ def run_bench(config: BenchConfig) -> dict:
     ``results.json``'s contents. With Ray (``config.parallel``) the codebooks are built and
     the frames scored in parallel tasks; the results are the serial ones."""
     config = config.resolved()
-    if not (config.bop_root and config.masks not in MASK_LEVELS):
+    if not (config.predicted_masks or (config.bop_root and config.masks not in MASK_LEVELS)):
         mask_degradation(config.masks)  # fail early on bad names
     start = time.perf_counter()
     source = _source(config)
@@ -71,6 +72,15 @@ def run_bench(config: BenchConfig) -> dict:
                                "stage_ms_median": _stage_medians(
                                    [t for s in scored for t in s.stages[m]])}
                            for m in config.methods}}
+    if config.predicted_masks:
+        segment_ms = np.array([t for s in scored for t in s.segment_ms])
+        results["masks"] = {"source": "predicted", "identity": config.identity,
+                            "segmenter": config.segmenter,
+                            "identity_rows": identity_summary([r for s in scored
+                                                               for r in s.identity]),
+                            "segment_ms": {"median": float(np.median(segment_ms)),
+                                           "mean": float(segment_ms.mean()),
+                                           "p90": float(np.percentile(segment_ms, 90))}}
     out = Path(config.out_dir)
     write_outputs(out, rows, results)
     overlays = [image for s in scored for image in s.overlays][: config.overlays]
@@ -92,6 +102,8 @@ class _Scored:
     estimates: dict[str, list[dict]]
     stages: dict[str, list[dict]]
     overlays: list[np.ndarray]
+    identity: list[dict] = field(default_factory=list)
+    segment_ms: list[float] = field(default_factory=list)
 
 
 def _score_part(work: tuple[BenchConfig, range]) -> _Scored:
@@ -104,13 +116,19 @@ def _score_part(work: tuple[BenchConfig, range]) -> _Scored:
     by_name = {o.name: o for o in source.pool}
     index = {o.name: i for i, o in enumerate(source.pool)}
     scored = _Scored([], {m: [] for m in config.methods}, {m: [] for m in config.methods}, [])
+    predicted = PredictedMasks(config) if config.predicted_masks else None
     try:
         with MeshRenderer([o.mesh for o in source.pool], *source.size) as renderer:
             for f in tqdm(source.frames(config, part), total=len(part), desc="bench",
                           unit="image"):
                 gt_depth = [renderer.render(f.camera, t.R_gt[None], t.t_gt[None],
                                             [index[t.name]]).depth_m for t in f.targets]
-                poses = {m: run_method(m, f, estimators, peers) for m in config.methods}
+                found: dict[str, list] = {}
+                if predicted is not None:
+                    f, found, identity_rows = predicted.apply(f, estimators)
+                    scored.identity.extend(identity_rows)
+                poses = {m: found[m] if m in found else run_method(m, f, estimators, peers)
+                         for m in config.methods}
                 for method, results in poses.items():
                     time_s = sum(r.timings_ms["total"] for r in results) / 1000
                     scored.estimates[method].extend(
@@ -131,6 +149,8 @@ def _score_part(work: tuple[BenchConfig, range]) -> _Scored:
     finally:
         for estimator in estimators.values():
             estimator.close()
+    if predicted is not None:
+        scored.segment_ms.extend(predicted.segment_ms)
     return scored
 
 
@@ -143,7 +163,8 @@ def _source(config: BenchConfig) -> _Source:
         return _Source(pool, {o.name: i + 1 for i, o in enumerate(pool)},
                        (camera.width, camera.height), config.scenes)
     dataset = BopDataset(config.bop_root, config.bop_split, config.targets or None,
-                         "mask_visib" if config.masks in MASK_LEVELS else config.masks,
+                         "mask_visib" if config.masks in MASK_LEVELS or config.predicted_masks
+                         else config.masks,
                          config.bop_models, config.bop_camera)
     images = dataset.images[: config.images or None]
     obj_ids = sorted({i.obj_id for im in images for i in dataset.instances(*im)})

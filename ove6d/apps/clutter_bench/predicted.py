@@ -1,0 +1,86 @@
+"""``ove6d bench --masks predicted``: the targets' masks from the segmenter, not the simulator.
+
+Each frame is segmented once (:class:`InstanceSegmenter`); which instance is a target's is
+decided by ``--identity``: ``verify`` runs :func:`ove6d.identification.identify` with each OVE6D
+method's estimator (its poses are that method's answers; the peers get the instances the first
+OVE6D method chose), ``overlap`` takes the instance overlapping the target's true mask most
+(what the paper's protocol does to isolate mask quality). Either way every target is scored;
+one without an instance gets an empty mask (no pose). The right instance for a target is the
+one overlapping its true visible mask most (none when nothing overlaps it).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from ove6d.apps.clutter_bench.config import PEERS, BenchConfig
+from ove6d.apps.clutter_bench.frames import Frame
+from ove6d.estimator import PoseEstimate, PoseEstimator
+from ove6d.identification import identify
+from ove6d.segmentation.segmenter import InstanceSegmenter
+
+
+def best_overlap(labels: np.ndarray, mask: np.ndarray) -> int:
+    """The instance of ``labels`` with the most pixels in ``mask`` (0: none)."""
+    counts = np.bincount(labels[mask].ravel(), minlength=1)
+    counts[0] = 0
+    return int(counts.argmax()) if counts.max() > 0 else 0
+
+
+class PredictedMasks:
+    """Segmentation and identity for the frames of one bench part."""
+
+    def __init__(self, config: BenchConfig) -> None:
+        self.config = config
+        self.segmenter = InstanceSegmenter(config.segmenter)
+        self.segment_ms: list[float] = []
+
+    def apply(self, frame: Frame, estimators: dict[str, PoseEstimator]
+              ) -> tuple[Frame, dict[str, list[PoseEstimate]], list[dict]]:
+        """The frame with predicted target masks, the OVE6D methods' answers found while
+        identifying (``verify``), and one identity row per target and identifying method."""
+        start = time.perf_counter()
+        labels = self.segmenter.segment(frame.depth_m, frame.camera).labels
+        self.segment_ms.append(1e3 * (time.perf_counter() - start))
+        right = [best_overlap(labels, t.mask) for t in frame.targets]
+        names = [t.name for t in frame.targets]
+        chosen: dict[str, list[int]] = {}
+        answers: dict[str, list[PoseEstimate]] = {}
+        if self.config.identity == "overlap":
+            chosen["overlap"] = right
+        else:
+            for method in (m for m in self.config.methods if m not in PEERS):
+                found = identify(estimators[method], frame.depth_m, frame.camera, labels, names,
+                                 self.config.identify)
+                chosen[method] = [a.label for a in found]
+                answers[method] = [a.estimate for a in found]
+        masks = [labels == k if k else np.zeros_like(t.mask)
+                 for k, t in zip(next(iter(chosen.values())), frame.targets)]
+        rows = [{"scene": frame.scene_id, "im_id": frame.im_id, "object": t.name,
+                 "visible_fraction": t.visible, "identified_by": by, "instance": k,
+                 "right_instance": r, "correct": bool(k and k == r)}
+                for by, labels_chosen in chosen.items()
+                for t, k, r in zip(frame.targets, labels_chosen, right)]
+        targets = [replace(t, mask=m) for t, m in zip(frame.targets, masks)]
+        return replace(frame, targets=targets), answers, rows
+
+
+def identity_summary(rows: list[dict]) -> dict:
+    """Share of targets given the right instance, per identifying method: all, ≥ 30 %
+    visible, and the targets that have a right instance at all (segmented)."""
+    summary = {}
+    for by in sorted({r["identified_by"] for r in rows}):
+        mine = [r for r in rows if r["identified_by"] == by]
+        seen = [r for r in mine if r["visible_fraction"] >= 0.3]
+        segmented = [r for r in mine if r["right_instance"]]
+        summary[by] = {"targets": len(mine), "correct": _share(mine),
+                       "targets_visible_0.3": len(seen), "correct_visible_0.3": _share(seen),
+                       "segmented": len(segmented), "correct_of_segmented": _share(segmented)}
+    return summary
+
+
+def _share(rows: list[dict]) -> float | None:
+    return float(np.mean([r["correct"] for r in rows])) if rows else None

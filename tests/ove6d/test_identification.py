@@ -1,0 +1,78 @@
+"""Identity by OVE6D's own evidence: which instance of a label image shows which object."""
+
+import numpy as np
+import pytest
+
+from ove6d.camera import Camera
+from ove6d.codebook import build_codebook
+from ove6d.estimator import PoseEstimator
+from ove6d.identification import IdentifyConfig, identify, instance_extents_m
+from ove6d.objects.library import make_object
+from ove6d.pretrained import load_pretrained
+from ove6d.render import MeshRenderer
+from ove6d.transforms import random_rotations
+
+CAMERA = Camera.linemod()
+
+
+@pytest.fixture(scope="module")
+def touching():
+    """A bottle and a box side by side, touching in the image, 0.7 m away; a renderer."""
+    network = load_pretrained()
+    objects = [make_object("bottle", 3), make_object("box", 5)]
+    codebooks = {o.name: build_codebook(network, o, views=500) for o in objects}
+    renderer = MeshRenderer([o.mesh for o in objects])
+    rng = np.random.default_rng(4)
+    R = random_rotations(rng, 2)
+    half = [0.35 * o.diameter_m for o in objects]
+    t = np.array([[-half[0], 0.0, 0.7], [half[1], 0.0, 0.7]])
+    frame = renderer.render(CAMERA, R, t, [0, 1])
+    yield network, objects, codebooks, frame
+    renderer.close()
+
+
+def test_the_objects_touch_in_the_image(touching):
+    *_, frame = touching
+    a, b = frame.mask(0), frame.mask(1)
+    grown = np.zeros_like(a)
+    grown[:, 1:] |= a[:, :-1]
+    grown[:, :-1] |= a[:, 1:]
+    assert (grown & b).any()  # a pixel of one is next to a pixel of the other
+
+
+def test_each_object_gets_its_own_instance_whatever_the_label_order(touching):
+    network, objects, codebooks, frame = touching
+    swapped = np.select([frame.labels == 1, frame.labels == 2], [2, 1], 0)  # box = 1
+    with PoseEstimator(network, codebooks) as estimator:
+        found = identify(estimator, frame.depth_m, CAMERA, swapped, [o.name for o in objects])
+    assert [f.label for f in found] == [2, 1]
+    assert all(f.estimate.has_pose and f.similarity > 0 for f in found)
+    assert all(f.estimate.timings_ms["total"] >= f.estimate.timings_ms["identify"] >= 0
+               for f in found)
+
+
+def test_an_instance_wider_than_the_object_is_not_offered(touching):
+    network, objects, codebooks, frame = touching
+    merged = (frame.labels > 0).astype(np.int32)  # both objects in one instance
+    extent = instance_extents_m(frame.depth_m, CAMERA, merged)[0]
+    bottle = objects[0]
+    assert extent > 1.0 * bottle.diameter_m
+    with PoseEstimator(network, codebooks) as estimator:
+        strict = identify(estimator, frame.depth_m, CAMERA, merged, [bottle.name],
+                          IdentifyConfig(extent_slack=0.9 * extent / bottle.diameter_m))
+    assert strict[0].label == 0 and strict[0].estimate.status == "no_instance"
+
+
+def test_one_instance_is_given_to_one_object_only(touching):
+    network, objects, codebooks, frame = touching
+    only_box = np.where(frame.labels == 2, 1, 0)
+    with PoseEstimator(network, codebooks) as estimator:
+        found = identify(estimator, frame.depth_m, CAMERA, only_box, [o.name for o in objects])
+    assert sorted(f.label for f in found) == [0, 1]
+    assert found[1].label == 1  # the box's instance goes to the box
+
+
+def test_labels_of_another_size_are_refused(touching):
+    network, objects, codebooks, frame = touching
+    with PoseEstimator(network, codebooks) as estimator, pytest.raises(ValueError, match="shape"):
+        identify(estimator, frame.depth_m, CAMERA, frame.labels[:-1], [objects[0].name])
