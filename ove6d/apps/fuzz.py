@@ -2,13 +2,18 @@
 
 Readers: depth and mask images (``.npy``, PNG), intrinsics JSON, codebook folders (opened with
 the full check), BOP datasets (every image's camera, depth, instances and masks, and the object
-models) and BOP results CSVs, and mesh files (OBJ, PLY, STL). Each case takes one valid seed
+models) and BOP results CSVs, mesh files (OBJ, PLY, STL), and onboarding: a PLY through
+:func:`~ove6d.objects.library.load_user_object` (symmetry detection, the CoACD worker; caches
+in the run's temporary folder). Each case takes one valid seed
 file and breaks it: truncation, flipped, inserted or deleted bytes, random bytes, an empty file,
 a duplicated block, or, for JSON, values replaced by other types, NaN-like strings, huge
 numbers and deep nesting, keys removed. An outcome is ``answer`` (the reader returned), ``clear``
 (``ValueError``, ``TypeError`` or ``FileNotFoundError`` with a message), or a failure:
 ``traceback`` (any other exception), ``timeout`` (over ``--case-timeout-s``) or ``memory`` (the
-process grew by more than ``--memory-mb``, or hit its address-space limit).
+process grew by more than ``--memory-mb``, or hit its address-space limit, or a CoACD worker it
+started peaked above ``--memory-mb``: the worker's ceiling is ``--memory-mb`` too, and its time
+limit half the case's). A CoACD fallback (timed out, memory ceiling, crashed, raised) is an
+answer: the object loads with convex hulls; the summary counts them by kind.
 
 Usage::
 
@@ -21,6 +26,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import os
 import resource
 import shutil
 import signal
@@ -31,6 +38,7 @@ import traceback
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -45,7 +53,8 @@ from ove6d.files import write_atomically
 from ove6d.inout import load_depth, load_mask, parse_intrinsics
 from ove6d.mesh import export_mesh, load_mesh
 from ove6d.network import build_network
-from ove6d.objects.library import make_object
+from ove6d.objects.collision import DecompositionConfig
+from ove6d.objects.library import load_user_object, make_object
 
 CLEAR = (ValueError, TypeError, FileNotFoundError)
 FAILURES = ("traceback", "timeout", "memory")
@@ -99,7 +108,7 @@ def _seed_files(root: Path) -> dict[str, Path]:
             "K.json": root / "K.json", "mesh.obj": root / "mesh.obj",
             "mesh.ply": root / "mesh.ply", "mesh.stl": root / "mesh.stl",
             "codebook": root / "codebook", "bop": root / "bop",
-            "results.csv": root / "bop" / "fuzz_ove6dsim-test.csv"}
+            "results.csv": root / "bop" / "fuzz_ove6dsim-test.csv", "onboard.ply": root / "mesh.ply"}
 
 
 def _write_bop(root: Path, obj) -> None:
@@ -140,6 +149,10 @@ def _read_bop(root: Path) -> None:
         dataset.object_model(obj_id)
 
 
+def _onboard(path: Path, decomposition: DecompositionConfig | None = None) -> object:
+    return load_user_object(path, units="mm", decomposition=decomposition)
+
+
 READERS: dict[str, Callable[[Path], object]] = {
     "depth.npy": load_depth, "depth.png": load_depth,
     "mask.png": load_mask, "mask.npy": load_mask,
@@ -148,7 +161,21 @@ READERS: dict[str, Callable[[Path], object]] = {
     "mesh.stl": lambda p: load_mesh(p, units="mm"),
     "codebook": lambda p: load_codebook(p, full_check=True),
     "bop": _read_bop, "results.csv": read_results_csv,
+    "onboard.ply": _onboard,
 }
+"""Reader name -> reader. :func:`run_fuzz` gives ``onboard.ply`` its decomposition limits."""
+
+
+class _WorkerRecords(logging.Handler):
+    """The CoACD worker runs (:class:`~ove6d.objects.collision.WorkerRun`) logged meanwhile."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.runs: list = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if hasattr(record, "coacd_worker"):
+            self.runs.append(record.coacd_worker)
 
 
 # ---------------------------------------------------------------------- mutations
@@ -234,10 +261,11 @@ def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def _run_case(reader: Callable[[Path], object], path: Path, timeout_s: int, memory_mb: int
-              ) -> tuple[str, str]:
-    """(outcome, detail) of one reader call."""
+def _run_case(reader: Callable[[Path], object], path: Path, timeout_s: int, memory_mb: int,
+              workers: _WorkerRecords) -> tuple[str, str]:
+    """(outcome, detail) of one reader call; the CoACD workers it started count (``workers``)."""
     before = _rss_mb()
+    seen = len(workers.runs)
     signal.alarm(timeout_s)
     try:
         reader(path)
@@ -254,6 +282,9 @@ def _run_case(reader: Callable[[Path], object], path: Path, timeout_s: int, memo
         signal.alarm(0)
     if outcome != "timeout" and _rss_mb() - before > memory_mb:
         outcome, detail = "memory", f"grew by {_rss_mb() - before:.0f} MB"
+    worker_mb = max((run.peak_mb for run in workers.runs[seen:]), default=0.0)
+    if outcome != "timeout" and worker_mb > memory_mb:
+        outcome, detail = "memory", f"a CoACD worker peaked at {worker_mb:.0f} MB"
     return outcome, detail
 
 
@@ -262,38 +293,65 @@ def run_fuzz(config: FuzzConfig, progress: bool = True) -> dict:
     def on_alarm(signum, frame):
         raise _Timeout
 
+    limits = DecompositionConfig(time_limit_s=config.case_timeout_s / 2,
+                                 memory_limit_mb=max(config.memory_mb, 64))
+    readers = {**READERS, "onboard.ply": partial(_onboard, decomposition=limits)}
     previous = signal.signal(signal.SIGALRM, on_alarm)
+    previous_cache = os.environ.get("OVE6D_CACHE")
+    workers = _WorkerRecords()
+    collision_log = logging.getLogger("ove6d.objects.collision")
+    collision_level = collision_log.level
+    collision_log.addHandler(workers)
+    collision_log.setLevel(logging.INFO)  # the worker runs come in INFO and WARNING records
+    try:
+        with tempfile.TemporaryDirectory(prefix="ove6d-fuzz-") as tmp:
+            os.environ["OVE6D_CACHE"] = str(Path(tmp) / "cache")  # onboarding's caches: here
+            summary = _run_cases(config, readers, Path(tmp), workers, progress)
+    finally:
+        signal.signal(signal.SIGALRM, previous)
+        collision_log.removeHandler(workers)
+        collision_log.setLevel(collision_level)
+        if previous_cache is None:
+            os.environ.pop("OVE6D_CACHE", None)
+        else:
+            os.environ["OVE6D_CACHE"] = previous_cache
+    return summary
+
+
+def _run_cases(config: FuzzConfig, readers: dict[str, Callable[[Path], object]], tmp: Path,
+               workers: _WorkerRecords, progress: bool) -> dict:
+    """The cases of :func:`run_fuzz`, in ``tmp``; the summary."""
     rng = np.random.default_rng(config.seed)
     start = time.perf_counter()
-    outcomes: dict[str, Counter] = {name: Counter() for name in READERS}
+    outcomes: dict[str, Counter] = {name: Counter() for name in readers}
     failures = []
-    with tempfile.TemporaryDirectory(prefix="ove6d-fuzz-") as tmp:
-        seeds = _seed_files(Path(tmp) / "seed")
-        for reader_name, reader in READERS.items():  # the seeds themselves must read
-            outcome, detail = _run_case(reader, seeds[reader_name], config.case_timeout_s,
-                                        config.memory_mb)
-            if outcome != "answer":
-                raise RuntimeError(f"fuzz seed {reader_name} does not read: {detail}")
-        names = list(READERS)
-        for case in tqdm(range(config.cases), desc="fuzz", unit="case", disable=not progress):
-            name = names[case % len(names)]
-            work = Path(tmp) / f"case-{case}"
-            work.mkdir()
-            target = work / seeds[name].name
-            copy = shutil.copytree if seeds[name].is_dir() else shutil.copyfile
-            copy(seeds[name], target)
-            what = _mutate(target, rng)
-            outcome, detail = _run_case(READERS[name], target, config.case_timeout_s,
-                                        config.memory_mb)
-            outcomes[name][outcome] += 1
-            if outcome in FAILURES:
-                failures.append({"case": case, "reader": name, "mutation": what,
-                                 "outcome": outcome, "detail": detail})
-            shutil.rmtree(work)
-    signal.signal(signal.SIGALRM, previous)
+    seeds = _seed_files(tmp / "seed")
+    for reader_name, reader in readers.items():  # the seeds themselves must read
+        outcome, detail = _run_case(reader, seeds[reader_name], config.case_timeout_s,
+                                    config.memory_mb, workers)
+        if outcome != "answer":
+            raise RuntimeError(f"fuzz seed {reader_name} does not read: {detail}")
+    names = list(readers)
+    for case in tqdm(range(config.cases), desc="fuzz", unit="case", disable=not progress):
+        name = names[case % len(names)]
+        work = tmp / f"case-{case}"
+        work.mkdir()
+        target = work / seeds[name].name
+        copy = shutil.copytree if seeds[name].is_dir() else shutil.copyfile
+        copy(seeds[name], target)
+        what = _mutate(target, rng)
+        outcome, detail = _run_case(readers[name], target, config.case_timeout_s,
+                                    config.memory_mb, workers)
+        outcomes[name][outcome] += 1
+        if outcome in FAILURES:
+            failures.append({"case": case, "reader": name, "mutation": what,
+                             "outcome": outcome, "detail": detail})
+        shutil.rmtree(work)
     totals = sum(outcomes.values(), Counter())
     return {"config": asdict(config), "cases": config.cases,
             "outcomes": {k: dict(v) for k, v in outcomes.items()}, "totals": dict(totals),
+            "coacd_workers": dict(Counter(run.outcome for run in workers.runs)),
+            "coacd_worker_peak_mb": max((run.peak_mb for run in workers.runs), default=0.0),
             "failures": failures, "seconds": time.perf_counter() - start}
 
 
@@ -303,6 +361,10 @@ def format_summary(summary: dict) -> str:
     lines = ["| reader | " + " | ".join(columns) + " |", "| --- |" + " ---: |" * len(columns)]
     for name, counts in [*summary["outcomes"].items(), ("all", summary["totals"])]:
         lines.append(f"| {name} | " + " | ".join(str(counts.get(c, 0)) for c in columns) + " |")
+    workers = summary["coacd_workers"]
+    lines.append(f"CoACD workers: {sum(workers.values())} ("
+                 + ", ".join(f"{n} {outcome}" for outcome, n in sorted(workers.items()))
+                 + f"), peak {summary['coacd_worker_peak_mb']:.0f} MB")
     lines += [f"- case {f['case']} {f['reader']} ({f['mutation']}): {f['outcome']}: "
               f"{f['detail']}" for f in summary["failures"][:20]]
     return "\n".join(lines)

@@ -260,7 +260,8 @@ def format_table(rows: list[dict]) -> str:
              "first estimate "
              "(ADD(-S)/d) | peak MB |", "| --- | ---: | --- | --- | --- | --- | ---: |"]
     for row in rows:
-        peak = max((row[s]["peak_mb"] for s in STEPS if s in row), default=float("nan"))
+        peaks = [row[s]["peak_mb"] for s in STEPS if s in row]
+        peak = f"{max(peaks):.0f}" if peaks else "–"
         symmetry = f"{_cell(row, 'symmetry')} ({row['symmetry_kind']})" if "symmetry" in row \
             else "–"
         pieces = (f"{_cell(row, 'decomposition')} ({row['pieces']}; worker "
@@ -271,7 +272,7 @@ def format_table(rows: list[dict]) -> str:
         elif "status" in row:
             estimate += f" ({row['status']})"
         lines.append(f"| {row['mesh']} | {row.get('faces', '–')} | {symmetry} | {pieces} | "
-                     f"{_cell(row, 'codebook')} | {estimate} | {peak:.0f} |")
+                     f"{_cell(row, 'codebook')} | {estimate} | {peak} |")
     lines += [f"- {row['mesh']}: {row['error']}" for row in rows if "error" in row]
     lines += [f"- {row['mesh']}: {message}" for row in rows for message in row.get("warnings", [])]
     return "\n".join(lines)

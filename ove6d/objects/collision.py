@@ -26,6 +26,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import trimesh
@@ -78,25 +79,34 @@ class DecompositionConfig:
         return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
+WorkerOutcome = Literal["decomposed", "timed out", "memory ceiling", "crashed", "raised"]
+
+
 @dataclass(frozen=True)
 class WorkerRun:
     """What one CoACD worker did.
 
     Attributes:
         pieces: CoACD's convex pieces ``[(vertices (V, 3) m, faces (F, 3)), ...]``, or None.
-        failure: what happened when there are none ("timed out after 30 s", "exceeded its
-            memory ceiling of 2048 MB", "crashed (signal SIGSEGV: ...)", "raised ...").
-        cacheable: whether the outcome is the mesh's (not a crash, which may be the machine's).
+        outcome: ``decomposed`` (pieces), else why there are none.
+        failure: what happened, in words, when there are none ("timed out after 30 s",
+            "exceeded its memory ceiling of 2048 MB", "crashed (signal SIGSEGV: ...)",
+            "raised ValueError: ...").
         seconds: wall time of the worker.
         peak_mb: the worker's resident high-water mark, MiB: its own report when it exits by
             itself, else the last of the samples taken every :data:`POLL_S` (``/proc``).
     """
 
     pieces: list[tuple[np.ndarray, np.ndarray]] | None
+    outcome: WorkerOutcome
     failure: str
-    cacheable: bool
     seconds: float
     peak_mb: float
+
+    @property
+    def cacheable(self) -> bool:
+        """Whether the outcome is the mesh's: not a crash (which may be the machine's)."""
+        return self.outcome != "crashed"
 
 
 def default_cache_dir() -> Path:
@@ -175,24 +185,26 @@ def _decompose(vertices: np.ndarray, faces: np.ndarray, config: DecompositionCon
                     child.wait()
         seconds = time.perf_counter() - start
 
-        def failed(what: str, cacheable: bool = True) -> WorkerRun:
-            return WorkerRun(None, what, cacheable, seconds, peak_mb)
+        def failed(outcome: WorkerOutcome, what: str) -> WorkerRun:
+            return WorkerRun(None, outcome, what, seconds, peak_mb)
 
         if code is None:
-            return failed(f"timed out after {config.time_limit_s:g} s")
+            return failed("timed out", f"timed out after {config.time_limit_s:g} s")
         if (folder / "peak.json").is_file():  # its own last word: later than the last sample
             peak_mb = max(peak_mb, json.loads((folder / "peak.json").read_text())["peak_rss_mb"])
         text = (folder / "output.txt").read_text(errors="replace")
         if code == 0:
-            return WorkerRun(read_pieces(folder / "pieces.npz"), "", True, seconds, peak_mb)
+            return WorkerRun(read_pieces(folder / "pieces.npz"), "decomposed", "", seconds,
+                             peak_mb)
         if code == RAISED_EXIT:
             error = json.loads((folder / "error.json").read_text())["error"]
-            return failed(f"raised {error}")
+            return failed("raised", f"raised {error}")
     if code == MEMORY_EXIT or any(sign in text for sign in OUT_OF_MEMORY_TEXT):
-        return failed(f"exceeded its memory ceiling of {config.memory_limit_mb} MB")
+        return failed("memory ceiling",
+                      f"exceeded its memory ceiling of {config.memory_limit_mb} MB")
     how = f"signal {_signal_name(-code)}" if code < 0 else f"exit code {code}"
     last = text.strip().splitlines()[-1][:200] if text.strip() else "no output"
-    return failed(f"crashed ({how}: {last})", cacheable=False)
+    return failed("crashed", f"crashed ({how}: {last})")
 
 
 def _signal_name(number: int) -> str:

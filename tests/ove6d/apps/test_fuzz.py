@@ -5,10 +5,14 @@ from ove6d.apps.fuzz import FuzzConfig, run_fuzz
 
 
 def test_a_seeded_subset_of_malformed_inputs_gives_only_answers_and_clear_errors():
-    summary = run_fuzz(FuzzConfig(cases=330, seed=7), progress=False)
+    summary = run_fuzz(FuzzConfig(cases=360, seed=7), progress=False)
     assert summary["failures"] == []
     assert summary["totals"]["clear"] > 200  # most broken files are refused, by a message
     assert all(sum(counts.values()) == 30 for counts in summary["outcomes"].values())
+    # Onboarding ran CoACD workers (the seed and the meshes that still load), memory counted.
+    assert sum(summary["coacd_workers"].values()) > 1
+    assert 10 < summary["coacd_worker_peak_mb"] < 2048
+    assert "CoACD workers:" in fuzz.format_summary(summary)
 
 
 def test_the_harness_reports_tracebacks_and_hangs(monkeypatch):
