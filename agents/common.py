@@ -24,7 +24,11 @@ POSE_SOURCES: dict[str, PoseEstimationConfig] = {
     "gt": PoseEstimationConfig(pose_source="ground_truth"),
     "estimated": PoseEstimationConfig(estimate_all=True),
     "estimated-masks": PoseEstimationConfig(masks="moderate", estimate_all=True),
+    "estimated-predicted-masks": PoseEstimationConfig(masks="predicted", estimate_all=True),
 }
+"""The ``--poses`` choices: true poses; estimates from the simulator's visible masks, from
+those masks degraded (moderate), and from the segmenter's masks with the instances identified
+by OVE6D's verification."""
 
 
 def pose_config(poses: str, views: int | None = None, min_score: float | None = None

@@ -1,5 +1,6 @@
-"""Success rate of pick policies over seeded episodes, with ground-truth, estimated and
-estimated-from-degraded-mask poses, and the pose errors the policies saw.
+"""Success rate of pick policies over seeded episodes, with ground-truth poses and poses
+estimated from the simulator's masks, from degraded masks or from the segmenter's masks
+(``estimated-predicted-masks``), and the pose errors the policies saw.
 
 ``python -m agents.evaluate --policy scripted --policy outputs/agents/sac-estimated`` scores the
 scripted policy in both env modes and a policy trained by ``agents.train`` in the mode it was

@@ -1,6 +1,10 @@
 """Observation wrapper that puts perception between the simulator and the policy: the env's
 depth camera is rendered, the OVE6D estimator finds the target from the depth image and a mask,
-and the estimate replaces the ground-truth ``target_pose`` in the observation.
+and the estimate replaces the ground-truth ``target_pose`` in the observation. The mask is the
+simulator's visible mask (maybe degraded) or, with ``masks="predicted"``, the instance of the
+segmenter's (:mod:`ove6d.segmentation`) that OVE6D's verification picks for the target
+(:mod:`ove6d.identification`; the target alone competes for the instances, or every scene
+object with ``estimate_all``): no simulator id reaches the policy.
 
 Convention: poses in observations are the target's object frame in the table frame (metres,
 position + quaternion w, x, y, z), as in :mod:`envs.clutter_env`; the estimator works in the
@@ -34,13 +38,16 @@ from ove6d.cache import default_codebook_dir
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.config import check_fields
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
+from ove6d.identification import identify
 from ove6d.mesh import ObjectModel
 from ove6d.metrics import add_or_adds_error, rotation_error, translation_error
 from ove6d.network import OVE6DNet
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
+from ove6d.segmentation.segmenter import DEFAULT_SEGMENTER, InstanceSegmenter
 from ove6d.transforms import matrix_from_quat_wxyz
 
 PoseSource = Literal["estimate", "ground_truth"]
+MaskSource = Literal[MaskLevel, "predicted"]
 When = Literal["reset", "every_k", "on_demand"]
 INVALID_POSE = np.array([0, 0, 0, 1, 0, 0, 0], dtype=np.float32)
 MAX_POSE_AGE_STEPS = 1e6
@@ -54,7 +61,12 @@ class PoseEstimationConfig:
 
     pose_source: PoseSource = field(default="estimate", metadata={
         "help": "estimate (OVE6D) or ground_truth (same observation layout, for comparison)"})
-    masks: MaskLevel = field(default="gt", metadata={"help": "mask degradation level"})
+    masks: MaskSource = field(default="gt", metadata={
+        "help": "the simulator's visible masks at a degradation level, or predicted: the "
+                "segmenter's instances from the depth image, the target's found by OVE6D's "
+                "verification (ove6d.identification)"})
+    segmenter: str = field(default=DEFAULT_SEGMENTER, metadata={
+        "help": "with masks=predicted: segmenter weights, shipped name or file"})
     depth_noise: DepthNoiseLevel = field(default="none", metadata={"help": "depth noise level"})
     when: When = field(default="reset", metadata={
         "help": "estimate at reset only, every k steps, or on demand (request_estimate())"})
@@ -103,7 +115,10 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             "pose_valid": spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32),
             "pose_age_steps": spaces.Box(0.0, MAX_POSE_AGE_STEPS, shape=(1,), dtype=np.float32)})
         self._estimator: PoseEstimator | None = None
+        self._segmenter: InstanceSegmenter | None = None
         if self.config.pose_source == "estimate":
+            if self.config.masks == "predicted":
+                self._segmenter = InstanceSegmenter(self.config.segmenter)
             network, database = ensure_codebooks(base.scene.pool, self.config, progress)
             self._estimator = PoseEstimator(network, database, self.config.estimator)
             self._estimator.prepare([obj.name for obj in base.scene.pool])  # no cold first call
@@ -152,22 +167,41 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         frame = base.scene.render(full_masks=False)
         depth = apply_depth_noise(frame.depth_m, frame.camera, self.config.depth_noise, self._rng)
         k = base.target
-        masks = {i: degrade_mask(frame.mask_visible(i), self.config.masks, self._rng)
-                 for i in (range(len(base.scene.active)) if self.config.estimate_all else [k])}
+        ids = list(range(len(base.scene.active))) if self.config.estimate_all else [k]
         self.frame = replace(frame, depth_m=depth)
-        self.target_mask = masks[k]
         self._requested, self._age = False, 0
+        if self._segmenter is not None:
+            self._perceive_predicted(ids)
+            return
+        level = "gt" if self.config.masks == "predicted" else self.config.masks  # GT poses
+        masks = {i: degrade_mask(frame.mask_visible(i), level, self._rng) for i in ids}
+        self.target_mask = masks[k]
         if self._estimator is None:  # ground truth through the same layout
             R, t = base.scene.object_poses()
             self._pose = pose_vector(R[k], t[k])
             self._estimate_info = {"status": "ground_truth", "score": 1.0, "time_ms": 0.0}
             self.scene_poses = {i: (R[i], t[i]) for i in range(len(t))}
             return
-        ids = list(masks)
         results = self._estimator.estimate(depth, frame.camera,
                                            [(base.scene.objects[i].name, masks[i]) for i in ids])
-        estimates = dict(zip(ids, results))
-        target = estimates[k]
+        self._keep_estimates(dict(zip(ids, results)))
+
+    def _perceive_predicted(self, ids: list[int]) -> None:
+        """Masks from the segmenter; which instance is which object, by verification."""
+        base, frame = self.env.unwrapped, self.frame
+        labels = self._segmenter.segment(frame.depth_m, frame.camera).labels
+        found = identify(self._estimator, frame.depth_m, frame.camera, labels,
+                         [base.scene.objects[i].name for i in ids])
+        chosen = dict(zip(ids, found))
+        target = chosen[base.target]
+        self.target_mask = labels == target.label if target.label else \
+            np.zeros(frame.camera.shape, dtype=bool)
+        self._keep_estimates({i: a.estimate for i, a in chosen.items()})
+
+    def _keep_estimates(self, estimates: dict[int, PoseEstimate]) -> None:
+        """The target's pose for the observation, every valid pose for ``scene_poses``."""
+        base = self.env.unwrapped
+        target = estimates[base.target]
         self._pose = pose_vector(*self._to_table(target)) if target.ok else INVALID_POSE.copy()
         self._estimate_info = {"status": target.status, "score": float(target.score),
                                "time_ms": float(target.timings_ms.get("total", 0.0))}

@@ -229,6 +229,10 @@ def _demo(args: argparse.Namespace) -> int:
     print(f"ADD(-S) < 0.1·d: {sum(hits)}/{len(estimated)} objects at least "
           f"{config.min_visible:.0%} visible (ICP: {summary['estimator']['icp']}); scene settled "
           f"in {summary['settle_steps']} physics steps")
+    if config.masks == "predicted":
+        right = sum(o.get("instance_correct", False) for o in estimated)
+        print(f"masks predicted by the segmenter: the right instance chosen for {right}/"
+              f"{len(estimated)} objects (by OVE6D's verification)")
     out = Path(config.out_dir)
     print(f"wrote {out / 'overlay.png'}, {out / 'montage.png'} and {out / 'results.json'} in "
           f"{summary['seconds']:.1f} s")

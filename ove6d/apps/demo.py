@@ -2,8 +2,9 @@
 dense physical clutter on a MuJoCo table (they lean on, stack on and hide each other), seen by
 the LINEMOD camera; codebooks built (or reused)
 with the shipped weights; every visible object's pose estimated from the depth image and its
-visible mask; errors against simulator ground truth tabulated; an overlay of estimated and true
-outlines written.
+visible mask (``--masks predicted``: the segmenter's instance that OVE6D's verification picks);
+errors against simulator ground truth tabulated; an overlay of estimated and true outlines
+written.
 """
 
 from __future__ import annotations
@@ -24,10 +25,12 @@ from ove6d.camera import Camera
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.config import check_fields
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
+from ove6d.identification import identify
 from ove6d.metrics import add_or_adds_error, rotation_error, translation_error
 from ove6d.objects.library import make_object, split_keys
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 from ove6d.render import MeshRenderer
+from ove6d.segmentation.segmenter import DEFAULT_SEGMENTER, InstanceSegmenter
 from ove6d.visualize import colorize_labels, montage, pose_overlay
 
 
@@ -47,6 +50,11 @@ class DemoConfig:
         "help": "object split"})
     min_visible: float = field(default=0.1, metadata={
         "help": "estimate objects at least this visible (BOP's visib_fract)"})
+    masks: Literal["gt", "predicted"] = field(default="gt", metadata={
+        "help": "the simulator's visible masks, or the segmenter's instances with each "
+                "object's found by OVE6D's verification (ove6d.identification)"})
+    segmenter: str = field(default=DEFAULT_SEGMENTER, metadata={
+        "help": "with --masks predicted: segmenter weights, shipped name or file"})
     estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig(icp="after"))
     """The cascade's settings (ICP after selection by default)."""
 
@@ -79,11 +87,18 @@ def run_demo(config: DemoConfig) -> dict:
     for obj in tqdm(objects, desc="codebooks", unit="object"):
         database.ensure(network, obj, config.views, progress=True)
     targets = [k for k in range(len(objects)) if frame.visible_fraction[k] >= config.min_visible]
+    predicted = None
     with PoseEstimator(network, database, config.estimator) as estimator:
         estimator.prepare([objects[k].name for k in targets])
-        results = estimator.estimate(frame.depth_m, camera, [(objects[k].name,
-                                                              frame.mask_visible(k))
-                                                             for k in targets])
+        if config.masks == "predicted":
+            predicted = InstanceSegmenter(config.segmenter).segment(frame.depth_m, camera)
+            found = identify(estimator, frame.depth_m, camera, predicted.labels,
+                             [objects[k].name for k in targets])
+            results = [a.estimate for a in found]
+        else:
+            results = estimator.estimate(frame.depth_m, camera, [(objects[k].name,
+                                                                  frame.mask_visible(k))
+                                                                 for k in targets])
     estimated = dict(zip(targets, results))
     with MeshRenderer([o.mesh for o in objects], camera.width, camera.height) as renderer:
         overlay = pose_overlay(frame.depth_m, camera, renderer, [
@@ -91,12 +106,20 @@ def run_demo(config: DemoConfig) -> dict:
             for k, r in estimated.items()])
 
     rows = [_score(objects[k], estimated.get(k), frame, k) for k in range(len(objects))]
+    if predicted is not None:
+        for k, answer in zip(targets, found):
+            rows[k].update(instance=answer.label, instance_correct=bool(
+                answer.label and np.bincount(frame.labels[predicted.labels == answer.label],
+                                             minlength=k + 2).argmax() == k + 1))
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(out / "overlay.png"), overlay)
-    cv2.imwrite(str(out / "montage.png"), montage(
-        [overlay, colorize_labels(frame.labels, len(objects))],
-        ["estimated (magenta) vs true (green) outlines", "visible instance masks"]))
+    panels = [overlay, colorize_labels(frame.labels, len(objects))]
+    titles = ["estimated (magenta) vs true (green) outlines", "visible instance masks"]
+    if predicted is not None:
+        panels.append(colorize_labels(predicted.labels, predicted.count))
+        titles.append(f"predicted instances ({predicted.count}), what the estimator used")
+    cv2.imwrite(str(out / "montage.png"), montage(panels, titles))
     summary = {"config": asdict(config), "estimator": asdict(config.estimator),
                "camera_K": camera.K.tolist(), "weights": network.weights_id,
                "settle_steps": settle_steps, "objects": rows,

@@ -182,7 +182,7 @@ def train(config: SegTrainConfig) -> Path:
             step += 1
             views_done += config.batch
             for k, v in parts.items():
-                meter[k] = meter.get(k, 0.0) + float(v)
+                meter[k] = meter.get(k, 0.0) + float(v.detach())
             bar.update(1)
             now = time.perf_counter()
             if step % config.log_every == 0 or step == config.steps:
