@@ -183,12 +183,13 @@ def train(config: SegTrainConfig) -> Path:
             views_done += config.batch
             for k, v in parts.items():
                 meter[k] = meter.get(k, 0.0) + float(v.detach())
+            meter["steps"] = meter.get("steps", 0.0) + 1
             bar.update(1)
             now = time.perf_counter()
             if step % config.log_every == 0 or step == config.steps:
                 scores = (validate(model, val_views, config)
                           if step % config.val_every == 0 or step == config.steps else None)
-                count = step % config.log_every or config.log_every
+                count = meter.pop("steps")
                 log.write(step, previous_wall + now - start, lr,
                           {k: v / count for k, v in meter.items()},
                           views_done / max(now - start, 1e-9), scores, bar)

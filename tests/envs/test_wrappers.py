@@ -57,6 +57,23 @@ def test_estimated_pose_is_close_to_ground_truth_with_gt_masks_and_clean_depth(d
     env.close()
 
 
+def test_predicted_masks_find_the_target_without_the_simulator_ids(db_dir):
+    env = _wrapped(db_dir, masks="predicted", estimate_all=True)
+    found = 0
+    for seed in range(5):
+        observation, info = env.reset(seed=seed)
+        base = env.unwrapped
+        truth = base.scene.render(full_masks=False).mask_visible(base.target)
+        mask = env.target_mask
+        assert mask.shape == truth.shape and mask.dtype == bool
+        if info["pose_estimate"]["valid"]:  # the instance chosen is the target's
+            found += 1
+            assert (mask & truth).sum() > 0.5 * mask.sum()
+            assert info["pose_estimate"]["translation_error_m"] < 0.02
+    assert found >= 4
+    env.close()
+
+
 def test_ground_truth_source_passes_the_true_pose_through(db_dir):
     env = _wrapped(db_dir, pose_source="ground_truth")
     observation, info = env.reset(seed=1)

@@ -247,3 +247,31 @@ def test_a_pool_is_built_family_by_family_in_turn():
     order = [make.args for make in _objects_to_add(args)]
     assert len(order) == 30 and len({family for family, _ in order[:10]}) == 10
     assert sorted(order) == sorted(split_keys("test", 3))
+
+
+def test_segment_writes_labels_and_instances_and_refuses_millimetres(tmp_path, capsys):
+    from envs.scene import ClutterScene, clutter_config
+    from ove6d.camera import Camera
+    from ove6d.objects.library import make_object
+
+    objects = [make_object(f, s) for f, s in split_keys("test", 1)]
+    scene = ClutterScene(objects, clutter_config("light", pool_size=len(objects)),
+                         Camera.linemod())
+    try:
+        scene.reset(np.random.default_rng(5))
+        frame = scene.render(full_masks=False)
+    finally:
+        scene.close()
+    np.save(tmp_path / "depth.npy", frame.depth_m)
+    K = "572.4114,573.57043,325.2611,242.04899"
+    out = tmp_path / "labels.png"
+    code = main(["segment", "--depth", str(tmp_path / "depth.npy"), "--K", K,
+                 "--out-file", str(out)])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0 and summary["status"] == "ok" and len(summary["instances"]) >= 3
+    labels = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    assert labels.dtype == np.uint16 and labels.max() == len(summary["instances"])
+    assert json.loads(out.with_suffix(".json").read_text()) == summary
+    np.save(tmp_path / "depth_mm.npy", frame.depth_m * 1000)
+    assert main(["segment", "--depth", str(tmp_path / "depth_mm.npy"), "--K", K]) == 2
+    assert "millimetres" in capsys.readouterr().err

@@ -66,3 +66,28 @@ def test_the_bench_on_ray_scores_what_the_serial_bench_scores(tmp_path, ray_work
         for key in ("add_d", "mssd_d", "vsd_ar", "rotation_deg", "translation_mm"):
             np.testing.assert_allclose(float(row_b[key]), float(row_a[key]), rtol=1e-3,
                                        atol=1e-4, err_msg=f"{row_a['object']} {key}")
+
+
+@pytest.mark.parametrize("identity", ["verify", "overlap"])
+def test_the_bench_runs_on_predicted_masks_and_says_how_targets_were_identified(tmp_path,
+                                                                               identity):
+    config = BenchConfig(out_dir=str(tmp_path / "out"), db_dir=str(tmp_path.parent / "db"),
+                         quick=True, scenes=2, per_family=1, overlays=0, masks="predicted",
+                         identity=identity, methods=("ove6d", "centroid+icp"))
+    results = run_bench(config)
+    masks = results["masks"]
+    assert masks["source"] == "predicted" and masks["identity"] == identity
+    (by, summary), = masks["identity_rows"].items()
+    assert by == ("ove6d" if identity == "verify" else "overlap")
+    assert summary["targets"] == results["targets"] >= 4
+    if identity == "overlap":  # the right instance by definition, wherever one overlaps
+        assert summary["correct_of_segmented"] == 1.0
+    assert summary["segmented"] >= 0.75 * summary["targets"]
+    assert masks["segment_ms"]["median"] > 0
+    recall = results["methods"]["ove6d"]["all"]["add_recall"]
+    assert 0.0 <= recall <= 1.0
+
+
+def test_identity_by_verification_needs_an_ove6d_method():
+    with pytest.raises(ValueError, match="OVE6D method"):
+        BenchConfig(masks="predicted", methods=("centroid+icp",))
