@@ -8,7 +8,8 @@ objects, ``qpos``, ``qvel``). Entries are made lazily (the first time they are d
 at once (:meth:`SceneBank.fill`, ``python -m envs.scene_bank``), and every path goes through
 :meth:`ClutterScene.restore`, so an episode is the same whether its scene was settled now or
 read from disk. An entry read or settled once stays in memory (at most
-:data:`MEMORY_ENTRIES`, the oldest dropped first), so a warm bank's reset opens no file.
+:data:`MEMORY_BYTES` of arrays per bank, the oldest dropped first), so a warm bank's reset
+opens no file and a long run's memory stays bounded however many scenes it draws.
 
 Layout: ``cache_dir("scene_bank")/<key>/<seed>-<i>.npz``, the key a SHA-256 of everything the
 settled state depends on (the compiled model's bytes, the scene config, the MuJoCo version,
@@ -43,8 +44,12 @@ from ove6d.cache import cache_dir
 BANK_FORMAT = 3
 """Bumped whenever the way a scene is settled changes (old banks are then not read)."""
 MAX_SIZE = 1_000_000
-MEMORY_ENTRIES = 4096
-"""Entries a bank keeps in memory once read (a few kB each), so a reset reads no file."""
+MEMORY_BYTES = 4 * 2**20
+"""Bytes of entries (their arrays) a bank keeps in memory once read, so a reset reads no file:
+an entry is ``8 (nq + nv)`` bytes and a little more, 2.2 kB for the default light pool of 20
+objects (~1,900 entries kept), 3.3 kB for the bin pool of 30 (~1,250), more for larger user
+pools, whose entry count the byte limit scales down. A dropped entry is read from its file
+again when it is next drawn."""
 
 
 def bank_key(scene: ClutterScene) -> str:
@@ -87,7 +92,8 @@ class SceneBank:
         check_bank_arguments(size, seed)
         self.scene, self.size, self.seed = scene, int(size), int(seed)
         self.folder = Path(root or cache_dir("scene_bank")) / bank_key(scene)
-        self._memory: dict[int, SettledScene] = {}  # oldest first, at most MEMORY_ENTRIES
+        self._memory: dict[int, SettledScene] = {}  # oldest first, at most MEMORY_BYTES
+        self._memory_bytes = 0
 
     def path(self, index: int) -> Path:
         return self.folder / f"{self.seed}-{index}.npz"
@@ -130,12 +136,21 @@ class SceneBank:
         return settled
 
     def _remember(self, index: int, settled: SettledScene) -> None:
-        self._memory.pop(index, None)
-        if len(self._memory) >= MEMORY_ENTRIES:
-            del self._memory[next(iter(self._memory))]
+        """Keep ``settled`` in memory, dropping the oldest entries beyond
+        :data:`MEMORY_BYTES`."""
+        self._forget(index)
+        size = _entry_bytes(settled)
+        while self._memory and self._memory_bytes + size > MEMORY_BYTES:
+            self._forget(next(iter(self._memory)))
         for array in (settled.active, settled.qpos, settled.qvel):
             array.setflags(write=False)  # shared by every restore of this entry
         self._memory[index] = settled
+        self._memory_bytes += size
+
+    def _forget(self, index: int) -> None:
+        settled = self._memory.pop(index, None)
+        if settled is not None:
+            self._memory_bytes -= _entry_bytes(settled)
 
     # ------------------------------------------------------------------ files
     def _write(self, index: int, settled: SettledScene) -> None:
@@ -172,6 +187,11 @@ class SceneBank:
                 and arrays["settle_steps"].shape == ()):
             return None
         return SettledScene(active.astype(np.int64), qpos, qvel, int(arrays["settle_steps"]))
+
+
+def _entry_bytes(settled: SettledScene) -> int:
+    """Bytes of an entry's arrays."""
+    return settled.active.nbytes + settled.qpos.nbytes + settled.qvel.nbytes
 
 
 def main(argv: list[str] | None = None) -> int:

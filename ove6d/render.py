@@ -9,8 +9,11 @@ sits at the origin with its axes turned so that it looks along +z with image-dow
 every mesh hangs on a mocap body whose world pose is its object-to-camera pose; meshes not
 drawn in a frame are switched off through their geom group, so one renderer can hold many. Intrinsics are
 written into the model before each render, so one renderer serves any :class:`Camera` whose
-image fits the offscreen buffer. GL contexts are created once per image size and reused. A
-renderer is not thread-safe (a GL context belongs to one thread).
+image fits the offscreen buffer. A renderer holds one GL context, whatever the image sizes it
+is asked for: on Mesa's llvmpipe a context held ~17 MB of native memory, ~11 MB more for a
+960×720 offscreen buffer and 64 MB more for MuJoCo's default shadow map (which depth and
+segmentation passes never draw, :func:`measurement_renderer`). A renderer is not thread-safe
+(a GL context belongs to one thread).
 """
 
 from __future__ import annotations
@@ -67,7 +70,7 @@ class MeshRenderer:
         self._geom_ids = np.array([self.model.geom(f"mesh{i}").id for i in range(len(meshes))])
         self._geom_to_label = np.zeros(self.model.ngeom + 1, dtype=np.int32)
         self._geom_to_label[self._geom_ids] = np.arange(1, len(meshes) + 1)
-        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._renderer: _SizedRenderer | None = None  # one GL context for every image size
         self._option = mujoco.MjvOption()
         self._option.geomgroup[_HIDDEN_GROUP] = 0
 
@@ -140,10 +143,10 @@ class MeshRenderer:
         return out
 
     def close(self) -> None:
-        """Free the GL contexts."""
-        for renderer in self._renderers.values():
-            renderer.close()
-        self._renderers.clear()
+        """Free the GL context."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
 
     def __enter__(self) -> MeshRenderer:
         return self
@@ -169,26 +172,47 @@ class MeshRenderer:
                 f"{self.max_width}x{self.max_height}; create MeshRenderer(max_width=..., "
                 "max_height=...) large enough")
         configure_camera(self.model, 0, camera)
-        key = (camera.height, camera.width)
-        if key not in self._renderers:
-            self._renderers[key] = measurement_renderer(self.model, camera.height, camera.width)
-        return self._renderers[key]
+        if self._renderer is None:
+            self._renderer = measurement_renderer(self.model, camera.height, camera.width,
+                                                  _SizedRenderer)
+        self._renderer.resize(camera.height, camera.width)
+        return self._renderer
 
     def _depth(self, renderer: mujoco.Renderer, camera: Camera) -> np.ndarray:
         return render_depth(renderer, self.data, camera, 0, self._option)
 
 
-def measurement_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
-    """A ``mujoco.Renderer`` for depth and segmentation passes: its offscreen buffer has no
-    multisampling. Those passes read the very same pixels with or without it (tested), and
-    Mesa's llvmpipe draws a single-sample buffer about a third faster; colour images keep the
-    model's ``offsamples``."""
-    samples = model.vis.quality.offsamples
-    model.vis.quality.offsamples = 0  # read when the GL context is made
+class _SizedRenderer(mujoco.Renderer):
+    """A ``mujoco.Renderer`` whose image size can change (any size up to the model's offscreen
+    buffer): MuJoCo draws into and reads from the buffer's lower-left ``width`` × ``height``
+    rectangle, so one GL context serves every size. It sets the three attributes
+    ``mujoco.Renderer`` keeps the size in (tested against fresh renderers of each size)."""
+
+    def resize(self, height: int, width: int) -> None:
+        """Render ``height`` × ``width`` images from now on (pixels)."""
+        buffer = self._model.vis.global_
+        if not (1 <= width <= buffer.offwidth and 1 <= height <= buffer.offheight):
+            raise ValueError(f"image {width}x{height} does not fit the offscreen buffer "
+                             f"{buffer.offwidth}x{buffer.offheight}")
+        self._width, self._height = int(width), int(height)
+        self._rect = mujoco.MjrRect(0, 0, self._width, self._height)
+
+
+def measurement_renderer(model: mujoco.MjModel, height: int, width: int,
+                         kind: type[mujoco.Renderer] = mujoco.Renderer) -> mujoco.Renderer:
+    """A ``mujoco.Renderer`` (or subclass ``kind``) for depth and segmentation passes: its
+    offscreen buffer has no multisampling and its context no shadow map. Those passes read the
+    very same pixels either way (tested; they draw no lighting), Mesa's llvmpipe draws a
+    single-sample buffer about a third faster, and the shadow map (``shadowsize`` 4096: a
+    64 MB texture) is native memory every context would hold for nothing; colour images keep
+    the model's ``offsamples`` and ``shadowsize``."""
+    quality = model.vis.quality
+    samples, shadow = quality.offsamples, quality.shadowsize
+    quality.offsamples = quality.shadowsize = 0  # read when the GL context is made
     try:
-        return mujoco.Renderer(model, height, width)
+        return kind(model, height, width)
     finally:
-        model.vis.quality.offsamples = samples
+        quality.offsamples, quality.shadowsize = samples, shadow
 
 
 def configure_camera(model: mujoco.MjModel, camera_id: int, camera: Camera) -> None:

@@ -63,7 +63,9 @@ def test_damaged_or_foreign_entries_are_settled_again(scene, tmp_path):
 
 
 def test_entries_read_once_are_kept_in_bounded_memory(scene, tmp_path, monkeypatch):
-    monkeypatch.setattr(scene_bank, "MEMORY_ENTRIES", 2)
+    state_bytes = 8 * (scene.model.nq + scene.model.nv)
+    # two entries fit (4-5 objects: 32-40 bytes of indices each), three do not
+    monkeypatch.setattr(scene_bank, "MEMORY_BYTES", 2 * (state_bytes + 40))
     bank = SceneBank(scene, size=3, root=tmp_path)
     assert bank.fill() == 3
     first = bank.get(0)
@@ -72,6 +74,8 @@ def test_entries_read_once_are_kept_in_bounded_memory(scene, tmp_path, monkeypat
     bank.get(1)
     bank.get(2)  # the oldest kept entry (0) is dropped
     assert len(bank._memory) == 2
+    assert bank._memory_bytes == sum(e.qpos.nbytes + e.qvel.nbytes + e.active.nbytes
+                                     for e in bank._memory.values()) <= scene_bank.MEMORY_BYTES
     np.testing.assert_array_equal(bank.get(0).qpos, first.qpos)  # settled again
     assert bank.path(0).exists()
 

@@ -109,7 +109,8 @@ def test_depth_each_equals_batch_renders_through_each_camera(mug, rng):
 
 
 def test_depth_and_segmentation_need_no_multisampling(mug, rng):
-    """The measurement renderer's single-sample buffer reads the pixels a 4-sample one does."""
+    """The measurement renderer's single-sample buffer without a shadow map reads the pixels a
+    4-sample one with the model's shadow map does."""
     camera = Camera(160, 120, 150.0, 150.0, 79.5, 59.5)
     with MeshRenderer([mug.mesh], 160, 120) as meshes:
         meshes.render(camera, random_rotations(rng, 1), np.array([[0.0, 0.0, 0.3]]))
@@ -118,6 +119,7 @@ def test_depth_and_segmentation_need_no_multisampling(mug, rng):
         assert model.vis.quality.offsamples == 4
         single = measurement_renderer(model, 120, 160)
         assert model.vis.quality.offsamples == 4  # the model is left as it was
+        assert model.vis.quality.shadowsize == 4096
         multi = mujoco.Renderer(model, 120, 160)
         option = mujoco.MjvOption()
         depths = [render_depth(r, data, camera, 0, option) for r in (single, multi)]
@@ -159,3 +161,21 @@ def test_renderer_rejects_bad_requests(mug):
             renderer.render(small, np.eye(3)[None], np.array([[0, 0, 1.0]]), indices=[3])
     with pytest.raises(ValueError, match="at least one"):
         MeshRenderer([])
+
+
+def test_one_gl_context_renders_every_image_size_as_a_fresh_renderer_does(mug, rng):
+    """Windows of many sizes (a scene's silhouettes) share one GL context (a context per size,
+    ~90 MB of native memory each, grew a soak by hundreds of MB) and read the pixels a renderer
+    made for that size alone reads."""
+    R, t = random_rotations(rng, 1), np.array([[0.01, -0.02, 0.5]])
+    cameras = [Camera(w, h, 260.0, 250.0, w / 2 - 3.2, h / 2 + 1.7)
+               for w, h in ((256, 192), (64, 128), (160, 120), (128, 64))]
+    with MeshRenderer([mug.mesh], 256, 192) as shared:
+        frames = [shared.render(camera, R, t) for camera in cameras]
+        assert len([v for v in vars(shared).values() if isinstance(v, mujoco.Renderer)]) == 1
+        for camera, frame in zip(cameras, frames):
+            with MeshRenderer([mug.mesh], camera.width, camera.height) as alone:
+                fresh = alone.render(camera, R, t)
+            assert frame.depth_m.shape == camera.shape and frame.mask(0).sum() > 100
+            np.testing.assert_array_equal(frame.depth_m, fresh.depth_m)
+            np.testing.assert_array_equal(frame.labels, fresh.labels)
