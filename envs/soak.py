@@ -11,6 +11,15 @@ per environment and route, writes the summary as JSON to ``out_file`` (atomicall
 :data:`WRITE_EVERY` episodes while it runs) and exits with status 1 when anything that must
 never happen did. ``max_minutes`` bounds a run by time instead of episodes.
 
+Memory: the process's resident memory (``VmRSS``, MiB = 2**20 bytes) is sampled every
+``memory_every`` episodes, at the end of the warm-up and at the end (the summary's ``memory``,
+printed as a table); the run fails when it grew more than ``max_growth_mb`` from the end of the
+warm-up to its largest sample after it (:func:`memory_growth`). The warm-up is
+``memory_warmup`` episodes (100) but at most half the run's (a 60-episode run counts from
+episode 30), and never ends before every (env id, route) of the schedule has run once (making
+an env, its codebooks loaded, is not growth). A run cut short by ``max_minutes`` before its
+warm-up ended checks nothing.
+
 Convention: episode ``e`` runs on ``env_ids[e % len(env_ids)]``; its ``j = e // len(env_ids)``
 selects the route ``routes[j % len(routes)]``, or ``estimate`` when ``estimate_every`` divides
 ``j + 1``. Its seed (for ``reset`` and the action space) comes from ``SeedSequence([seed,
@@ -21,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import sys
 import time
 import traceback
@@ -53,6 +63,7 @@ COUNTS = ("episodes", "steps", "nonfinite_observations", "nonfinite_rewards",
 FAILURES = ("nonfinite_observations", "nonfinite_rewards", "outside_observation_space",
             "crashes", "unflagged_divergences", "untruncated_divergences")
 """The counts that must stay 0 (any of them above makes the exit status 1)."""
+MIB = 2**20
 
 
 @dataclass(frozen=True)
@@ -93,6 +104,15 @@ class SoakConfig:
     max_minutes: float = field(default=0.0, metadata={
         "help": "stop starting episodes after this many minutes (0: run them all)"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
+    memory_every: int = field(default=50, metadata={
+        "help": "episodes between two samples of resident memory (also sampled at the end of "
+                "the warm-up and of the run)"})
+    memory_warmup: int = field(default=100, metadata={
+        "help": "episodes before memory growth counts (at most half the run's; never before "
+                "every env id and route has run once)"})
+    max_growth_mb: float = field(default=50.0, metadata={
+        "help": "fail when resident memory grows more than this (MiB) from the end of the "
+                "warm-up to the end (0: no limit)"})
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -107,6 +127,12 @@ class SoakConfig:
             raise ValueError(f"max_minutes must be >= 0, got {self.max_minutes}")
         if self.views < 1:
             raise ValueError(f"views must be >= 1, got {self.views}")
+        if self.memory_every < 1 or self.memory_warmup < 0:
+            raise ValueError(f"memory_every must be >= 1 and memory_warmup >= 0, got "
+                             f"{self.memory_every}, {self.memory_warmup}")
+        if not self.max_growth_mb >= 0:
+            raise ValueError(f"max_growth_mb must be >= 0 (0: no limit), got "
+                             f"{self.max_growth_mb}")
         if not self.env_ids or not self.routes:
             raise ValueError("env_ids and routes must name at least one each")
         if not self.out_file:
@@ -128,6 +154,15 @@ class SoakConfig:
             out.append((self.env_ids[e % len(self.env_ids)],
                         "estimate" if estimated else self.routes[j % len(self.routes)], seed))
         return out
+
+    def warmup_episodes(self) -> int:
+        """Episodes of the memory warm-up (see the module docstring): ``memory_warmup``, at most
+        half the episodes, at least up to the first episode of the schedule's last new (env id,
+        route)."""
+        first: dict[tuple[str, str], int] = {}
+        for e, (env_id, route, _) in enumerate(self.schedule()):
+            first.setdefault((env_id, route), e)
+        return max(min(self.memory_warmup, self.episodes // 2), max(first.values()) + 1)
 
 
 class _Envs:
@@ -209,11 +244,66 @@ def run_episode(env: gym.Env, seed: int, steps: int) -> dict:
     return counts
 
 
+def resident_mb() -> float:
+    """This process's resident memory now (MiB): ``VmRSS`` from ``/proc/self/status``; where
+    there is no ``/proc`` (macOS), the peak so far (``getrusage``)."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) * 1024 / MIB
+    except OSError:
+        pass
+    return peak_resident_mb()
+
+
+def peak_resident_mb() -> float:
+    """This process's peak resident memory so far (MiB; ``ru_maxrss``: KiB on Linux, bytes on
+    macOS)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / MIB if sys.platform == "darwin" else peak * 1024 / MIB
+
+
+def memory_growth(samples: list[tuple[int, float]], warmup: int, max_growth_mb: float) -> dict:
+    """Resident-memory growth after the warm-up, and whether it stays within the limit.
+
+    Args:
+        samples: ``(episodes done, resident MiB)`` in increasing episode order.
+        warmup: episodes of the warm-up; growth counts from the last sample at or before it.
+        max_growth_mb: the most growth allowed (MiB); 0: no limit.
+
+    Returns:
+        ``from_episode`` / ``from_rss_mb`` (the sample growth counts from), ``peak_rss_mb`` (the
+        largest sample after it; ``from_rss_mb`` when none), ``growth_mb`` (their difference,
+        negative when memory fell), ``max_growth_mb`` and ``ok``.
+
+    Raises:
+        ValueError: no sample at or before ``warmup``, episodes not increasing, a negative
+            limit.
+    """
+    episodes = [e for e, _ in samples]
+    if any(b <= a for a, b in zip(episodes, episodes[1:])):
+        raise ValueError(f"memory samples must have increasing episodes, got {episodes}")
+    if not max_growth_mb >= 0:
+        raise ValueError(f"max_growth_mb must be >= 0 (0: no limit), got {max_growth_mb}")
+    before = [(e, rss) for e, rss in samples if e <= warmup]
+    if not before:
+        raise ValueError(f"no memory sample at or before the warm-up's end (episode {warmup})")
+    start, start_mb = before[-1]
+    peak = max((rss for e, rss in samples if e > warmup), default=start_mb)
+    growth = peak - start_mb
+    return {"from_episode": start, "from_rss_mb": start_mb, "peak_rss_mb": peak,
+            "growth_mb": growth, "max_growth_mb": max_growth_mb,
+            "ok": not max_growth_mb or growth <= max_growth_mb}
+
+
 def soak(config: SoakConfig) -> dict:
     """Run the soak (see the module docstring); the summary, also written to
     ``config.out_file`` (every :data:`WRITE_EVERY` episodes while it runs, and at the end)."""
     rows: dict[tuple[str, str], dict] = {}
     crashes: list[dict] = []
+    memory: list[tuple[int, float]] = []
+    warmup = config.warmup_episodes()
     made = _Envs(config)
     start = time.perf_counter()
     schedule = config.schedule()
@@ -241,30 +331,44 @@ def soak(config: SoakConfig) -> dict:
             row["episodes"] += 1
             for key, value in counts.items():
                 row[key] += value
-            bar.set_postfix({k.split("_")[0]: sum(r[k] for r in rows.values())
-                             for k in ("crashes", "nonfinite_observations",
-                                       "unflagged_divergences")}, refresh=False)
+            if (e + 1) % config.memory_every == 0 or e + 1 in (warmup, len(schedule)):
+                memory.append((e + 1, resident_mb()))
+            bar.set_postfix({**{k.split("_")[0]: sum(r[k] for r in rows.values())
+                                for k in ("crashes", "nonfinite_observations",
+                                          "unflagged_divergences")},
+                             "rss_mb": round(memory[-1][1]) if memory else None}, refresh=False)
             if (e + 1) % WRITE_EVERY == 0 and e + 1 < len(schedule):
-                _write(config, _summary(config, rows, crashes, start, finished=False))
+                _write(config, _summary(config, rows, crashes, memory, start, finished=False))
     finally:
         bar.close()
+        if rows and (not memory or memory[-1][0] < sum(r["episodes"] for r in rows.values())):
+            memory.append((sum(r["episodes"] for r in rows.values()), resident_mb()))  # cut short
         made.close()
-    summary = _summary(config, rows, crashes, start, finished=True)
+    summary = _summary(config, rows, crashes, memory, start, finished=True)
     _write(config, summary)
     return summary
 
 
-def _summary(config: SoakConfig, rows: dict, crashes: list[dict], start: float,
-             finished: bool) -> dict:
-    """``rows`` (per env id and route) with their per-episode time, totals and the verdict:
-    ``ok`` when every count of :data:`FAILURES` is 0; ``finished`` False while it runs."""
+def _summary(config: SoakConfig, rows: dict, crashes: list[dict],
+             memory: list[tuple[int, float]], start: float, finished: bool) -> dict:
+    """``rows`` (per env id and route) with their per-episode time, totals, the memory samples
+    and the verdict: ``ok`` when every count of :data:`FAILURES` is 0 and, once the run is past
+    its warm-up, memory grew no more than ``max_growth_mb``; ``finished`` False while it runs."""
     table = [{**row, "seconds_per_episode": row["seconds"] / max(row["episodes"], 1)}
              for row in rows.values()]
     totals = {key: sum(r[key] for r in table) for key in COUNTS}
+    warmup = config.warmup_episodes()
+    growth = memory_growth(memory, warmup, config.max_growth_mb) \
+        if memory and memory[-1][0] >= warmup else None
+    peak = max([peak_resident_mb(), *(rss for _, rss in memory)])  # Linux's peak is coarse
+    memory_report = {"warmup_episodes": warmup, "peak_rss_mb": peak,
+                     "samples": [{"episode": e, "rss_mb": rss} for e, rss in memory],
+                     "growth": growth}
     return {"config": asdict(config), "finished": finished,
             "stopped_at_time_limit": finished and totals["episodes"] < config.episodes,
             "rows": table, "totals": totals, "crash_examples": list(crashes),
-            "seconds": time.perf_counter() - start, "ok": not any(totals[k] for k in FAILURES)}
+            "memory": memory_report, "seconds": time.perf_counter() - start,
+            "ok": not any(totals[k] for k in FAILURES) and (growth is None or growth["ok"])}
 
 
 def _write(config: SoakConfig, summary: dict) -> None:
@@ -310,6 +414,25 @@ def format_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def format_memory(summary: dict) -> str:
+    """The memory samples as a Markdown table and a line on the growth after the warm-up."""
+    memory = summary["memory"]
+    lines = ["| episode | resident MiB |", "| ---: | ---: |"]
+    lines += [f"| {s['episode']} | {s['rss_mb']:.0f} |" for s in memory["samples"]]
+    growth = memory["growth"]
+    if growth is None:
+        lines.append(f"memory growth not checked: the run ended before its "
+                     f"{memory['warmup_episodes']}-episode warm-up")
+    else:
+        limit = f"limit {growth['max_growth_mb']:g}" if growth["max_growth_mb"] else "no limit"
+        lines.append(f"memory growth after episode {growth['from_episode']}: "
+                     f"{growth['growth_mb']:+.0f} MiB ({growth['from_rss_mb']:.0f} -> "
+                     f"{growth['peak_rss_mb']:.0f}; {limit}): "
+                     f"{'ok' if growth['ok'] else 'TOO MUCH'}; peak "
+                     f"{memory['peak_rss_mb']:.0f} MiB")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m envs.soak", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -331,6 +454,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if not any(counts.get(k) for k in FAILURES) else 1
     summary = soak(config)
     print(format_table(summary))
+    print(format_memory(summary))
     for crash in summary["crash_examples"]:
         print(f"crash in episode {crash['episode']} ({crash['env']}, {crash['route']}, seed "
               f"{crash['seed']}): {crash['error']}")

@@ -12,7 +12,15 @@ from envs import soak as soak_module
 from envs.clutter_env import ClutterEnv
 from envs.pick_v0 import ClutterPickEnv
 from envs.scene import ClutterScene
-from envs.soak import FAILURES, SoakConfig, format_table, main, soak
+from envs.soak import (
+    FAILURES,
+    SoakConfig,
+    format_memory,
+    format_table,
+    main,
+    memory_growth,
+    soak,
+)
 
 SMALL = {"per_family": 1, "objects_min": 2, "objects_max": 4, "settle_max_steps": 300,
          "estimate_every": 0, "progress": False}
@@ -103,3 +111,62 @@ def test_the_schedule_alternates_ids_cycles_routes_and_replays_an_episode_alone(
     assert SoakConfig(episodes=20, estimate_every=3).schedule()[:8] == schedule  # a longer run
     assert soak_module.replay(config, 2) == soak_module.replay(config, 2)
     assert main(["--episodes", "8", "--steps", "2", "--replay", "1", *SMALL_ARGS]) == 0
+
+
+def test_resident_memory_is_sampled_every_n_episodes_and_reported(tmp_path):
+    config = SoakConfig(episodes=7, steps=2, env_ids=("OVE6D/ClutterPick-v0",), routes=("env",),
+                        memory_every=2, out_file=str(tmp_path / "soak.json"), **SMALL)
+    assert config.warmup_episodes() == 3  # half of a run shorter than memory_warmup
+    summary = soak(config)
+    memory = summary["memory"]
+    assert [s["episode"] for s in memory["samples"]] == [2, 3, 4, 6, 7]
+    assert all(s["rss_mb"] > 50 for s in memory["samples"])  # an interpreter with MuJoCo
+    assert memory["peak_rss_mb"] >= max(s["rss_mb"] for s in memory["samples"])
+    growth = memory["growth"]
+    assert growth["from_episode"] == 3 and growth["max_growth_mb"] == 50.0
+    assert summary["ok"] == growth["ok"]
+    assert json.loads((tmp_path / "soak.json").read_text())["memory"] == memory
+    table = format_memory(summary)
+    assert table.startswith("| episode | resident MiB |") and "| 7 |" in table
+    assert "memory growth after episode 3" in table
+
+
+def test_memory_growth_after_the_warm_up_beyond_the_limit_fails():
+    flat = [(10, 900.0), (100, 1300.0), (150, 1310.0), (200, 1320.0)]
+    check = memory_growth(flat, 100, 50.0)  # what the warm-up grew does not count
+    assert check["ok"] and check["from_rss_mb"] == 1300.0 and check["growth_mb"] == 20.0
+    growing = [(100, 1300.0), (150, 1349.0), (200, 1351.0), (250, 1340.0)]
+    check = memory_growth(growing, 100, 50.0)  # the peak after the warm-up counts, not the end
+    assert not check["ok"] and check["peak_rss_mb"] == 1351.0 and check["growth_mb"] == 51.0
+    assert memory_growth(growing, 100, 0.0)["ok"]  # no limit
+    assert memory_growth(growing, 120, 50.0)["from_episode"] == 100  # the last sample before
+    assert memory_growth([(5, 700.0)], 5, 50.0)["growth_mb"] == 0.0
+    with pytest.raises(ValueError, match="warm-up"):
+        memory_growth(growing, 50, 50.0)
+    with pytest.raises(ValueError, match="increasing"):
+        memory_growth([(100, 1.0), (100, 2.0)], 100, 50.0)
+    with pytest.raises(ValueError, match="max_growth_mb"):
+        memory_growth(flat, 100, -1.0)
+
+
+def test_the_warm_up_waits_for_every_env_and_route_and_the_limit_is_configurable(tmp_path,
+                                                                                 monkeypatch,
+                                                                                 capsys):
+    assert SoakConfig(episodes=1000).warmup_episodes() == 100
+    assert SoakConfig(episodes=40, estimate_every=0).warmup_episodes() == 20
+    assert SoakConfig(episodes=30, estimate_every=10).warmup_episodes() == 20  # estimate: 18, 19
+    with pytest.raises(ValueError, match="max_growth_mb"):
+        SoakConfig(max_growth_mb=-1.0)
+    with pytest.raises(ValueError, match="memory_every"):
+        SoakConfig(memory_every=0)
+    readings = iter(range(1000, 100000, 30))  # 30 MiB more at every sample
+    monkeypatch.setattr(soak_module, "resident_mb", lambda: float(next(readings)))
+    args = ["--episodes", "4", "--steps", "1", "--env-ids", "OVE6D/ClutterPick-v0", "--routes",
+            "env", "--estimate-every", "0", "--memory-every", "1", "--out-file",
+            str(tmp_path / "soak.json"), *SMALL_ARGS]
+    assert main([*args, "--max-growth-mb", "100"]) == 0  # 2 -> 4: +60
+    assert main([*args, "--max-growth-mb", "50"]) == 1
+    summary = json.loads((tmp_path / "soak.json").read_text())
+    assert not summary["ok"] and summary["totals"]["crashes"] == 0
+    assert summary["memory"]["growth"]["growth_mb"] == 60.0
+    assert "TOO MUCH" in capsys.readouterr().out
