@@ -11,7 +11,9 @@ import functools
 import hashlib
 import json
 import shutil
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 from safetensors.torch import load_file, save_file
 
@@ -19,6 +21,7 @@ from ove6d.network import NetworkConfig, OVE6DNet
 
 WEIGHTS_DIR = Path(__file__).parent / "weights"
 DEFAULT_WEIGHTS = "ove6d-cpu"
+T = TypeVar("T")
 
 
 def weights_path(name: str = DEFAULT_WEIGHTS) -> Path:
@@ -43,16 +46,25 @@ def load_network(path: str | Path) -> OVE6DNet:
     Raises:
         FileNotFoundError: weights or config missing. ValueError: config or tensors mismatch.
     """
+    return load_weights(path, lambda network: OVE6DNet(NetworkConfig(**network)))
+
+
+def load_weights(path: str | Path, build: Callable[[dict], T]) -> T:
+    """A model made by ``build(config["network"])`` from the ``.json`` beside a
+    ``.safetensors`` file, its tensors loaded and checked, in eval mode, with ``weights_id``.
+
+    Raises:
+        FileNotFoundError: weights or config missing. ValueError: a config ``build`` refuses,
+        an unreadable file, tensors that do not fit, NaN or inf.
+    """
     path = Path(path)
     meta_path = path.with_suffix(".json")
     if not meta_path.is_file():
         raise FileNotFoundError(f"{path}: config {meta_path.name} is missing beside the weights")
     try:
-        meta = json.loads(meta_path.read_text())
-        config = NetworkConfig(**meta["network"])
+        model = build(json.loads(meta_path.read_text())["network"])
     except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{meta_path}: not a network config ({exc})") from exc
-    model = OVE6DNet(config)
     try:
         tensors = load_file(path)
     except Exception as exc:  # safetensors' own error type: truncated, not safetensors
@@ -75,15 +87,14 @@ def load_pretrained(name: str = DEFAULT_WEIGHTS) -> OVE6DNet:
 
 
 def export_run(run_dir: str | Path, name: str, out_dir: str | Path = WEIGHTS_DIR) -> Path:
-    """Copy a training run's weights (model only), config and log into ``out_dir/name.*``."""
+    """Copy a training run's weights (model only), config and log into ``out_dir/name.*``: a
+    ``ove6d train`` run or a ``ove6d seg-train`` one (whatever configs its state holds)."""
     run = Path(run_dir)
     state = json.loads((run / "state.json").read_text())
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     save_file(load_file(run / "model.safetensors"), out / f"{name}.safetensors")
-    meta = {"network": state["network"], "step": state["step"], "train": state["train"],
-            "triplets": state["triplets"], "augment": state["augment"],
-            "train_wall_s": state["wall_s"]}
+    meta = {**{k: v for k, v in state.items() if k != "wall_s"}, "train_wall_s": state["wall_s"]}
     (out / f"{name}.json").write_text(json.dumps(meta, indent=2))
     shutil.copyfile(run / "train_log.csv", out / f"{name}_train_log.csv")
     return out / f"{name}.safetensors"

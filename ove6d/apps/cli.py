@@ -161,13 +161,6 @@ def _add_depth_arguments(parser: argparse.ArgumentParser) -> None:
                         help="'fx,fy,cx,cy' or a JSON file with K or fx, fy, cx, cy")
 
 
-def _seg_export_parser(parser: argparse.ArgumentParser) -> Handler:
-    parser.add_argument("--run", required=True, help="seg-train run folder")
-    parser.add_argument("--name", required=True, help="weights name, e.g. segmenter-cpu")
-    parser.add_argument("--out-dir", default=None, help="destination (default: the package)")
-    return _seg_export
-
-
 def _estimate_parser(parser: argparse.ArgumentParser) -> Handler:
     from ove6d.estimator import EstimatorConfig
 
@@ -499,15 +492,6 @@ def _seg_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _seg_export(args: argparse.Namespace) -> int:
-    from ove6d.pretrained import WEIGHTS_DIR
-    from ove6d.segmentation.segmenter import export_segmenter
-
-    path = export_segmenter(args.run, args.name, args.out_dir or WEIGHTS_DIR)
-    print(f"wrote {path} with its .json config and training log")
-    return 0
-
-
 def _seg_eval(args: argparse.Namespace) -> int:
     from ove6d.apps.seg_eval import SegEvalConfig, evaluate
 
@@ -580,7 +564,8 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Handler]]] = 
     "eval-net": ("score network weights against baselines; viewpoint retrieval, in-plane and "
                  "verification accuracy on unseen objects, see ove6d/apps/eval_net.py",
                  _config_parser("ove6d.apps.eval_net:EvalNetConfig", _eval_net)),
-    "export-weights": ("copy a training run's weights into a folder (default: the package)",
+    "export-weights": ("copy a training run's weights into a folder (default: the package); "
+                       "an ove6d train or an ove6d seg-train run",
                        _export_weights_parser),
     "segment": ("instance masks from a depth image and K (label PNG + JSON); class-agnostic, "
                 "depth only, see ove6d/segmentation", _segment_parser),
@@ -588,8 +573,6 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Handler]]] = 
                     _config_parser("ove6d.apps.seg_datagen:SegDatagenConfig", _seg_datagen)),
     "seg-train": ("train the instance segmenter on seg-datagen shards; resumes a run folder",
                   _config_parser("ove6d.segmentation.training:SegTrainConfig", _seg_train)),
-    "seg-export": ("copy a seg-train run's weights into a folder (default: the package)",
-                   _seg_export_parser),
     "seg-eval": ("score instance masks from depth as UOIS does; the segmenter and the classical "
                  "peer on the bench's clutter frames, see ove6d/apps/seg_eval.py",
                  _config_parser("ove6d.apps.seg_eval:SegEvalConfig", _seg_eval)),

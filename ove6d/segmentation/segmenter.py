@@ -12,8 +12,6 @@ Convention: depth is z-depth in metres (0, NaN, inf = no reading); labels 0 = no
 
 from __future__ import annotations
 
-import json
-import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,10 +19,9 @@ from typing import Literal
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
 
 from ove6d.camera import Camera
-from ove6d.pretrained import WEIGHTS_DIR, weights_id
+from ove6d.pretrained import WEIGHTS_DIR, load_weights
 from ove6d.segmentation.features import (
     MIN_VALID_FRACTION,
     geometry_channels,
@@ -66,7 +63,7 @@ class Segmentation:
 
 def load_segmenter(name: str = DEFAULT_SEGMENTER) -> SegNet:
     """Segmentation network from shipped weights ``name`` or a ``.safetensors`` path (its
-    ``.json`` config beside it), in eval mode.
+    ``.json`` config beside it), in eval mode. Exported from a run by ``ove6d export-weights``.
 
     Raises:
         FileNotFoundError: weights or config missing. ValueError: unreadable or mismatched.
@@ -77,41 +74,8 @@ def load_segmenter(name: str = DEFAULT_SEGMENTER) -> SegNet:
     if not path.is_file():
         shipped = sorted(p.stem for p in WEIGHTS_DIR.glob("segmenter*.safetensors"))
         raise FileNotFoundError(f"no segmenter weights {name!r} ({path}); shipped: {shipped}")
-    meta_path = path.with_suffix(".json")
-    try:
-        meta = json.loads(meta_path.read_text())
-        network = meta["network"]
-        config = SegNetConfig(width_px=network["width_px"], channels=tuple(network["channels"]))
-    except FileNotFoundError:
-        raise
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"{meta_path}: not a segmenter config ({exc})") from exc
-    model = SegNet(config)
-    try:
-        tensors = load_file(path)
-        model.load_state_dict(tensors)
-    except Exception as exc:  # safetensors' own error types, or tensors that do not fit
-        raise ValueError(f"{path}: not weights of the network in {meta_path.name} ({exc})") \
-            from exc
-    if not all(bool(t.isfinite().all()) for t in tensors.values() if t.is_floating_point()):
-        raise ValueError(f"{path}: weights hold NaN or inf")
-    model.eval()
-    model.weights_id = weights_id(path)
-    return model
-
-
-def export_segmenter(run_dir: str | Path, name: str, out_dir: str | Path = WEIGHTS_DIR) -> Path:
-    """Copy a ``seg-train`` run's model, config and log into ``out_dir/name.*``."""
-    run = Path(run_dir)
-    state = json.loads((run / "state.json").read_text())
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    save_file(load_file(run / "model.safetensors"), out / f"{name}.safetensors")
-    meta = {"network": state["network"], "step": state["step"], "train": state["train"],
-            "train_wall_s": state["wall_s"]}
-    (out / f"{name}.json").write_text(json.dumps(meta, indent=2))
-    shutil.copyfile(run / "train_log.csv", out / f"{name}_train_log.csv")
-    return out / f"{name}.safetensors"
+    return load_weights(path, lambda network: SegNet(SegNetConfig(
+        width_px=network["width_px"], channels=tuple(network["channels"]))))
 
 
 class InstanceSegmenter:

@@ -65,8 +65,8 @@ def test_weights_that_are_missing_or_damaged_are_refused(tmp_path):
     bad = tmp_path / "bad.safetensors"
     bad.write_bytes(b"not safetensors at all")
     (tmp_path / "bad.json").write_text('{"network": {"width_px": 160, "channels": [16, 32, 48, 64]}}')
-    with pytest.raises(ValueError, match="not weights"):
+    with pytest.raises(ValueError, match="not a readable"):
         load_segmenter(str(bad))
     (tmp_path / "bad.json").write_text("{}")
-    with pytest.raises(ValueError, match="not a segmenter config"):
+    with pytest.raises(ValueError, match="not a network config"):
         load_segmenter(str(bad))
