@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +47,8 @@ def decompose(folder: Path) -> None:
     write_pieces(folder / "pieces.npz", pieces)
 
 
-def write_pieces(path: str | Path, pieces, compress: bool = False) -> None:
+def write_pieces(path: str | Path, pieces: Iterable[Sequence[np.ndarray]],
+                 compress: bool = False) -> None:
     """Save ``[(vertices (V, 3) m, faces (F, 3)), ...]`` as ``.npz``: ``count``, ``v0``, ``f0``, ..."""
     arrays = {}
     for i, (v, f) in enumerate(pieces):

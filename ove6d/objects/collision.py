@@ -181,12 +181,13 @@ def _hulls_of_parts(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
         points = vertices[used & (labels == label)]
         if len(points) < 4:
             continue
-        try:
-            hull = trimesh.convex.convex_hull(points)
-        except QhullError:  # a flat part
+        spread = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+        if spread[2] <= 1e-9 * spread[0]:  # a flat part: no volume to collide with
             continue
-        if hull.volume > 0:
-            hulls.append(hull)
+        try:
+            hulls.append(trimesh.convex.convex_hull(points))
+        except QhullError:  # nearly flat after all
+            continue
     return hulls
 
 

@@ -144,3 +144,12 @@ def test_a_script_without_a_main_guard_gets_coacd_pieces_and_runs_once(tmp_path)
     assert done.stdout.count("top-level code ran") == 1
     assert "CoACD" not in done.stderr  # no fallback warning
     assert int(done.stdout.split("pieces")[1]) >= 2  # CoACD's pieces of the L, not one hull
+
+
+def test_the_hulls_of_the_parts_ignore_duplicate_faces_and_flat_parts():
+    box = trimesh.creation.box((0.02, 0.02, 0.02))
+    flat = trimesh.Trimesh([[0.1, 0, 0], [0.2, 0, 0], [0.1, 0.1, 0], [0.2, 0.1, 0]],
+                           [[0, 1, 2], [1, 3, 2]])
+    twice = trimesh.Trimesh(box.vertices, np.concatenate([box.faces, box.faces]), process=False)
+    hulls = collision._hulls_of_parts(trimesh.util.concatenate([twice, flat]))
+    assert len(hulls) == 1 and hulls[0].volume == pytest.approx(box.volume)
