@@ -163,6 +163,7 @@ class _Meter(logging.Handler):
 def measure_mesh(path: str, config: OnboardingBenchConfig) -> dict:
     """The steps of the module docstring on one mesh file (mm); the row (steps not reached are
     absent; ``error`` names the step that raised and the message)."""
+    # Imported here, in the mesh's own process: the parent never loads torch or GL.
     from ove6d.camera import Camera
     from ove6d.codebook import build_codebook
     from ove6d.estimator import PoseEstimator
