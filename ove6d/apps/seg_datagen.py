@@ -1,7 +1,7 @@
 """``ove6d seg-datagen``: segmentation training shards from settled MuJoCo clutter scenes.
 
-Shard k settles one scene of the preset ``clutters[k % len(clutters)]`` with a pool drawn from
-the training split of the chosen families (the test split and the held-out families stay
+Shard k settles one scene of a preset drawn from ``clutters`` with a pool drawn from the
+training split of the chosen families (the test split and the held-out families stay
 unseen), through a camera whose intrinsics are the LINEMOD camera's jittered, and renders
 ``cameras`` random views of it; each view gets a sensor noise level drawn from ``noise``.
 Everything comes from ``default_rng([seed, k])``, so shards are resumable (those on disk are
@@ -36,9 +36,9 @@ PRINCIPAL_JITTER_PX = 15.0
 @dataclass(frozen=True)
 class SegDatagenConfig:
     out_dir: str = field(default="data/segmentation", metadata={"help": "output folder"})
-    batches: int = field(default=600, metadata={
+    batches: int = field(default=300, metadata={
         "help": "number of shards (one settled scene each)"})
-    cameras: int = field(default=8, metadata={"help": "views of each scene"})
+    cameras: int = field(default=24, metadata={"help": "views of each scene"})
     width_px: int = field(default=160, metadata={"help": "working width the views are kept at"})
     per_family: int = field(default=10, metadata={"help": "train-split objects a family"})
     families: FamilySet = field(default="network", metadata={

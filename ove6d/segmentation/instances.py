@@ -103,11 +103,17 @@ def group_instances(maps: torch.Tensor, out_shape: tuple[int, int], config: Grou
     maps = maps.float()
     probability = torch.sigmoid(maps[0])
     heat = maps[1] * (probability > config.foreground)
-    pooled = F.max_pool2d(heat[None, None], config.nms_px, stride=1,
+    # A centre between pixels gives 2-4 equal maxima: a ramp far below any real difference
+    # makes every value distinct, so the max-pool keeps one of them.
+    ramp = torch.arange(h * w, dtype=torch.float64).reshape(h, w) * 1e-12  # float64: distinct
+    ranked = heat.double() + ramp
+    pooled = F.max_pool2d(ranked[None, None], config.nms_px, stride=1,
                           padding=config.nms_px // 2)[0, 0]
-    peaks = (heat == pooled) & (heat >= config.centre_min)
+    peaks = (ranked == pooled) & (heat >= config.centre_min)
     rows, cols = torch.nonzero(peaks, as_tuple=True)
-    rows, cols, peak_values = _suppress_ties(rows, cols, heat[rows, cols], config)
+    order = torch.argsort(heat[rows, cols], descending=True, stable=True)[: config.centres_max]
+    rows, cols = rows[order], cols[order]
+    peak_values = heat[rows, cols]
     labels = np.zeros((H, W), dtype=np.int32)
     if len(rows) == 0:
         return labels, np.zeros(0, dtype=np.float32)
@@ -134,19 +140,3 @@ def group_instances(maps: torch.Tensor, out_shape: tuple[int, int], config: Grou
     labels[v.numpy(), u.numpy()] = new_label[member + 1]
     return labels, scores[np.array(ranked, dtype=np.int64)].astype(np.float32)
 
-
-def _suppress_ties(rows: torch.Tensor, cols: torch.Tensor, values: torch.Tensor,
-                   config: GroupingConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The strongest peaks, at most ``centres_max``, none within the suppression window of a
-    stronger one: a plateau (a centre between pixels gives 2-4 equal maxima) keeps one."""
-    order = torch.argsort(values, descending=True, stable=True)
-    reach = config.nms_px // 2
-    kept: list[int] = []
-    for i in order.tolist():
-        if all(max(abs(int(rows[i]) - int(rows[j])), abs(int(cols[i]) - int(cols[j]))) > reach
-               for j in kept):
-            kept.append(i)
-            if len(kept) == config.centres_max:
-                break
-    index = torch.tensor(kept, dtype=torch.long)
-    return rows[index], cols[index], values[index]

@@ -47,7 +47,7 @@ class SegTrainConfig:
     out_dir: str = field(default="runs/segmenter", metadata={
         "help": "run folder (resumed if present)"})
     data: str = field(default="data/segmentation", metadata={"help": "seg-datagen folder"})
-    steps: int = field(default=8000, metadata={"help": "optimizer steps (cosine schedule length)"})
+    steps: int = field(default=2800, metadata={"help": "optimizer steps (cosine schedule length)"})
     batch: int = field(default=12, metadata={"help": "views per batch"})
     max_minutes: float = field(default=0.0, metadata={"help": "stop after this long (0: never)"})
     seed: int = field(default=0, metadata={"help": "seed of batches and initialisation"})
