@@ -34,12 +34,17 @@ class WorkingImage:
     Attributes:
         depth_m: (h, w) float32 z-depth, 0 = no reading.
         camera: the working camera (intrinsics scaled from the input's).
-        valid_fraction: share of the input's pixels with a reading.
+        readings: (H, W) bool the input's pixels with a reading.
     """
 
     depth_m: np.ndarray
     camera: Camera
-    valid_fraction: float
+    readings: np.ndarray
+
+    @property
+    def valid_fraction(self) -> float:
+        """Share of the input's pixels with a reading."""
+        return float(self.readings.mean())
 
 
 def check_depth(depth_m: np.ndarray, camera: Camera) -> np.ndarray:
@@ -89,7 +94,7 @@ def to_working(depth_m: np.ndarray, camera: Camera, width_px: int) -> WorkingIma
     depth = check_depth(depth_m, camera)
     shape = working_size(camera, width_px)
     small = cv2.resize(depth, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
-    return WorkingImage(small, scaled_camera(camera, shape), float((depth > 0).mean()))
+    return WorkingImage(small, scaled_camera(camera, shape), depth > 0)
 
 
 def resample_labels(labels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

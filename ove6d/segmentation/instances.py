@@ -85,13 +85,15 @@ def training_targets(labels: np.ndarray, width_px: int) -> dict[str, np.ndarray]
     return {"foreground": foreground.astype(np.float32), "heatmap": heatmap, "offset": offset}
 
 
-def group_instances(maps: torch.Tensor, out_shape: tuple[int, int], config: GroupingConfig
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def group_instances(maps: torch.Tensor, out_shape: tuple[int, int], config: GroupingConfig,
+                    valid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Instances of one image from the network's maps.
 
     Args:
         maps: (4, h, w) network output for the working image (padding cropped off).
         out_shape: ``(H, W)`` of the labels wanted (the input's resolution).
+        valid: (H, W) bool pixels that may belong to an instance (default: all); the
+            segmenter passes those with a depth reading.
 
     Returns:
         ``labels`` (H, W) int32, instances numbered 1.. by decreasing score, and ``scores``
@@ -123,6 +125,8 @@ def group_instances(maps: torch.Tensor, out_shape: tuple[int, int], config: Grou
     big = F.interpolate(maps[None, [0, 2, 3]], size=(H, W), mode="bilinear",
                         align_corners=False)[0]
     fg = torch.sigmoid(big[0]) > config.foreground
+    if valid is not None:
+        fg &= torch.from_numpy(np.asarray(valid, dtype=bool))
     v, u = torch.nonzero(fg, as_tuple=True)
     target = torch.stack([u.float() + big[1, v, u] * OFFSET_SCALE * sx,
                           v.float() + big[2, v, u] * OFFSET_SCALE * sy], 1)

@@ -7,7 +7,8 @@ in ``ove6d/weights/<name>.safetensors`` with ``<name>.json`` (network config, tr
 and ``<name>_train_log.csv``, loaded without unpickling.
 
 Convention: depth is z-depth in metres (0, NaN, inf = no reading); labels 0 = not an object
-(background, table, tote walls), 1..n instances by decreasing score.
+(background, table, tote walls) or no reading (nothing is seen there), 1..n instances by
+decreasing score.
 """
 
 from __future__ import annotations
@@ -112,7 +113,8 @@ class InstanceSegmenter:
         x = torch.from_numpy(inputs[None]).contiguous(memory_format=torch.channels_last)
         maps = self.network(x)[0, :, :h, :w]
         network_ms = 1e3 * (time.perf_counter() - start)
-        labels, scores = group_instances(maps, camera.shape, self.grouping)
+        labels, scores = group_instances(maps, camera.shape, self.grouping,
+                                         valid=working.readings)
         timings = {"network": network_ms,
                    "grouping": 1e3 * (time.perf_counter() - start) - network_ms}
         return Segmentation(labels, scores, "ok" if len(scores) else "no_objects", timings)
