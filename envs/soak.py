@@ -11,14 +11,14 @@ per environment and route, writes the summary as JSON to ``out_file`` (atomicall
 :data:`WRITE_EVERY` episodes while it runs) and exits with status 1 when anything that must
 never happen did. ``max_minutes`` bounds a run by time instead of episodes.
 
-Memory: the process's resident memory (``VmRSS``, MiB = 2**20 bytes) is sampled every
-``memory_every`` episodes, at the end of the warm-up and at the end (the summary's ``memory``,
-printed as a table); the run fails when it grew more than ``max_growth_mb`` from the end of the
-warm-up to its largest sample after it (:func:`memory_growth`). The warm-up is
-``memory_warmup`` episodes (100) but at most half the run's (a 60-episode run counts from
-episode 30), and never ends before every (env id, route) of the schedule has run once (making
-an env, its codebooks loaded, is not growth). A run cut short by ``max_minutes`` before its
-warm-up ended checks nothing.
+Memory: the process's resident memory (``VmRSS``, MiB = 2**20 bytes; Linux: without ``/proc``
+the samples read 0) is sampled every ``memory_every`` episodes, at the end of the warm-up and at
+the end (the summary's ``memory``, printed as a table, with the peak ``VmHWM``); the run fails
+when it grew more than ``max_growth_mb`` from the end of the warm-up to its largest sample
+after it (:func:`memory_growth`). The warm-up is ``memory_warmup`` episodes (100) but at most
+half the run's (a 60-episode run counts from episode 30), and never ends before every (env id,
+route) of the schedule has run once (making an env, its codebooks loaded, is not growth). A
+run cut short by ``max_minutes`` before its warm-up ended checks nothing.
 
 Convention: episode ``e`` runs on ``env_ids[e % len(env_ids)]``; its ``j = e // len(env_ids)``
 selects the route ``routes[j % len(routes)]``, or ``estimate`` when ``estimate_every`` divides
@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import sys
 import time
 import traceback
@@ -48,6 +47,7 @@ from envs.wrappers import PoseEstimationConfig, PoseEstimationWrapper
 from ove6d.cache import default_codebook_dir
 from ove6d.config import add_config_arguments, check_fields, config_from_args
 from ove6d.files import write_atomically
+from ove6d.processes import peak_rss_mb, resident_mb
 
 EnvId = Literal["OVE6D/ClutterPick-v0", "OVE6D/ClutterGrasp-v0"]
 Route = Literal["env", "ground_truth", "estimate"]
@@ -63,7 +63,6 @@ COUNTS = ("episodes", "steps", "nonfinite_observations", "nonfinite_rewards",
 FAILURES = ("nonfinite_observations", "nonfinite_rewards", "outside_observation_space",
             "crashes", "unflagged_divergences", "untruncated_divergences")
 """The counts that must stay 0 (any of them above makes the exit status 1)."""
-MIB = 2**20
 
 
 @dataclass(frozen=True)
@@ -244,26 +243,6 @@ def run_episode(env: gym.Env, seed: int, steps: int) -> dict:
     return counts
 
 
-def resident_mb() -> float:
-    """This process's resident memory now (MiB): ``VmRSS`` from ``/proc/self/status``; where
-    there is no ``/proc`` (macOS), the peak so far (``getrusage``)."""
-    try:
-        with open("/proc/self/status") as status:
-            for line in status:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) * 1024 / MIB
-    except OSError:
-        pass
-    return peak_resident_mb()
-
-
-def peak_resident_mb() -> float:
-    """This process's peak resident memory so far (MiB; ``ru_maxrss``: KiB on Linux, bytes on
-    macOS)."""
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return peak / MIB if sys.platform == "darwin" else peak * 1024 / MIB
-
-
 def memory_growth(samples: list[tuple[int, float]], warmup: int, max_growth_mb: float) -> dict:
     """Resident-memory growth after the warm-up, and whether it stays within the limit.
 
@@ -360,8 +339,7 @@ def _summary(config: SoakConfig, rows: dict, crashes: list[dict],
     warmup = config.warmup_episodes()
     growth = memory_growth(memory, warmup, config.max_growth_mb) \
         if memory and memory[-1][0] >= warmup else None
-    peak = max([peak_resident_mb(), *(rss for _, rss in memory)])  # Linux's peak is coarse
-    memory_report = {"warmup_episodes": warmup, "peak_rss_mb": peak,
+    memory_report = {"warmup_episodes": warmup, "peak_rss_mb": peak_rss_mb(),
                      "samples": [{"episode": e, "rss_mb": rss} for e, rss in memory],
                      "growth": growth}
     return {"config": asdict(config), "finished": finished,

@@ -1,7 +1,7 @@
-"""Memory of processes: a ceiling on one's address space, and resident high-water marks.
+"""Memory of processes: a ceiling on one's address space, resident sizes and high-water marks.
 
-Linux only (``/proc``). Used by the CoACD worker of onboarding and by the benchmarks and fuzz
-harness that measure it.
+Linux only (``/proc``). Used by the CoACD worker of onboarding, by the benchmarks and fuzz
+harness that measure it, and by the environment soak's memory check.
 """
 
 from __future__ import annotations
@@ -26,9 +26,20 @@ def cap_address_space(limit_mb: int) -> None:
 def peak_rss_mb(pid: int | str = "self") -> float:
     """Resident high-water mark (``VmHWM``) of process ``pid``, MiB; 0 when it is gone or
     unreadable (an exited process, another user's)."""
+    return _status_mb(pid, "VmHWM")
+
+
+def resident_mb(pid: int | str = "self") -> float:
+    """Resident size now (``VmRSS``) of process ``pid``, MiB; 0 when it is gone or
+    unreadable."""
+    return _status_mb(pid, "VmRSS")
+
+
+def _status_mb(pid: int | str, key: str) -> float:
+    """Field ``key`` (kB) of ``/proc/<pid>/status`` in MiB; 0 when unreadable."""
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
+            if line.startswith(f"{key}:"):
                 return int(line.split()[1]) / 1024
     except OSError:
         pass
