@@ -2,9 +2,10 @@
 
 Readers: depth and mask images (``.npy``, PNG), intrinsics JSON, codebook folders (opened with
 the full check), BOP datasets (every image's camera, depth, instances and masks, and the object
-models) and BOP results CSVs, mesh files (OBJ, PLY, STL), and onboarding: a PLY through
+models) and BOP results CSVs, mesh files (OBJ, PLY, STL), onboarding: a PLY through
 :func:`~ove6d.objects.library.load_user_object` (symmetry detection, the CoACD worker; caches
-in the run's temporary folder). Each case takes one valid seed
+in the run's temporary folder), and the segmenter: a depth ``.npy`` segmented by the shipped
+weights, and a folder of segmenter weights and config loaded. Each case takes one valid seed
 file and breaks it: truncation, flipped, inserted or deleted bytes, random bytes, an empty file,
 a duplicated block, or, for JSON, values replaced by other types, NaN-like strings, huge
 numbers and deep nesting, keys removed. An outcome is ``answer`` (the reader returned), ``clear``
@@ -25,6 +26,7 @@ Exit status 1 when any case fails. A small seeded subset runs in the tests.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import os
@@ -47,6 +49,7 @@ import trimesh
 from tqdm import tqdm
 
 from ove6d.bop import BopDataset, read_results_csv, write_results_csv
+from ove6d.camera import Camera
 from ove6d.codebook import build_codebook, load_codebook, save_codebook
 from ove6d.config import add_config_arguments, check_fields, check_range, config_from_args
 from ove6d.files import write_atomically
@@ -55,6 +58,8 @@ from ove6d.mesh import export_mesh, load_mesh
 from ove6d.network import build_network
 from ove6d.objects.collision import DecompositionConfig
 from ove6d.objects.library import load_user_object, make_object
+from ove6d.pretrained import WEIGHTS_DIR
+from ove6d.segmentation.segmenter import DEFAULT_SEGMENTER, InstanceSegmenter, load_segmenter
 
 CLEAR = (ValueError, TypeError, FileNotFoundError)
 FAILURES = ("traceback", "timeout", "memory")
@@ -103,12 +108,20 @@ def _seed_files(root: Path) -> dict[str, Path]:
     network.weights_id = "fuzz"
     save_codebook(build_codebook(network, obj, views=8), root / "codebook")
     _write_bop(root / "bop", obj)
+    scene = np.full((120, 160), 0.9, np.float32)  # a table with two boxes on it
+    scene[30:60, 40:80] = scene[70:100, 90:140] = 0.84
+    np.save(root / "scene.npy", scene)
+    (root / "segmenter").mkdir()
+    for suffix in (".safetensors", ".json"):
+        shutil.copyfile(WEIGHTS_DIR / f"{DEFAULT_SEGMENTER}{suffix}",
+                        root / "segmenter" / f"{DEFAULT_SEGMENTER}{suffix}")
     return {"depth.npy": root / "depth.npy", "depth.png": root / "depth.png",
             "mask.png": root / "mask.png", "mask.npy": root / "mask.npy",
             "K.json": root / "K.json", "mesh.obj": root / "mesh.obj",
             "mesh.ply": root / "mesh.ply", "mesh.stl": root / "mesh.stl",
             "codebook": root / "codebook", "bop": root / "bop",
-            "results.csv": root / "bop" / "fuzz_ove6dsim-test.csv", "onboard.ply": root / "mesh.ply"}
+            "results.csv": root / "bop" / "fuzz_ove6dsim-test.csv", "onboard.ply": root / "mesh.ply",
+            "segment.npy": root / "scene.npy", "segmenter": root / "segmenter"}
 
 
 def _write_bop(root: Path, obj) -> None:
@@ -153,6 +166,23 @@ def _onboard(path: Path, decomposition: DecompositionConfig | None = None) -> ob
     return load_user_object(path, units="mm", decomposition=decomposition)
 
 
+@functools.lru_cache(maxsize=1)
+def _segmenter() -> InstanceSegmenter:
+    return InstanceSegmenter()
+
+
+def _segment(path: Path) -> object:
+    """A depth file through the shipped segmenter, with a LINEMOD-like camera of its size."""
+    depth = load_depth(path)
+    h, w = depth.shape
+    camera = Camera(w, h, 572.4 * w / 640, 573.6 * h / 480, (w - 1) / 2, (h - 1) / 2)
+    return _segmenter().segment(depth, camera)
+
+
+def _load_segmenter(folder: Path) -> object:
+    return load_segmenter(str(folder / f"{DEFAULT_SEGMENTER}.safetensors"))
+
+
 READERS: dict[str, Callable[[Path], object]] = {
     "depth.npy": load_depth, "depth.png": load_depth,
     "mask.png": load_mask, "mask.npy": load_mask,
@@ -161,7 +191,7 @@ READERS: dict[str, Callable[[Path], object]] = {
     "mesh.stl": lambda p: load_mesh(p, units="mm"),
     "codebook": lambda p: load_codebook(p, full_check=True),
     "bop": _read_bop, "results.csv": read_results_csv,
-    "onboard.ply": _onboard,
+    "onboard.ply": _onboard, "segment.npy": _segment, "segmenter": _load_segmenter,
 }
 """Reader name -> reader. :func:`run_fuzz` gives ``onboard.ply`` its decomposition limits."""
 

@@ -5,7 +5,7 @@ from ove6d.apps.fuzz import FuzzConfig, run_fuzz
 
 
 def test_a_seeded_subset_of_malformed_inputs_gives_only_answers_and_clear_errors():
-    summary = run_fuzz(FuzzConfig(cases=360, seed=7), progress=False)
+    summary = run_fuzz(FuzzConfig(cases=420, seed=7), progress=False)
     assert summary["failures"] == []
     assert summary["totals"]["clear"] > 200  # most broken files are refused, by a message
     assert all(sum(counts.values()) == 30 for counts in summary["outcomes"].values())
