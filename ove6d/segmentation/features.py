@@ -48,7 +48,8 @@ class WorkingImage:
 
 
 def check_depth(depth_m: np.ndarray, camera: Camera) -> np.ndarray:
-    """A clean (H, W) float32 copy of ``depth_m``: NaN, inf and negative readings become 0.
+    """A clean (H, W) float32 copy of ``depth_m``: NaN, inf, negative readings and readings
+    beyond the camera's ``zfar_m`` become 0.
 
     Raises:
         TypeError: not a real-valued numeric array. ValueError: not 2-D, a shape other than
@@ -72,6 +73,7 @@ def check_depth(depth_m: np.ndarray, camera: Camera) -> np.ndarray:
     if readings.size and float(np.median(readings)) > MAX_DEPTH_M:
         raise ValueError(f"depth_m has a median reading of {float(np.median(readings)):.1f}: "
                          f"expected metres (millimetres? divide by 1000)")
+    clean[clean > camera.zfar_m] = 0.0  # beyond the camera's range: not a reading
     return clean
 
 
