@@ -2,14 +2,15 @@
 
 With a segmenter's masks the estimator no longer knows which mask belongs to the object it is
 asked for. For each named object: instances wider than the object can be (3-D extent above
-``extent_slack`` × its diameter) are ruled out; the rest are ranked by the cheap first step
-of the cascade, the cosine similarity of the instance's crop to the object's codebook
-(:meth:`PoseEstimator.retrieval_similarity`, every pair in one batch); the cascade then runs
-on the best candidate, and on the next ones while the pose found is not ``ok`` or the next
-candidate's similarity is within ``margin`` of the one tried, up to ``candidates``; the pose
-with the best verification (``ok`` first, then score ``1 − outlier ratio``) wins. Objects are
-served in order of their best similarity, and an instance taken by one object is not offered
-to the next (one object per instance).
+``extent_slack`` × its diameter; generous, since predicted instances may merge neighbours)
+are ruled out; the rest are ranked by the cheap first step of the cascade, the cosine
+similarity of the instance's crop to the object's codebook
+(:meth:`PoseEstimator.retrieval_similarity`, every pair in one batch); the cascade runs on the
+``candidates`` most similar ones. Objects and instances are then paired by verification, the
+best pairs first (``ok`` before ``low_confidence``, then score ``1 − outlier ratio``), one
+object per instance; an object whose tried instances all went to others tries its next
+candidates. A wrong object posed on an instance rarely fits its depth, so verification tells
+instances apart far better than the similarity alone.
 
 Convention: labels (H, W) integer, 0 = not an object; poses as :mod:`ove6d.estimator`.
 """
@@ -30,17 +31,14 @@ from ove6d.estimator import PoseEstimate, PoseEstimator
 @dataclass(frozen=True)
 class IdentifyConfig:
     candidates: int = field(default=3, metadata={
-        "help": "instances the cascade runs on per object, at most"})
-    margin: float = field(default=0.02, metadata={
-        "help": "a further candidate is tried while its similarity is this close to the last"})
-    extent_slack: float = field(default=1.3, metadata={
+        "help": "instances the cascade runs on per object: the most similar ones"})
+    extent_slack: float = field(default=2.0, metadata={
         "help": "an instance wider (3-D) than this × the object's diameter is not the object"})
 
     def __post_init__(self) -> None:
         check_fields(self)
         if self.candidates < 1:
             raise ValueError(f"IdentifyConfig.candidates must be >= 1, got {self.candidates}")
-        check_range(self, "margin", 0.0, 2.0)
         check_range(self, "extent_slack", 0.0, None, low_open=True)
 
 
@@ -98,54 +96,64 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
     n = int(labels.max(initial=0))
     masks = [labels == k for k in range(1, n + 1)]
     extents = instance_extents_m(depth, camera, labels)
+    start = time.perf_counter()
     pairs = [(o, k) for o in range(len(object_ids)) for k in range(n)
              if extents[k] <= config.extent_slack
              * estimator.codebook(object_ids[o]).diameter_m]
-    start = time.perf_counter()
     similarity = estimator.retrieval_similarity(
         depth, camera, [(object_ids[o], masks[k]) for o, k in pairs])
-    ranking_ms = 1e3 * (time.perf_counter() - start) / max(len(object_ids), 1)
     ranked: list[list[tuple[float, int]]] = [[] for _ in object_ids]
     for (o, k), s in zip(pairs, similarity):
         if s > -1.0:
             ranked[o].append((float(s), k))
     for candidates in ranked:
         candidates.sort(key=lambda c: -c[0])
-    answers: list[Identified | None] = [None] * len(object_ids)
-    taken: set[int] = set()
-    for o in sorted(range(len(object_ids)), key=lambda o: -ranked[o][0][0] if ranked[o] else 2):
-        answers[o] = _best_instance(estimator, depth, camera, object_ids[o], masks,
-                                    [c for c in ranked[o] if c[1] not in taken], config,
-                                    ranking_ms)
-        if answers[o].label:
-            taken.add(answers[o].label - 1)
-    return answers  # type: ignore[return-value]
+    spent_ms = [1e3 * (time.perf_counter() - start) / max(len(object_ids), 1)] * len(object_ids)
+    tries: dict[tuple[int, int], PoseEstimate] = {}
+
+    def attempt(o: int, k: int) -> None:
+        tries[o, k] = estimator.estimate_one(depth, camera, object_ids[o], masks[k])
+        spent_ms[o] += tries[o, k].timings_ms.get("total", 0.0)
+
+    for o, candidates in enumerate(ranked):
+        for _, k in candidates[: config.candidates]:
+            attempt(o, k)
+    chosen = _assign(tries)
+    for o in [o for o in range(len(object_ids)) if o not in chosen]:  # theirs were taken
+        free = [k for _, k in ranked[o] if k not in chosen.values()]
+        for k in free[: config.candidates]:
+            if (o, k) not in tries:
+                attempt(o, k)
+        rest = {(o, k): tries[o, k] for k in free if (o, k) in tries}
+        chosen.update(_assign(rest))
+    answers = []
+    for o, object_id in enumerate(object_ids):
+        tried = tuple(k + 1 for oo, k in tries if oo == o)
+        if o not in chosen:
+            answers.append(Identified(object_id, 0, PoseEstimate(
+                object_id, "no_instance", timings_ms={"identify": spent_ms[o],
+                                                      "total": spent_ms[o]},
+                message="no predicted instance can be this object (none, or every one wider "
+                "than the object or taken by another)"), tried))
+            continue
+        k = chosen[o]
+        estimate = tries[o, k]
+        own = estimate.timings_ms.get("total", 0.0)
+        timings = {**estimate.timings_ms, "identify": spent_ms[o] - own, "total": spent_ms[o]}
+        answers.append(Identified(object_id, k + 1, replace(estimate, timings_ms=timings), tried,
+                                  next(s for s, kk in ranked[o] if kk == k)))
+    return answers
 
 
-def _best_instance(estimator: PoseEstimator, depth: np.ndarray, camera: Camera, object_id: str,
-                   masks: list[np.ndarray], candidates: list[tuple[float, int]],
-                   config: IdentifyConfig, ranking_ms: float) -> Identified:
-    best: tuple[tuple[bool, float], int, PoseEstimate, float] | None = None
-    tried: list[int] = []
-    spent_ms = ranking_ms
-    for j, (similarity, k) in enumerate(candidates[: config.candidates]):
-        if j and best is not None and best[0][0] and \
-                candidates[j - 1][0] - similarity > config.margin:
-            break
-        estimate = estimator.estimate_one(depth, camera, object_id, masks[k])
-        tried.append(k + 1)
-        spent_ms += estimate.timings_ms.get("total", 0.0)
-        rank = (estimate.ok, estimate.score if estimate.has_pose else -1.0)
-        if best is None or rank > best[0]:
-            best = (rank, k + 1, estimate, similarity)
-    if best is None:
-        return Identified(object_id, 0, PoseEstimate(
-            object_id, "no_instance", timings_ms={"identify": spent_ms, "total": spent_ms},
-            message="no predicted instance can be this object (none, or every one wider "
-            "than the object or taken by another)"))
-    _, label, estimate, similarity = best
-    # The pose's own stages, and the rest of what finding it cost (ranking, other tries).
-    own = estimate.timings_ms.get("total", 0.0)
-    timings = {**estimate.timings_ms, "identify": spent_ms - own, "total": spent_ms}
-    return Identified(object_id, label, replace(estimate, timings_ms=timings), tuple(tried),
-                      similarity)
+def _assign(tries: dict[tuple[int, int], PoseEstimate]) -> dict[int, int]:
+    """Object → instance, the best verified pairs first (``ok``, then score), one object per
+    instance and one instance per object."""
+    def rank(pair: tuple[int, int]) -> tuple[bool, float]:
+        estimate = tries[pair]
+        return estimate.ok, estimate.score if estimate.has_pose else -1.0
+
+    chosen: dict[int, int] = {}
+    for o, k in sorted(tries, key=rank, reverse=True):
+        if o not in chosen and k not in chosen.values() and tries[o, k].has_pose:
+            chosen[o] = k
+    return chosen
