@@ -22,8 +22,9 @@ without a depth reading counts neither way.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Literal, get_args
 
@@ -282,6 +283,21 @@ class PoseEstimator:
                      mask: np.ndarray) -> PoseEstimate:
         """Pose of one target (see :meth:`estimate`)."""
         return self.estimate(depth_m, camera, [(object_id, mask)])[0]
+
+    @contextmanager
+    def settings(self, **changes: object) -> Iterator[None]:
+        """Calls inside the block run with these :class:`EstimatorConfig` fields changed (for
+        example ``icp="off"`` for cheap trial estimates); the config is restored after.
+
+        Raises:
+            TypeError / ValueError: an unknown field or a bad value (as the config's).
+        """
+        previous = self.config
+        self.config = replace(previous, **changes)
+        try:
+            yield
+        finally:
+            self.config = previous
 
     def retrieval_similarity(self, depth_m: np.ndarray, camera: Camera,
                              targets: Sequence[tuple[str, np.ndarray]]) -> np.ndarray:

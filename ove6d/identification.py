@@ -10,7 +10,8 @@ similarity of the instance's crop to the object's codebook
 best pairs first (``ok`` before ``low_confidence``, then score ``1 − outlier ratio``), one
 object per instance; an object whose tried instances all went to others tries its next
 candidates. A wrong object posed on an instance rarely fits its depth, so verification tells
-instances apart far better than the similarity alone.
+instances apart far better than the similarity alone. The trials run without ICP
+(:meth:`PoseEstimator.settings`); the chosen pair runs once more with the estimator's ICP.
 
 Convention: labels (H, W) integer, 0 = not an object; poses as :mod:`ove6d.estimator`.
 """
@@ -115,17 +116,21 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
         tries[o, k] = estimator.estimate_one(depth, camera, object_ids[o], masks[k])
         spent_ms[o] += tries[o, k].timings_ms.get("total", 0.0)
 
-    for o, candidates in enumerate(ranked):
-        for _, k in candidates[: config.candidates]:
-            attempt(o, k)
-    chosen = _assign(tries)
-    for o in [o for o in range(len(object_ids)) if o not in chosen]:  # theirs were taken
-        free = [k for _, k in ranked[o] if k not in chosen.values()]
-        for k in free[: config.candidates]:
-            if (o, k) not in tries:
+    with estimator.settings(icp="off"):  # trials: ICP from many starts is for the winner
+        for o, candidates in enumerate(ranked):
+            for _, k in candidates[: config.candidates]:
                 attempt(o, k)
-        rest = {(o, k): tries[o, k] for k in free if (o, k) in tries}
-        chosen.update(_assign(rest))
+        chosen = _assign(tries)
+        for o in [o for o in range(len(object_ids)) if o not in chosen]:  # theirs were taken
+            free = [k for _, k in ranked[o] if k not in chosen.values()]
+            for k in free[: config.candidates]:
+                if (o, k) not in tries:
+                    attempt(o, k)
+            rest = {(o, k): tries[o, k] for k in free if (o, k) in tries}
+            chosen.update(_assign(rest))
+    if estimator.config.icp != "off":
+        for o, k in chosen.items():
+            attempt(o, k)  # the chosen pair once more, with the estimator's ICP
     answers = []
     for o, object_id in enumerate(object_ids):
         tried = tuple(k + 1 for oo, k in tries if oo == o)

@@ -5,7 +5,7 @@ import pytest
 
 from ove6d.camera import Camera
 from ove6d.codebook import build_codebook
-from ove6d.estimator import PoseEstimator
+from ove6d.estimator import EstimatorConfig, PoseEstimator
 from ove6d.identification import IdentifyConfig, identify, instance_extents_m
 from ove6d.objects.library import make_object
 from ove6d.pretrained import load_pretrained
@@ -76,3 +76,16 @@ def test_labels_of_another_size_are_refused(touching):
     network, objects, codebooks, frame = touching
     with PoseEstimator(network, codebooks) as estimator, pytest.raises(ValueError, match="shape"):
         identify(estimator, frame.depth_m, CAMERA, frame.labels[:-1], [objects[0].name])
+
+
+def test_settings_change_the_config_for_a_block_only(touching):
+    network, objects, codebooks, frame = touching
+    with PoseEstimator(network, codebooks, EstimatorConfig(icp="after")) as estimator:
+        with estimator.settings(icp="off", top_p=2):
+            assert estimator.config.icp == "off" and estimator.config.top_p == 2
+            quick = estimator.estimate_one(frame.depth_m, CAMERA, objects[0].name, frame.mask(0))
+        assert estimator.config == EstimatorConfig(icp="after")
+        assert "icp" not in quick.timings_ms and len(quick.hypotheses) == 2
+        with pytest.raises(TypeError), estimator.settings(no_such_field=1):
+            pass
+        assert estimator.config == EstimatorConfig(icp="after")
