@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import torch
 
 from ove6d.camera import Camera
-from ove6d.pretrained import WEIGHTS_DIR, load_weights
+from ove6d.pretrained import load_weights, weights_path
 from ove6d.segmentation.features import (
     MIN_VALID_FRACTION,
     geometry_channels,
@@ -69,13 +68,7 @@ def load_segmenter(name: str = DEFAULT_SEGMENTER) -> SegNet:
     Raises:
         FileNotFoundError: weights or config missing. ValueError: unreadable or mismatched.
     """
-    path = Path(name)
-    if path.suffix != ".safetensors":
-        path = WEIGHTS_DIR / f"{name}.safetensors"
-    if not path.is_file():
-        shipped = sorted(p.stem for p in WEIGHTS_DIR.glob("segmenter*.safetensors"))
-        raise FileNotFoundError(f"no segmenter weights {name!r} ({path}); shipped: {shipped}")
-    return load_weights(path, lambda network: SegNet(SegNetConfig(
+    return load_weights(weights_path(name), lambda network: SegNet(SegNetConfig(
         width_px=network["width_px"], channels=tuple(network["channels"]))))
 
 
