@@ -339,7 +339,10 @@ def _summary(config: SoakConfig, rows: dict, crashes: list[dict],
     warmup = config.warmup_episodes()
     growth = memory_growth(memory, warmup, config.max_growth_mb) \
         if memory and memory[-1][0] >= warmup else None
-    memory_report = {"warmup_episodes": warmup, "peak_rss_mb": peak_rss_mb(),
+    # The kernel's high-water mark and resident size are counted apart and can differ by a few
+    # pages: the peak reported is never below a sample.
+    peak_mb = max([peak_rss_mb(), *(rss for _, rss in memory)])
+    memory_report = {"warmup_episodes": warmup, "peak_rss_mb": peak_mb,
                      "samples": [{"episode": e, "rss_mb": rss} for e, rss in memory],
                      "growth": growth}
     return {"config": asdict(config), "finished": finished,

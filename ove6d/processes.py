@@ -25,7 +25,8 @@ def cap_address_space(limit_mb: int) -> None:
 
 def peak_rss_mb(pid: int | str = "self") -> float:
     """Resident high-water mark (``VmHWM``) of process ``pid``, MiB; 0 when it is gone or
-    unreadable (an exited process, another user's)."""
+    unreadable (an exited process, another user's). The kernel keeps it apart from ``VmRSS``:
+    an earlier ``resident_mb`` reading may exceed it by a few pages."""
     return _status_mb(pid, "VmHWM")
 
 
