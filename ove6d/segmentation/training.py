@@ -24,18 +24,16 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
-from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from ove6d.camera import Camera
 from ove6d.config import check_fields
-from ove6d.files import write_atomically
 from ove6d.segmentation.features import geometry_channels, pad_to_stride
 from ove6d.segmentation.instances import GroupingConfig, group_instances, training_targets
 from ove6d.segmentation.metrics import segmentation_scores
 from ove6d.segmentation.network import SegNet, SegNetConfig
 from ove6d.segmentation.shards import load_views, shard_paths
-from ove6d.training.checkpoint import optimizer_tensors, restore_optimizer
+from ove6d.training.checkpoint import previous_wall_s, restore_checkpoint, write_checkpoint
 
 _log = logging.getLogger(__name__)
 LOG_COLUMNS = ("step", "wall_s", "lr", "loss", "foreground", "heatmap", "offset", "views_per_s",
@@ -160,7 +158,7 @@ def train(config: SegTrainConfig) -> Path:
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
                                  weight_decay=config.weight_decay)
     step = _resume(out, model, optimizer, config)
-    previous_wall = _previous_wall(out)
+    previous_wall = previous_wall_s(out)
     log = _Log(out / "train_log.csv")
     start = last_checkpoint = time.perf_counter()
     meter: dict[str, float] = {}
@@ -240,18 +238,9 @@ def _cosine_lr(step: int, config: SegTrainConfig) -> float:
 
 def _save(out: Path, model: SegNet, optimizer: torch.optim.Optimizer, step: int,
           config: SegTrainConfig, wall_s: float) -> None:
-    state = {k: v.contiguous() for k, v in model.state_dict().items()}
-    write_atomically(out / "model.safetensors", lambda p: save_file(state, p))
-    tensors = optimizer_tensors(optimizer)
-    write_atomically(out / "optimizer.safetensors", lambda p: save_file(tensors, p))
-    meta = {"step": step, "wall_s": round(wall_s, 1), "train": asdict(config),
-            "network": config.network.to_json()}
-    write_atomically(out / "state.json", lambda p: Path(p).write_text(json.dumps(meta, indent=2)))
-
-
-def _previous_wall(out: Path) -> float:
-    state = out / "state.json"
-    return float(json.loads(state.read_text()).get("wall_s", 0.0)) if state.exists() else 0.0
+    write_checkpoint(out, model, optimizer, {"step": step, "wall_s": round(wall_s, 1),
+                                              "train": asdict(config),
+                                              "network": config.network.to_json()})
 
 
 def _resume(out: Path, model: SegNet, optimizer: torch.optim.Optimizer,
@@ -263,7 +252,6 @@ def _resume(out: Path, model: SegNet, optimizer: torch.optim.Optimizer,
     if state["network"] != config.network.to_json():
         raise ValueError(f"{out} holds a run of another network ({state['network']}); "
                          "use a new --out-dir")
-    model.load_state_dict(load_file(out / "model.safetensors"))
-    restore_optimizer(optimizer, load_file(out / "optimizer.safetensors"))
+    restore_checkpoint(out, model, optimizer)
     _log.info("resuming %s at step %d", out, state["step"])
     return int(state["step"])

@@ -24,18 +24,16 @@ from typing import Literal
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
 from torch import nn
 from tqdm import tqdm
 
 from ove6d.config import check_fields
-from ove6d.files import write_atomically
 from ove6d.network import PRESETS, NetworkConfig, OVE6DNet, angle_to_cos_sin, rotate_images
 from ove6d.objects.library import FamilySet, family_set, make_object, split_keys
 from ove6d.pretrained import load_network, weights_path
 from ove6d.training import distributed
 from ove6d.training.augment import AugmentConfig
-from ove6d.training.checkpoint import optimizer_tensors, restore_optimizer
+from ove6d.training.checkpoint import previous_wall_s, restore_checkpoint, write_checkpoint
 from ove6d.training.datagen import load_shard, shard_paths
 from ove6d.training.distributed import World
 from ove6d.training.losses import (
@@ -236,7 +234,7 @@ def _train(config: TrainConfig, triplets: TripletConfig, augment: AugmentConfig,
                    if world.main else [])
     start = time.perf_counter()
     last_checkpoint = start
-    previous_wall = _previous_wall(out)
+    previous_wall = previous_wall_s(out)
     meter: dict[str, float] = {}
     images = 0
     model.train()
@@ -343,18 +341,9 @@ def save_checkpoint(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer
                     config: TrainConfig, net_config: NetworkConfig, triplets: TripletConfig,
                     augment: AugmentConfig, wall_s: float) -> None:
     """Write model, optimizer and state atomically (temporary files, then rename)."""
-    state = {k: v.contiguous() for k, v in model.state_dict().items()}
-    write_atomically(out / "model.safetensors", lambda p: save_file(state, p))
-    tensors = optimizer_tensors(optimizer)
-    write_atomically(out / "optimizer.safetensors", lambda p: save_file(tensors, p))
-    meta = {"step": step, "wall_s": wall_s, "train": asdict(config), "network": asdict(net_config),
-            "triplets": asdict(triplets), "augment": asdict(augment)}
-    write_atomically(out / "state.json", lambda p: Path(p).write_text(json.dumps(meta, indent=2)))
-
-
-def _previous_wall(out: Path) -> float:
-    state = out / "state.json"
-    return float(json.loads(state.read_text()).get("wall_s", 0.0)) if state.exists() else 0.0
+    write_checkpoint(out, model, optimizer, {
+        "step": step, "wall_s": wall_s, "train": asdict(config), "network": asdict(net_config),
+        "triplets": asdict(triplets), "augment": asdict(augment)})
 
 
 def _initialise(model: OVE6DNet, weights: str, net_config: NetworkConfig) -> None:
@@ -384,8 +373,7 @@ def _resume(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer, config
     saved = {**state["train"], **{k: getattr(config, k) for k in free}}
     if config != TrainConfig(**saved):
         _log.warning("resuming %s with changed options; the log keeps both", out)
-    model.load_state_dict(load_file(out / "model.safetensors"))
-    restore_optimizer(optimizer, load_file(out / "optimizer.safetensors"))
+    restore_checkpoint(out, model, optimizer)
     _log.info("resuming %s at step %d", out, state["step"])
     return int(state["step"])
 
