@@ -50,8 +50,8 @@ def alignment_scores(query: np.ndarray, views: np.ndarray, theta_rad: np.ndarray
     """
     k, size = len(views), query.shape[0]
     on = np.flatnonzero(query > 0)
-    if len(on) == 0:
-        return np.zeros(theta_rad.shape)
+    if len(on) == 0:  # (K, A) either way: shared angles (A,) or per view (K, A)
+        return np.zeros((k, np.shape(theta_rad)[-1]))
     flat = np.concatenate([views.reshape(k, -1), np.zeros((k, 1), views.dtype)], axis=1)
     if theta_rad.ndim == 1:  # angles shared by every view: one index map per angle
         rotated = flat[:, rotation_indices(size, theta_rad, on)]  # (K, A, P)

@@ -64,3 +64,13 @@ def test_the_coarse_search_in_chunks_finds_what_one_pass_finds(monkeypatch):
     chunked = search_inplane(image, views, start, coarse_step_deg=5.0)
     np.testing.assert_array_equal(whole[0], chunked[0])
     np.testing.assert_array_equal(whole[1], chunked[1])
+
+
+def test_search_on_a_query_too_small_for_the_coarse_pass_keeps_the_start_angles():
+    # One object pixel at an odd row and column: the half-resolution coarse crop is empty.
+    query = np.zeros((64, 64), np.float32)
+    query[33, 33] = 1.0
+    views = np.stack([_asymmetric_crop(), _asymmetric_crop()])
+    theta, score = search_inplane(query, views, np.deg2rad([10.0, 40.0]))
+    assert theta.shape == score.shape == (2,)
+    np.testing.assert_array_less(score, 0.05)  # nothing of the query agrees with a view
