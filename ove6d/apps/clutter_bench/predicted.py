@@ -1,9 +1,11 @@
 """``ove6d bench --masks predicted``: the targets' masks from the segmenter, not the simulator.
 
 Each frame is segmented once (:class:`InstanceSegmenter`); which instance is a target's is
-decided by ``--identity``: ``verify`` runs :func:`ove6d.identification.identify` with each OVE6D
-method's estimator (its poses are that method's answers; the peers get the instances the first
-OVE6D method chose), ``overlap`` takes the instance overlapping the target's true mask most
+decided by ``--identity``: ``verify`` runs :func:`ove6d.identification.identify` once per frame,
+with the first OVE6D method's estimator (its poses are that method's answers; every other
+method estimates on the instances it chose and is charged its identification time,
+``identify`` in its timings, so that the methods' times stay comparable),
+``overlap`` takes the instance overlapping the target's true mask most
 (what the paper's protocol does to isolate mask quality). Either way every target is scored;
 one without an instance gets an empty mask (no pose). The right instance for a target is the
 one overlapping its true visible mask most (none when nothing overlaps it).
@@ -40,32 +42,42 @@ class PredictedMasks:
 
     def apply(self, frame: Frame, estimators: dict[str, PoseEstimator]
               ) -> tuple[Frame, dict[str, list[PoseEstimate]], list[dict]]:
-        """The frame with predicted target masks, the OVE6D methods' answers found while
-        identifying (``verify``), and one identity row per target and identifying method."""
+        """The frame with predicted target masks, the identifying method's answers (``verify``;
+        none with ``overlap``), and one identity row per target."""
         start = time.perf_counter()
         labels = self.segmenter.segment(frame.depth_m, frame.camera).labels
         self.segment_ms.append(1e3 * (time.perf_counter() - start))
         right = [best_overlap(labels, t.mask) for t in frame.targets]
         names = [t.name for t in frame.targets]
-        chosen: dict[str, list[int]] = {}
         answers: dict[str, list[PoseEstimate]] = {}
         if self.config.identity == "overlap":
-            chosen["overlap"] = right
+            by, chosen = "overlap", right
         else:
-            for method in (m for m in self.config.methods if m not in PEERS):
-                found = identify(estimators[method], frame.depth_m, frame.camera, labels, names,
-                                 self.config.identify)
-                chosen[method] = [a.label for a in found]
-                answers[method] = [a.estimate for a in found]
+            by = next(m for m in self.config.methods if m not in PEERS)
+            found = identify(estimators[by], frame.depth_m, frame.camera, labels, names,
+                             self.config.identify)
+            chosen = [a.label for a in found]
+            answers[by] = [a.estimate for a in found]
         masks = [labels == k if k else np.zeros_like(t.mask)
-                 for k, t in zip(next(iter(chosen.values())), frame.targets)]
+                 for k, t in zip(chosen, frame.targets)]
         rows = [{"scene": frame.scene_id, "im_id": frame.im_id, "object": t.name,
                  "visible_fraction": t.visible, "identified_by": by, "instance": k,
                  "right_instance": r, "correct": bool(k and k == r)}
-                for by, labels_chosen in chosen.items()
-                for t, k, r in zip(frame.targets, labels_chosen, right)]
+                for t, k, r in zip(frame.targets, chosen, right)]
         targets = [replace(t, mask=m) for t, m in zip(frame.targets, masks)]
         return replace(frame, targets=targets), answers, rows
+
+
+def charge_identification(poses: dict[str, list[PoseEstimate]],
+                          found: dict[str, list[PoseEstimate]]) -> None:
+    """Add the identifying method's ``identify`` time, target by target, to every other
+    method's answers in ``poses`` (in place; nothing to do without ``found``)."""
+    for by, answers in found.items():
+        cost = [a.timings_ms.get("identify", 0.0) for a in answers]
+        for method in [m for m in poses if m != by]:
+            poses[method] = [replace(e, timings_ms={**e.timings_ms, "identify": c,
+                                                    "total": e.timings_ms["total"] + c})
+                             for e, c in zip(poses[method], cost)]
 
 
 def identity_summary(rows: list[dict]) -> dict:

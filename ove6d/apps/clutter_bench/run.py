@@ -16,7 +16,11 @@ from envs.masks import MASK_LEVELS, mask_degradation
 from ove6d.apps.clutter_bench.config import BenchConfig
 from ove6d.apps.clutter_bench.frames import Frame, bop_frames, object_pool, sim_frames
 from ove6d.apps.clutter_bench.methods import Peers, make_estimators, run_method
-from ove6d.apps.clutter_bench.predicted import PredictedMasks, identity_summary
+from ove6d.apps.clutter_bench.predicted import (
+    PredictedMasks,
+    charge_identification,
+    identity_summary,
+)
 from ove6d.apps.clutter_bench.report import write_outputs
 from ove6d.apps.clutter_bench.scoring import aggregate, score_target
 from ove6d.bop import BopDataset, results_csv_name, write_results_csv
@@ -129,6 +133,7 @@ def _score_part(work: tuple[BenchConfig, range]) -> _Scored:
                     scored.identity.extend(identity_rows)
                 poses = {m: found[m] if m in found else run_method(m, f, estimators, peers)
                          for m in config.methods}
+                charge_identification(poses, found)
                 for method, results in poses.items():
                     time_s = sum(r.timings_ms["total"] for r in results) / 1000
                     scored.estimates[method].extend(

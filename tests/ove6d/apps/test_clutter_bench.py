@@ -82,6 +82,9 @@ def test_the_bench_runs_on_predicted_masks_and_says_how_targets_were_identified(
     assert summary["targets"] == results["targets"] >= 4
     if identity == "overlap":  # the right instance by definition, wherever one overlaps
         assert summary["correct_of_segmented"] == 1.0
+    else:  # identified once, by ove6d; the peer on its instances is charged that time too
+        for method in ("ove6d", "centroid+icp"):
+            assert results["methods"][method]["stage_ms_median"]["identify"] > 0
     assert summary["segmented"] >= 0.75 * summary["targets"]
     assert masks["segment_ms"]["median"] > 0
     recall = results["methods"]["ove6d"]["all"]["add_recall"]
