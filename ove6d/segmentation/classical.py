@@ -20,9 +20,7 @@ from ove6d.camera import Camera
 from ove6d.config import check_fields
 from ove6d.registration import import_open3d
 from ove6d.segmentation.features import check_depth
-
-WALL_COSINE = 0.3
-"""A further support plane is a wall: its normal within ~17° of perpendicular to the table's."""
+from ove6d.segmentation.planes import sampled_points, support_planes
 
 
 @dataclass(frozen=True)
@@ -48,40 +46,22 @@ class ClassicalConfig:
 
 def segment_classical(depth_m: np.ndarray, camera: Camera, config: ClassicalConfig | None = None,
                       seed: int = 0) -> np.ndarray:
-    """(H, W) int32 instance labels of ``depth_m`` by plane removal and DBSCAN.
-
-    Deterministic for a given ``seed`` (Open3D's RANSAC draws from its global generator,
-    seeded here).
-    """
+    """(H, W) int32 instance labels of ``depth_m`` by support-plane removal
+    (:func:`ove6d.segmentation.planes.support_planes`) and DBSCAN; deterministic for a given
+    ``seed``."""
     config = config or ClassicalConfig()
     o3d = import_open3d()
     depth = check_depth(depth_m, camera)
     labels = np.zeros(camera.shape, dtype=np.int32)
     s = config.stride
-    v, u = np.nonzero(depth[::s, ::s] > 0)
-    v, u = v * s, u * s
-    if len(v) < 3:
-        return labels
-    z = depth[v, u].astype(np.float64)
-    points = np.stack([(u - camera.cx) * z / camera.fx, (v - camera.cy) * z / camera.fy, z], 1)
-    o3d.utility.random.seed(seed)
-    table_normal = np.zeros(3)
+    v, u, points = sampled_points(depth, camera, s)
+    planes = support_planes(points, config.plane_distance_m, config.planes_max,
+                            config.plane_min_share, seed)
     keep = np.ones(len(points), dtype=bool)
-    for k in range(config.planes_max):
-        remaining = np.flatnonzero(keep)
-        if len(remaining) < 3:
-            break
-        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[remaining]))
-        plane, inliers = cloud.segment_plane(config.plane_distance_m, 3, 200)
-        if k and (len(inliers) < config.plane_min_share * len(points)
-                  or abs(float(np.dot(plane[:3], table_normal))) > WALL_COSINE):
-            break  # small, or not a wall: the top of objects as high as each other
-        keep[remaining[np.asarray(inliers, dtype=np.int64)]] = False
-        if k == 0:  # the table: drop what lies beyond it, seen from the camera
-            table_normal, offset = np.asarray(plane[:3]), float(plane[3])
-            side = points @ table_normal + offset
-            camera_side = np.sign(offset) or 1.0  # the camera (origin) gives plane(0) = offset
-            keep &= side * camera_side > config.plane_distance_m
+    for plane in planes:
+        keep[plane.inliers] = False
+    if planes:  # beyond the table, seen from the camera: the floor
+        keep &= planes[0].height_m(points) > config.plane_distance_m
     remaining = np.flatnonzero(keep)
     if len(remaining) < config.min_points:
         return labels

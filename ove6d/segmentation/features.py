@@ -34,12 +34,17 @@ class WorkingImage:
     Attributes:
         depth_m: (h, w) float32 z-depth, 0 = no reading.
         camera: the working camera (intrinsics scaled from the input's).
-        readings: (H, W) bool the input's pixels with a reading.
+        input_m: (H, W) float32 the input depth as checked (:func:`check_depth`).
     """
 
     depth_m: np.ndarray
     camera: Camera
-    readings: np.ndarray
+    input_m: np.ndarray
+
+    @property
+    def readings(self) -> np.ndarray:
+        """(H, W) bool the input's pixels with a reading."""
+        return self.input_m > 0
 
     @property
     def valid_fraction(self) -> float:
@@ -96,7 +101,7 @@ def to_working(depth_m: np.ndarray, camera: Camera, width_px: int) -> WorkingIma
     depth = check_depth(depth_m, camera)
     shape = working_size(camera, width_px)
     small = cv2.resize(depth, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
-    return WorkingImage(small, scaled_camera(camera, shape), depth > 0)
+    return WorkingImage(small, scaled_camera(camera, shape), depth)
 
 
 def resample_labels(labels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

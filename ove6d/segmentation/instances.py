@@ -44,6 +44,10 @@ class GroupingConfig:
             raise ValueError(f"need centres_max >= 1 and min_pixels >= 0, got "
                              f"{self.centres_max}, {self.min_pixels}")
 
+    def min_pixels_for(self, shape: tuple[int, int]) -> float:
+        """The smallest instance kept in an image of ``shape = (H, W)``."""
+        return self.min_pixels * (shape[0] * shape[1]) / (640 * 480)
+
 
 def centre_sigma_px(width_px: int) -> float:
     """Standard deviation of a centre's Gaussian in working pixels (2 px at 160 wide)."""
@@ -137,10 +141,23 @@ def group_instances(maps: torch.Tensor, out_shape: tuple[int, int], config: Grou
     fg_probability = torch.sigmoid(big[0])[v, u].numpy()
     mean_probability = np.bincount(member, fg_probability, len(centres)) / np.maximum(joined, 1)
     scores = np.clip(peak_values.numpy(), 0.0, 1.0) * mean_probability
-    keep = joined >= config.min_pixels * (H * W) / (640 * 480)
+    keep = joined >= config.min_pixels_for((H, W))
     ranked = [k for k in np.argsort(-scores, kind="stable") if keep[k]]
     new_label = np.zeros(len(centres) + 1, dtype=np.int32)
     new_label[np.array(ranked, dtype=np.int64) + 1] = np.arange(1, len(ranked) + 1)
     labels[v.numpy(), u.numpy()] = new_label[member + 1]
     return labels, scores[np.array(ranked, dtype=np.int64)].astype(np.float32)
 
+
+
+def without_pixels(labels: np.ndarray, scores: np.ndarray, remove: np.ndarray,
+                   min_pixels: float) -> tuple[np.ndarray, np.ndarray]:
+    """``labels`` (H, W) and their ``scores`` (n,) with the pixels ``remove`` (H, W) taken
+    away: an instance left with fewer than ``min_pixels`` pixels is dropped, the rest keep
+    their order, numbered 1.. again."""
+    labels = np.where(remove, 0, labels)
+    counts = np.bincount(labels.ravel(), minlength=len(scores) + 1)[1 : len(scores) + 1]
+    keep = counts >= max(min_pixels, 1)
+    new_label = np.zeros(len(scores) + 1, dtype=np.int32)
+    new_label[1:][keep] = np.arange(1, int(keep.sum()) + 1)
+    return new_label[labels], np.asarray(scores)[keep]

@@ -2,7 +2,9 @@
 
 ``InstanceSegmenter(weights).segment(depth_m, camera)`` checks the image, resamples it to the
 network's working width, predicts foreground, centre heatmap and offsets, and groups them into
-instances at the input's resolution (:mod:`ove6d.segmentation.instances`). Shipped weights live
+instances at the input's resolution (:mod:`ove6d.segmentation.instances`), then takes away
+their pixels that lie on the table or a tote wall (:mod:`ove6d.segmentation.planes`: the
+coarse foreground bleeds onto them around every object). Shipped weights live
 in ``ove6d/weights/<name>.safetensors`` with ``<name>.json`` (network config, training config)
 and ``<name>_train_log.csv``, loaded without unpickling.
 
@@ -28,8 +30,9 @@ from ove6d.segmentation.features import (
     pad_to_stride,
     to_working,
 )
-from ove6d.segmentation.instances import GroupingConfig, group_instances
+from ove6d.segmentation.instances import GroupingConfig, group_instances, without_pixels
 from ove6d.segmentation.network import SegNet, SegNetConfig
+from ove6d.segmentation.planes import SupportConfig, support_pixels
 
 DEFAULT_SEGMENTER = "segmenter-cpu"
 Status = Literal["ok", "no_objects", "no_depth"]
@@ -44,7 +47,8 @@ class Segmentation:
         scores: (n,) float32 confidence of instance k + 1, in [0, 1], decreasing.
         status: ``ok`` (instances found), ``no_objects`` (a valid image without any), or
             ``no_depth`` (fewer than 1 % of the pixels hold a reading: nothing to segment).
-        timings_ms: ``network`` and ``grouping`` time.
+        timings_ms: ``network``, ``grouping`` and ``support`` (clearing the support planes)
+            time.
     """
 
     labels: np.ndarray
@@ -78,14 +82,17 @@ class InstanceSegmenter:
     Args:
         weights: shipped weights name or a ``.safetensors`` path; or a :class:`SegNet`.
         grouping: how peaks and foreground become instances.
+        support: how instances are cleared of the table's and walls' pixels.
     """
 
     def __init__(self, weights: str | SegNet = DEFAULT_SEGMENTER,
-                 grouping: GroupingConfig | None = None) -> None:
+                 grouping: GroupingConfig | None = None,
+                 support: SupportConfig | None = None) -> None:
         self.network = weights if isinstance(weights, SegNet) else load_segmenter(weights)
         self.network.eval()
         self.network.to(memory_format=torch.channels_last)
         self.grouping = grouping or GroupingConfig()
+        self.support = support or SupportConfig()
         self.width_px = self.network.config.width_px
 
     @torch.no_grad()
@@ -108,6 +115,10 @@ class InstanceSegmenter:
         network_ms = 1e3 * (time.perf_counter() - start)
         labels, scores = group_instances(maps, camera.shape, self.grouping,
                                          valid=working.readings)
-        timings = {"network": network_ms,
-                   "grouping": 1e3 * (time.perf_counter() - start) - network_ms}
+        grouped_ms = 1e3 * (time.perf_counter() - start)
+        on_support = support_pixels(labels, working.input_m, camera, self.support)
+        labels, scores = without_pixels(labels, scores, on_support,
+                                        self.grouping.min_pixels_for(camera.shape))
+        timings = {"network": network_ms, "grouping": grouped_ms - network_ms,
+                   "support": 1e3 * (time.perf_counter() - start) - grouped_ms}
         return Segmentation(labels, scores, "ok" if len(scores) else "no_objects", timings)
