@@ -10,8 +10,10 @@ similarity of the instance's crop to the object's codebook
 best pairs first (``ok`` before ``low_confidence``, then score ``1 − outlier ratio``), one
 object per instance; an object whose tried instances all went to others tries its next
 candidates. A wrong object posed on an instance rarely fits its depth, so verification tells
-instances apart far better than the similarity alone. The trials run without ICP
-(:meth:`PoseEstimator.settings`); the chosen pair runs once more with the estimator's ICP.
+instances apart far better than the similarity alone. The trials run in one batch, without
+ICP and without the extra hypotheses the cascade tries when none fits
+(:meth:`PoseEstimator.settings`); the chosen pairs run once more with the estimator's own
+settings.
 
 Convention: labels (H, W) integer, 0 = not an object; poses as :mod:`ove6d.estimator`.
 """
@@ -112,25 +114,31 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
     spent_ms = [1e3 * (time.perf_counter() - start) / max(len(object_ids), 1)] * len(object_ids)
     tries: dict[tuple[int, int], PoseEstimate] = {}
 
-    def attempt(o: int, k: int) -> None:
-        tries[o, k] = estimator.estimate_one(depth, camera, object_ids[o], masks[k])
-        spent_ms[o] += tries[o, k].timings_ms.get("total", 0.0)
+    def attempt(pairs: list[tuple[int, int]]) -> None:
+        """The cascade on these (object, instance) pairs, in one batch."""
+        found = estimator.estimate(depth, camera, [(object_ids[o], masks[k]) for o, k in pairs])
+        for (o, k), estimate in zip(pairs, found):
+            tries[o, k] = estimate
+            spent_ms[o] += estimate.timings_ms.get("total", 0.0)
 
-    with estimator.settings(icp="off"):  # trials: ICP from many starts is for the winner
-        for o, candidates in enumerate(ranked):
-            for _, k in candidates[: config.candidates]:
-                attempt(o, k)
+    # Trials: neither ICP nor the extra hypotheses tried when none fits (those are for the
+    # winner; a wrong object is exactly the case where none fits).
+    trial = {"icp": "off", "top_p_more": 0}
+    with estimator.settings(**trial):
+        attempt([(o, k) for o, candidates in enumerate(ranked)
+                 for _, k in candidates[: config.candidates]])
         chosen = _assign(tries)
+        retry = []
         for o in [o for o in range(len(object_ids)) if o not in chosen]:  # theirs were taken
             free = [k for _, k in ranked[o] if k not in chosen.values()]
-            for k in free[: config.candidates]:
-                if (o, k) not in tries:
-                    attempt(o, k)
-            rest = {(o, k): tries[o, k] for k in free if (o, k) in tries}
-            chosen.update(_assign(rest))
-    if estimator.config.icp != "off":
-        for o, k in chosen.items():
-            attempt(o, k)  # the chosen pair once more, with the estimator's ICP
+            retry += [(o, k) for k in free[: config.candidates] if (o, k) not in tries]
+        if retry:
+            attempt(retry)
+        rest = {(o, k): e for (o, k), e in tries.items()
+                if o not in chosen and k not in chosen.values()}
+        chosen.update(_assign(rest))
+    if chosen and estimator.config != replace(estimator.config, **trial):
+        attempt(list(chosen.items()))  # the chosen pairs once more, with the own settings
     answers = []
     for o, object_id in enumerate(object_ids):
         tried = tuple(k + 1 for oo, k in tries if oo == o)

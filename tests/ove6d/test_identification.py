@@ -51,6 +51,19 @@ def test_each_object_gets_its_own_instance_whatever_the_label_order(touching):
                for f in found)
 
 
+def test_the_answer_is_the_estimators_own_estimate_on_the_chosen_instance(touching):
+    network, objects, codebooks, frame = touching
+    with PoseEstimator(network, codebooks, EstimatorConfig(icp="after")) as estimator:
+        found = identify(estimator, frame.depth_m, CAMERA, frame.labels, [o.name for o in objects])
+        # Trials ran without ICP; the answer is the full cascade's (ICP sums in parallel: 1e-4)
+        for f in found:
+            own = estimator.estimate_one(frame.depth_m, CAMERA, f.object_id,
+                                         frame.labels == f.label)
+            assert "icp" in f.estimate.timings_ms
+            np.testing.assert_allclose(f.estimate.R_obj2cam, own.R_obj2cam, atol=1e-4)
+            np.testing.assert_allclose(f.estimate.t_obj2cam_m, own.t_obj2cam_m, atol=1e-4)
+
+
 def test_an_instance_wider_than_the_object_is_not_offered(touching):
     network, objects, codebooks, frame = touching
     merged = (frame.labels > 0).astype(np.int32)  # both objects in one instance
