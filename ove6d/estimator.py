@@ -51,7 +51,8 @@ LocationMode = Literal["paper", "occlusion-aware"]
 ICP_MODES: tuple[str, ...] = get_args(IcpMode)
 MIN_INPLANE_STEP_DEG = 0.5
 MIN_SCORE = 0.8
-"""Default ``min_score``: calibrated on the dense bench (README, "When the answer is ok")."""
+"""Default ``min_score``: calibrated on the dense bench (docs/reliability.md: "When the answer
+is ok")."""
 STAGES = ("preprocess", "encode", "retrieve", "inplane", "verify", "refine", "select", "icp")
 
 
@@ -59,7 +60,7 @@ STAGES = ("preprocess", "encode", "retrieve", "inplane", "verify", "refine", "se
 class EstimatorConfig:
     """Cascade settings; the defaults are the paper's (K=50, P=5, no ICP) but for the location
     refinement, occlusion-aware by default (``location="paper"`` is the paper's: measured in
-    the README, it loses 2 points of ADD(-S) on dense clutter and on light). The codebook's
+    docs/benchmarks.md, it loses 2 points of ADD(-S) on dense clutter and on light). The codebook's
     size N is the codebook's own (:meth:`CodebookDatabase.ensure`)."""
 
     topk: int = field(default=50, metadata={"help": "retrieved viewpoints K"})

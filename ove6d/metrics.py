@@ -156,7 +156,8 @@ def vsd_errors(depth_test_m: np.ndarray, depth_est_m: np.ndarray, depth_gt_m: np
 
     Args:
         depth_test_m: (H, W) the observed z-depth image (0 = no reading).
-        depth_est_m, depth_gt_m: (H, W) the object alone rendered at the estimated / true pose.
+        depth_est_m: (H, W) the object alone rendered at the estimated pose.
+        depth_gt_m: (H, W) the object alone rendered at the true pose.
         K: (3, 3) intrinsics of the three images.
         diameter_m: the object's diameter; ``taus_d`` are fractions of it.
     """

@@ -54,8 +54,9 @@ def load_weights(path: str | Path, build: Callable[[dict], T]) -> T:
     ``.safetensors`` file, its tensors loaded and checked, in eval mode, with ``weights_id``.
 
     Raises:
-        FileNotFoundError: weights or config missing. ValueError: a config ``build`` refuses,
-        an unreadable file, tensors that do not fit, NaN or inf.
+        FileNotFoundError: weights or config missing.
+        ValueError: a config ``build`` refuses, an unreadable file, tensors that do not fit,
+            NaN or inf.
     """
     path = Path(path)
     meta_path = path.with_suffix(".json")

@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--db-root", default="outputs/ablation/codebooks")
     parser.add_argument("--out-dir", default="outputs/ablation")
     parser.add_argument("--doc", default="", help="also write the tables to this file "
-                        "(the README's are in docs/ablation.md)")
+                        "(the published ones are docs/ablation.md)")
     args = parser.parse_args(argv)
     base = BenchConfig(out_dir=args.out_dir, scenes=args.scenes, per_family=args.per_family,
                        methods=("ove6d",), overlays=0)

@@ -5,7 +5,7 @@ histogram descriptor, on the very same rendered queries.
 Objects: test-split instances of the training families and every held-out family. Queries per
 object under three conditions: clean; augmented (depth noise, blur, rescale); occluded (20-50 %
 of the silhouette hidden). Codebooks: N views on a Fibonacci sphere at 5× the diameter.
-Errors are symmetry-aware. See the README for the table and the command.
+Errors are symmetry-aware. docs/network.md has the table and the command.
 """
 
 from __future__ import annotations

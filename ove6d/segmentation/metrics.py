@@ -42,7 +42,8 @@ def segmentation_scores(predicted: np.ndarray, true: np.ndarray) -> dict:
     """UOIS metrics of one image.
 
     Args:
-        predicted, true: (H, W) integer label images (0 = not an object).
+        predicted: (H, W) integer label image (0 = not an object), the segmentation scored.
+        true: (H, W) integer label image of the true instances, likewise.
 
     Returns:
         ``overlap_p/r/f``, ``boundary_p/r/f`` (floats), ``objects`` (true instances),

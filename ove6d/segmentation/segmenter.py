@@ -100,8 +100,10 @@ class InstanceSegmenter:
         """Instances of ``depth_m`` (H, W) seen through ``camera``.
 
         Raises:
-            TypeError / ValueError: see :func:`ove6d.segmentation.features.check_depth` (not
-            an image, another shape than the camera's, millimetres).
+            TypeError: not a real-valued array, or not a :class:`~ove6d.camera.Camera` (see
+                :func:`ove6d.segmentation.features.check_depth`).
+            ValueError: not 2-D, another shape than the camera's, or millimetres given as
+                metres.
         """
         start = time.perf_counter()
         working = to_working(depth_m, camera, self.width_px)

@@ -76,7 +76,7 @@ print("ok")
 def test_async_vector_envs_step_both_ids():
     """In a fresh interpreter, as a training script meets it: forked workers of a process that
     has already rendered (this test process has) inherit its EGL state and hang, so such a
-    process passes ``vector_kwargs={"context": "spawn"}`` (see the envs README section)."""
+    process passes ``vector_kwargs={"context": "spawn"}`` (see docs/environments/index.md)."""
     result = subprocess.run([sys.executable, "-c", ASYNC_CHECK], capture_output=True, text=True,
                             timeout=600)
     assert result.returncode == 0 and result.stdout.strip().endswith("ok"), result.stderr[-2000:]

@@ -13,9 +13,11 @@ from ove6d.apps.clutter_bench.scoring import VISIBILITY_BINS
 
 
 def write_outputs(out: Path, rows: list[dict], results: dict) -> None:
-    """``results.json``, ``targets.csv``, ``recall_vs_visibility.png`` and ``error_cdf.png``."""
+    """``results.json``, ``table.md`` (:func:`format_summary`, for the docs), ``targets.csv``,
+    ``recall_vs_visibility.png`` and ``error_cdf.png``."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=2))
+    (out / "table.md").write_text(format_summary(results) + "\n")
     with open(out / "targets.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["scene"])
         writer.writeheader()

@@ -33,6 +33,7 @@ def test_quick_bench_on_two_scenes_writes_every_output(tmp_path):
                 assert summary["ar"] == pytest.approx(sum(parts) / 3)
     assert "inplane" in results["methods"]["ove6d"]["stage_ms_median"]
     assert "| ove6d+icp |" in format_summary(results)
+    assert (out / "table.md").read_text() == format_summary(results) + "\n"  # for the docs
 
 
 def test_bad_bench_options_raise(tmp_path):
