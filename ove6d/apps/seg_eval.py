@@ -29,9 +29,12 @@ from ove6d.config import check_fields
 from ove6d.files import write_atomically
 from ove6d.segmentation.classical import segment_classical
 from ove6d.segmentation.metrics import DETECTED_F, segmentation_scores
+from ove6d.segmentation.planes import SupportConfig
 from ove6d.segmentation.segmenter import DEFAULT_SEGMENTER, InstanceSegmenter
 
-SegMethod = Literal["learned", "classical"]
+SegMethod = Literal["learned", "learned-planes-kept", "classical"]
+"""``learned-planes-kept``: the segmenter without clearing the support planes' pixels
+(``SupportConfig(clearance_m=0)``), to measure what the clearing buys."""
 OVERALL = ("overlap_p", "overlap_r", "overlap_f", "boundary_p", "boundary_r", "boundary_f")
 
 
@@ -52,7 +55,8 @@ class SegEvalConfig:
     weights: str = field(default=DEFAULT_SEGMENTER, metadata={
         "help": "segmenter weights: shipped name or .safetensors file"})
     methods: tuple[SegMethod, ...] = field(default=("learned", "classical"), metadata={
-        "help": "segmentation methods"})
+        "help": "segmentation methods (learned-planes-kept: the segmenter without clearing "
+                "the table's and walls' pixels)"})
     pictures: int = field(default=3, metadata={"help": "frames drawn per preset"})
 
     def __post_init__(self) -> None:
@@ -71,12 +75,14 @@ def evaluate(config: SegEvalConfig) -> dict:
     """Score every method on every preset's frames; returns (and writes) the results."""
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    segmenter = InstanceSegmenter(config.weights) if "learned" in config.methods else None
+    segmenters = {m: InstanceSegmenter(config.weights, support=SupportConfig(
+        clearance_m=0.0) if m == "learned-planes-kept" else None)
+        for m in config.methods if m != "classical"}
     start = time.perf_counter()
     results = {"config": asdict(config), "presets": {}}
     for clutter in config.clutters:
         bench = config.bench(clutter)
-        rows = {m: {"frames": [], "objects": [], "ms": []} for m in config.methods}
+        rows = {m: {"frames": [], "objects": [], "ms": [], "stages": []} for m in config.methods}
         drawn = []
         frames = sim_scene_frames(bench, object_pool(bench))
         for s, _, frame, depth, _ in tqdm(frames, total=config.scenes, desc=f"seg-eval {clutter}",
@@ -85,8 +91,12 @@ def evaluate(config: SegEvalConfig) -> dict:
             predictions = {}
             for method in config.methods:
                 t0 = time.perf_counter()
-                predicted = (segmenter.segment(depth, frame.camera).labels
-                             if method == "learned" else segment_classical(depth, frame.camera))
+                if method == "classical":
+                    predicted = segment_classical(depth, frame.camera)
+                else:
+                    segmentation = segmenters[method].segment(depth, frame.camera)
+                    predicted = segmentation.labels
+                    rows[method]["stages"].append(segmentation.timings_ms)
                 rows[method]["ms"].append(1e3 * (time.perf_counter() - t0))
                 predicted = np.where(ignore, 0, predicted)
                 scores = segmentation_scores(predicted, truth)
@@ -131,6 +141,10 @@ def _summary(rows: dict) -> dict:
             "detected_share": float(np.mean(inside[:, 1] > DETECTED_F)) if len(inside) else None})
     summary["ms"] = {"median": float(np.median(ms)), "mean": float(ms.mean()),
                      "p90": float(np.percentile(ms, 90)), "max": float(ms.max())}
+    stages = sorted({k for t in rows["stages"] for k in t})
+    summary["stage_ms"] = {k: {"median": float(np.median([t.get(k, 0.0) for t in rows["stages"]])),
+                               "mean": float(np.mean([t.get(k, 0.0) for t in rows["stages"]]))}
+                           for k in stages}
     return summary
 
 
@@ -150,6 +164,13 @@ def format_table(results: dict) -> str:
                 f"{100 * s['boundary_r']:.1f} / {100 * s['boundary_f']:.1f} | "
                 f"{100 * s['detected_share']:.1f} % | {t['median']:.0f} / {t['mean']:.0f} / "
                 f"{t['p90']:.0f} |")
+    staged = [(clutter, method, s["stage_ms"]) for clutter, methods in results["presets"].items()
+              for method, s in methods.items() if s.get("stage_ms")]
+    if staged:
+        lines += ["", "Time per stage, ms median / mean:", ""]
+        lines += [f"- {clutter}, {method}: " + ", ".join(
+            f"{k} {v['median']:.0f} / {v['mean']:.0f}" for k, v in stages.items())
+            for clutter, method, stages in staged]
     any_preset = next(iter(results["presets"].values()))
     bins = [b["visible"] for b in next(iter(any_preset.values()))["bins"]]
     head = " | ".join(f"{lo:.1f}–{min(hi, 1.0):.1f}" for lo, hi in bins)
