@@ -86,7 +86,7 @@ def format_summary(results: dict) -> str:
     """The terminal table: per method, all targets and those at least 30 % visible, then
     ADD(-S) and AR per visible-fraction bin."""
     lines = ["| method | targets | ADD(-S) | ≥30 % visible | AR | AR_VSD | AR_MSSD | AR_MSPD "
-             "| rot ° | trans mm | ms |",
+             "| rot ° | trans mm | ms median / mean / p90 / max |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for m, agg in results["methods"].items():
         a, v = agg["all"], agg["visible_0.3"]
@@ -96,7 +96,7 @@ def format_summary(results: dict) -> str:
                      f"{100 * v.get('add_recall', np.nan):.1f} | {100 * a['ar']:.1f} | "
                      f"{100 * a['ar_vsd']:.1f} | {100 * a['ar_mssd']:.1f} | "
                      f"{100 * a['ar_mspd']:.1f} | {a['rotation_median_deg']:.1f} | "
-                     f"{a['translation_median_mm']:.1f} | {a['ms_median']:.0f} |")
+                     f"{a['translation_median_mm']:.1f} | {_times(a)} |")
     methods = [m for m, agg in results["methods"].items() if agg["all"].get("targets")]
     if methods:
         lines += ["", "Status ok (score >= min_score) — precision: share of ok answers that are "
@@ -116,4 +116,15 @@ def format_summary(results: dict) -> str:
             lines.append(f"| {label} | {b['targets']} | " + " | ".join(
                 f"{100 * c['add_recall']:.0f} / {100 * c['ar']:.0f}" if c["targets"] else "—"
                 for c in cells) + " |")
+        lines += ["", "Time per object (ms median / mean / p90 / max) per visible-fraction bin:", "",
+                  "| visible fraction | targets | " + " | ".join(methods) + " |",
+                  "| --- | ---: |" + " ---: |" * len(methods)]
+        for label, b in first.items():
+            cells = [results["methods"][m]["bins"][label] for m in methods]
+            lines.append(f"| {label} | {b['targets']} | " + " | ".join(
+                _times(c) if c["targets"] else "—" for c in cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _times(summary: dict) -> str:
+    return " / ".join(f"{summary[f'ms_{k}']:.0f}" for k in ("median", "mean", "p90", "max"))

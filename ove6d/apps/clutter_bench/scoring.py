@@ -57,7 +57,8 @@ def score_target(frame: Frame, target: Target, obj, method: str, estimate: PoseE
 
 
 def summarize(rows: list[dict]) -> dict:
-    """Recalls, ARs, medians and the target count of a set of rows."""
+    """Recalls, ARs, median errors, times (:func:`time_summary`) and the target count of a set
+    of rows."""
     if not rows:
         return {"targets": 0}
     column = {k: np.array([r[k] for r in rows], dtype=np.float64) for k in ERROR_COLUMNS + ("ms",)}
@@ -68,7 +69,14 @@ def summarize(rows: list[dict]) -> dict:
             "ar": float(np.mean(list(ar.values()))), **ar,
             "rotation_median_deg": float(np.nanmedian(column["rotation_deg"])),
             "translation_median_mm": float(np.nanmedian(column["translation_mm"])),
-            "ms_median": float(np.median(column["ms"])), **ok_flag_scores(rows)}
+            **time_summary(column["ms"]), **ok_flag_scores(rows)}
+
+
+def time_summary(ms: np.ndarray) -> dict:
+    """``ms_median``, ``ms_mean``, ``ms_p90`` and ``ms_max`` of times per object: what one
+    object usually costs, what thousands cost on average, and the tail."""
+    return {"ms_median": float(np.median(ms)), "ms_mean": float(np.mean(ms)),
+            "ms_p90": float(np.percentile(ms, 90)), "ms_max": float(np.max(ms))}
 
 
 def ok_flag_scores(rows: list[dict]) -> dict:

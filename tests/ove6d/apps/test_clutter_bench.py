@@ -1,11 +1,13 @@
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from ove6d.apps.clutter_bench.config import METHODS, BenchConfig
 from ove6d.apps.clutter_bench.report import format_summary
 from ove6d.apps.clutter_bench.run import run_bench
+from ove6d.apps.clutter_bench.scoring import time_summary
 
 
 def test_quick_bench_on_two_scenes_writes_every_output(tmp_path):
@@ -32,8 +34,20 @@ def test_quick_bench_on_two_scenes_writes_every_output(tmp_path):
                 assert all(0.0 <= p <= 1.0 for p in parts)
                 assert summary["ar"] == pytest.approx(sum(parts) / 3)
     assert "inplane" in results["methods"]["ove6d"]["stage_ms_median"]
+    for summary in [ours, *results["methods"]["ove6d+icp"]["bins"].values()]:
+        if summary["targets"]:
+            assert 0 < summary["ms_median"] <= summary["ms_p90"] <= summary["ms_max"]
+            assert summary["ms_mean"] <= summary["ms_max"]
+    assert "Time per object (ms median / mean / p90 / max) per visible-fraction bin" in \
+        format_summary(results)
     assert "| ove6d+icp |" in format_summary(results)
     assert (out / "table.md").read_text() == format_summary(results) + "\n"  # for the docs
+
+
+def test_time_summary_by_hand():
+    times = time_summary(np.array([10.0, 20.0, 30.0, 40.0, 400.0]))
+    assert times == {"ms_median": 30.0, "ms_mean": 100.0, "ms_p90": pytest.approx(256.0),
+                     "ms_max": 400.0}  # p90: 40 + 0.6 * (400 - 40), numpy's linear rule
 
 
 def test_bad_bench_options_raise(tmp_path):
