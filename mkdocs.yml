@@ -3,6 +3,8 @@ site_description: Depth-based 6D pose estimation of unseen objects (OVE6D) in a 
 docs_dir: docs
 site_dir: site
 strict: true
+exclude_docs: |
+  _griffe/
 validation:
   omitted_files: warn
   absolute_links: warn
@@ -31,6 +33,8 @@ plugins:
         python:
           paths: ["."]
           options:
+            extensions:
+              - docs/_griffe/sphinx_roles.py:SphinxRoles
             docstring_style: google
             show_source: false
             show_root_heading: true

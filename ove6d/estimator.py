@@ -253,7 +253,8 @@ class PoseEstimator:
 
         Raises:
             ValueError: wrong shapes, negative depth, an unknown object id, a codebook of other
-                weights. TypeError: a non-numeric depth or a float mask.
+                weights.
+            TypeError: a non-numeric depth or a float mask.
         """
         depth = _check_depth(depth_m, camera)
         masks = [_check_mask(mask, camera, object_id) for object_id, mask in targets]
@@ -307,7 +308,8 @@ class PoseEstimator:
         -1 where the mask gives no crop. Cheap evidence of which mask shows which object.
 
         Raises:
-            as :meth:`estimate`.
+            ValueError: as :meth:`estimate`.
+            TypeError: as :meth:`estimate`.
         """
         depth = _check_depth(depth_m, camera)
         similarity = np.full(len(targets), -1.0, dtype=np.float32)

@@ -33,6 +33,8 @@ from ove6d.estimator import PoseEstimate, PoseEstimator
 
 @dataclass(frozen=True)
 class IdentifyConfig:
+    """How instances are offered to each named object (see the module docstring)."""
+
     candidates: int = field(default=3, metadata={
         "help": "instances the cascade runs on per object: the most similar ones"})
     extent_slack: float = field(default=2.0, metadata={
