@@ -5,6 +5,7 @@ site_dir: site
 strict: true
 exclude_docs: |
   _griffe/
+  tables/
 validation:
   omitted_files: warn
   absolute_links: warn

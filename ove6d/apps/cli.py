@@ -37,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=f"ove6d {top.command}", description=description)
     handler = build(parser)
     args = parser.parse_args(top.args)
+    args.command_line = " ".join(["ove6d", top.command, *top.args])
     logging.basicConfig(level=logging.INFO, format="%(message)s")  # the library's reports
     try:
         return int(handler(args) or 0)
@@ -64,14 +65,26 @@ def _top_parser() -> argparse.ArgumentParser:
 
 
 # ---------------------------------------------------------------------- command parsers
-def _config_parser(config: str, handler: Handler) -> Callable[[argparse.ArgumentParser], Handler]:
+def _config_parser(config: str, handler: Handler, doc: bool = False
+                   ) -> Callable[[argparse.ArgumentParser], Handler]:
     """A parser builder adding the options of the config class ``"module:Class"``, imported
-    only when the command runs."""
+    only when the command runs (and ``--doc`` for commands whose tables the docs include)."""
     def build(parser: argparse.ArgumentParser) -> Handler:
         module, name = config.split(":")
         add_config_arguments(parser, getattr(importlib.import_module(module), name))
+        if doc:
+            parser.add_argument("--doc", default="", help="also write the tables, headed by "
+                                "this command line, to this markdown file (docs/tables/ "
+                                "files are included into the documentation's pages)")
         return handler
     return build
+
+
+def _write_doc(args: argparse.Namespace, table: str) -> None:
+    """``table`` under the command line that made it, into ``--doc`` when given."""
+    if args.doc:
+        Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.doc).write_text(f"```text\n{args.command_line}\n```\n\n{table}")
 
 
 def _add_db_dir(parser: argparse.ArgumentParser) -> None:
@@ -397,6 +410,7 @@ def _bench(args: argparse.Namespace) -> int:
     config = config_from_args(BenchConfig, args)
     results = run_bench(config)
     print(format_summary(results))
+    _write_doc(args, format_summary(results))
     csv_note = ", BOP results CSVs" if config.bop_root else ""
     print(f"{results['targets']} targets in {results['seconds']:.0f} s; wrote results.json, "
           f"targets.csv{csv_note} and plots to {config.out_dir}")
@@ -497,7 +511,9 @@ def _seg_eval(args: argparse.Namespace) -> int:
 
     config = config_from_args(SegEvalConfig, args)
     results = evaluate(config)
-    print((Path(config.out_dir) / "table.md").read_text())
+    table = (Path(config.out_dir) / "table.md").read_text()
+    print(table)
+    _write_doc(args, table)
     print(f"wrote {config.out_dir}/results.json, table.md and pictures in "
           f"{results['seconds']:.0f} s")
     return 0
@@ -553,7 +569,7 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Handler]]] = 
     "bench": ("the clutter stress benchmark, methods side by side; seeded clutter scenes or a "
               "BOP dataset, BOP'19 metrics per visible-fraction bin, see "
               "ove6d/apps/clutter_bench/",
-              _config_parser("ove6d.apps.clutter_bench.config:BenchConfig", _bench)),
+              _config_parser("ove6d.apps.clutter_bench.config:BenchConfig", _bench, doc=True)),
     "export-bop": ("write seeded clutter scenes as a BOP dataset; the scenes ove6d bench draws "
                    "with the same seed, see envs/bop_export.py",
                    _config_parser("envs.bop_export:ExportConfig", _export_bop)),
@@ -575,7 +591,7 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Handler]]] = 
                   _config_parser("ove6d.segmentation.training:SegTrainConfig", _seg_train)),
     "seg-eval": ("score instance masks from depth as UOIS does; the segmenter and the classical "
                  "peer on the bench's clutter frames, see ove6d/apps/seg_eval.py",
-                 _config_parser("ove6d.apps.seg_eval:SegEvalConfig", _seg_eval)),
+                 _config_parser("ove6d.apps.seg_eval:SegEvalConfig", _seg_eval, doc=True)),
 }
 """name → (description: its first clause is the one-line help; parser builder → handler)."""
 

@@ -97,6 +97,17 @@ def format_summary(results: dict) -> str:
                      f"{100 * a['ar_vsd']:.1f} | {100 * a['ar_mssd']:.1f} | "
                      f"{100 * a['ar_mspd']:.1f} | {a['rotation_median_deg']:.1f} | "
                      f"{a['translation_median_mm']:.1f} | {_times(a)} |")
+    masks = results.get("masks")
+    if masks:
+        t = masks["segment_ms"]
+        chosen = ("overlap with its true mask" if masks["identity"] == "overlap"
+                  else "OVE6D's verification")
+        lines += ["", f"Masks predicted by {masks['segmenter']} ({t['median']:.0f} / {t['mean']:.0f} / "
+                  f"{t['p90']:.0f} ms median / mean / p90 a frame), each target's instance chosen "
+                  f"by {chosen}: right instance for " + ", ".join(
+                      f"{100 * r['correct']:.1f} % of {r['targets']} targets "
+                      f"({100 * (r['correct_visible_0.3'] or 0):.1f} % at >= 30 % visible; {by})"
+                      for by, r in masks["identity_rows"].items())]
     methods = [m for m, agg in results["methods"].items() if agg["all"].get("targets")]
     if methods:
         lines += ["", "Status ok (score >= min_score) — precision: share of ok answers that are "

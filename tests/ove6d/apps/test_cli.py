@@ -275,3 +275,13 @@ def test_segment_writes_labels_and_instances_and_refuses_millimetres(tmp_path, c
     np.save(tmp_path / "depth_mm.npy", frame.depth_m * 1000)
     assert main(["segment", "--depth", str(tmp_path / "depth_mm.npy"), "--K", K]) == 2
     assert "millimetres" in capsys.readouterr().err
+
+
+def test_seg_eval_doc_holds_the_table_under_its_command_line(tmp_path, capsys):
+    doc = tmp_path / "tables" / "seg.md"
+    argv = ["seg-eval", "--clutters", "light", "--scenes", "1", "--methods", "classical",
+            "--pictures", "0", "--out-dir", str(tmp_path / "out"), "--doc", str(doc)]
+    assert main(argv) == 0
+    table = (tmp_path / "out" / "table.md").read_text()
+    assert doc.read_text() == f"```text\nove6d {' '.join(argv)}\n```\n\n{table}"
+    assert "| light | classical | 1 |" in table
