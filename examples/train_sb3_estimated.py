@@ -4,7 +4,7 @@ per-step pick (``OVE6D/ClutterPick-v0`` in its goal form) from what OVE6D percei
 A few hundred steps show the loop working, not a policy that picks; the shipped
 ``training/her-pick`` run is the same recipe trained for 4 hours (``python -m agents.train``
 has the curriculum and checkpoints). Codebooks of the object pool are built on first use into
-the user cache (few views here, so the first run stays short).
+OUT_DIR/codebooks (few views here, so the first run stays short).
 
     .venv/bin/python examples/train_sb3_estimated.py --steps 500 --out-dir outputs/example-sac
 """
@@ -13,14 +13,18 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.monitor import Monitor
 
-from agents.common import make_env
+import envs  # noqa: F401  (registers the OVE6D/ ids)
 from envs.goal_wrapper import GoalPickWrapper
+from envs.scene import clutter_config
+from envs.wrappers import PoseEstimationConfig, PoseEstimationWrapper
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,9 +38,12 @@ def main(argv: list[str] | None = None) -> int:
 
     # The target's pose estimated by OVE6D every 10 steps; scenes of 1-3 objects from a pool of
     # one training-split object per family; 50-step episodes; the goal form HER relabels.
-    pick = make_env("OVE6D/ClutterPick-v0", "estimated", views=args.views, objects_max=3,
-                    every_k_steps=10, target_only=True, objects="train", pool_per_family=1,
-                    max_episode_steps=50)
+    scene = replace(clutter_config("light"), objects_min=1, objects_max=3)
+    pick = PoseEstimationWrapper(
+        gym.make("OVE6D/ClutterPick-v0", scene_config=scene, objects="train", pool_per_family=1,
+                 max_episode_steps=50),
+        PoseEstimationConfig(when="every_k", every_k_steps=10, views=args.views,
+                             db_dir=str(out / "codebooks")))
     env = Monitor(GoalPickWrapper(pick), str(out / "monitor"), info_keywords=("is_success",))
     model = SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer,
                 replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},

@@ -2,8 +2,8 @@
 target's pose instead of the simulator's.
 
 The scripted planner picks from the estimated pose; ``info["pose_estimate"]`` says how far the
-estimate was from the truth. Codebooks of the object pool are built on first use into the
-user cache (here with few views, so the first run stays short).
+estimate was from the truth. Codebooks of the object pool are built on first use into
+``--db-dir`` (here with few views, so the first run stays short).
 
     .venv/bin/python examples/wrapper_loop.py --episodes 3
 """
@@ -23,13 +23,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--views", type=int, default=500, help="codebook viewpoints N")
+    parser.add_argument("--db-dir", default="outputs/example-codebooks",
+                        help="codebook database (built on first use)")
     parser.add_argument("--masks", default="gt", choices=["gt", "mild", "moderate", "severe",
                                                           "predicted"])
     args = parser.parse_args(argv)
 
     env = PoseEstimationWrapper(
         gym.make("OVE6D/ClutterGrasp-v0", pool_per_family=1, objects="test"),
-        PoseEstimationConfig(masks=args.masks, depth_noise="kinect", views=args.views))
+        PoseEstimationConfig(masks=args.masks, depth_noise="kinect", views=args.views,
+                             db_dir=args.db_dir))
     policy = ScriptedGraspPolicy()
     successes = 0
     for episode in range(args.episodes):

@@ -28,8 +28,8 @@ def test_estimate_from_files_finds_the_pose(tmp_path):
         assert (tmp_path / name).is_file()
 
 
-def test_wrapper_loop_plays_its_episodes():
-    out = run_example("wrapper_loop.py", "--episodes", "2")
+def test_wrapper_loop_plays_its_episodes(tmp_path):
+    out = run_example("wrapper_loop.py", "--episodes", "2", "--db-dir", str(tmp_path))
     assert len(re.findall(r"^episode \d: pose ok", out, flags=re.M)) >= 1
     assert re.search(r"^\d of 2 picked on estimated poses$", out, flags=re.M)
 

@@ -119,22 +119,22 @@ def format_summary(results: dict) -> str:
         lines += ["", "Visible fractions of the targets: " + ", ".join(
             f"{label} {b['targets']} ({100 * b['targets'] / total:.0f} %)"
             for label, b in first.items())]
-        lines += ["", "ADD(-S) recall / AR (%) per visible-fraction bin:", "",
-                  "| visible fraction | targets | " + " | ".join(methods) + " |",
-                  "| --- | ---: |" + " ---: |" * len(methods)]
-        for label, b in first.items():
-            cells = [results["methods"][m]["bins"][label] for m in methods]
-            lines.append(f"| {label} | {b['targets']} | " + " | ".join(
-                f"{100 * c['add_recall']:.0f} / {100 * c['ar']:.0f}" if c["targets"] else "—"
-                for c in cells) + " |")
-        lines += ["", "Time per object (ms median / mean / p90 / max) per visible-fraction bin:", "",
-                  "| visible fraction | targets | " + " | ".join(methods) + " |",
-                  "| --- | ---: |" + " ---: |" * len(methods)]
-        for label, b in first.items():
-            cells = [results["methods"][m]["bins"][label] for m in methods]
-            lines.append(f"| {label} | {b['targets']} | " + " | ".join(
-                _times(c) if c["targets"] else "—" for c in cells) + " |")
+        lines += _bin_table(results, methods, "ADD(-S) recall / AR (%) per visible-fraction bin:",
+                            lambda c: f"{100 * c['add_recall']:.0f} / {100 * c['ar']:.0f}")
+        lines += _bin_table(results, methods, "Time per object (ms median / mean / p90 / max) per "
+                            "visible-fraction bin:", _times)
     return "\n".join(lines) + "\n"
+
+
+def _bin_table(results: dict, methods: list[str], title: str, cell) -> list[str]:
+    """A markdown table, one row per visible-fraction bin, one ``cell(summary)`` per method."""
+    lines = ["", title, "", "| visible fraction | targets | " + " | ".join(methods) + " |",
+             "| --- | ---: |" + " ---: |" * len(methods)]
+    for label, b in results["methods"][methods[0]]["bins"].items():
+        cells = [results["methods"][m]["bins"][label] for m in methods]
+        lines.append(f"| {label} | {b['targets']} | " + " | ".join(
+            cell(c) if c["targets"] else "—" for c in cells) + " |")
+    return lines
 
 
 def _times(summary: dict) -> str:
