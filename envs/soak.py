@@ -44,7 +44,6 @@ from tqdm import tqdm
 import envs  # noqa: F401  (registers the ids)
 from envs.scene import ClutterLevel, SceneConfig, clutter_config
 from envs.wrappers import PoseEstimationConfig, PoseEstimationWrapper
-from ove6d.cache import default_codebook_dir
 from ove6d.config import add_config_arguments, check_fields, config_from_args
 from ove6d.files import write_atomically
 from ove6d.processes import peak_rss_mb, resident_mb
@@ -85,8 +84,8 @@ class SoakConfig:
                 "(0: never)"})
     views: int = field(default=4000, metadata={
         "help": "codebook viewpoints of the estimator (codebooks come from --db-dir)"})
-    db_dir: str = field(default_factory=default_codebook_dir, metadata={
-        "help": "codebook cache (missing codebooks are built there once)"})
+    db_dir: str = field(default="", metadata={
+        "help": "codebook database (default: the user cache, one folder per N)"})
     clutter: ClutterLevel = field(default="light", metadata={"help": "clutter preset"})
     per_family: int = field(default=0, metadata={
         "help": "procedural objects per family in the pool (0: 2, or enough for the scenes)"})

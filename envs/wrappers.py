@@ -34,7 +34,7 @@ from envs.clutter_env import pose_vector
 from envs.masks import MaskLevel, degrade_mask
 from envs.scene import SceneFrame
 from envs.sensor import DepthNoiseLevel, apply_depth_noise
-from ove6d.cache import default_codebook_dir
+from ove6d.cache import resolve_codebook_dir
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.config import check_fields
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
@@ -73,8 +73,8 @@ class PoseEstimationConfig:
     every_k_steps: int = field(default=10, metadata={"help": "period when when=every_k"})
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
     weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or file"})
-    db_dir: str = field(default_factory=default_codebook_dir, metadata={
-        "help": "codebook cache shared by every env (rebuilt when a mesh hash changes)"})
+    db_dir: str = field(default="", metadata={
+        "help": "codebook database (default: the user cache, one folder per N)"})
     estimate_all: bool = field(default=False, metadata={
         "help": "also estimate every visible object (into info['all_pose_estimates'])"})
     estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig(icp="after"))
@@ -254,7 +254,7 @@ def ensure_codebooks(objects: Sequence[ObjectModel], config: PoseEstimationConfi
     """Build the missing codebooks of ``objects`` into ``config.db_dir`` (call it once before
     starting several envs in parallel, so that they do not build the same codebook twice)."""
     network = load_network(weights_path(config.weights))
-    database = CodebookDatabase(config.db_dir)
+    database = CodebookDatabase(resolve_codebook_dir(config.db_dir, config.views))
     for obj in objects:
         database.ensure(network, obj, config.views, progress=progress)
     return network, database

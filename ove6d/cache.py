@@ -25,6 +25,21 @@ def cache_dir(kind: str) -> Path:
     return cache_root() / kind
 
 
-def default_codebook_dir() -> str:
-    """Where the procedural pools' codebooks are shared: ``cache_dir("codebooks")``."""
-    return str(cache_dir("codebooks"))
+DEFAULT_VIEWS = 4000
+"""The codebook size N of every command's default (the paper's)."""
+
+
+def default_codebook_dir(views: int = DEFAULT_VIEWS) -> str:
+    """Where the procedural pools' codebooks of N = ``views`` are shared:
+    ``cache_dir("codebooks")`` for the default N, ``codebooks-nN`` beside it for any other, so
+    that a short run with few views (a test, an example) does not replace the default
+    codebooks (a database keeps one codebook per object id)."""
+    if views == DEFAULT_VIEWS:
+        return str(cache_dir("codebooks"))
+    return str(cache_dir(f"codebooks-n{views}"))
+
+
+def resolve_codebook_dir(db_dir: str, views: int) -> str:
+    """``db_dir``, or for ``""`` (the configs' default) the user cache's folder for ``views``
+    (:func:`default_codebook_dir`)."""
+    return db_dir or default_codebook_dir(views)

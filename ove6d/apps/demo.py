@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from envs.scene import ClutterLevel, ClutterScene, clutter_config
-from ove6d.cache import default_codebook_dir
+from ove6d.cache import resolve_codebook_dir
 from ove6d.camera import Camera
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.config import check_fields
@@ -37,9 +37,8 @@ from ove6d.visualize import colorize_labels, montage, pose_overlay
 @dataclass(frozen=True)
 class DemoConfig:
     out_dir: str = field(default="outputs/demo", metadata={"help": "output folder"})
-    db_dir: str = field(default_factory=default_codebook_dir, metadata={
-        "help": "codebook database (built on first use, reused after; default: the user "
-                "cache, $OVE6D_CACHE/codebooks)"})
+    db_dir: str = field(default="", metadata={
+        "help": "codebook database (default: the user cache, one folder per N)"})
     weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or .safetensors"})
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
     seed: int = field(default=0, metadata={"help": "seed of the arrangement"})
@@ -83,7 +82,7 @@ def run_demo(config: DemoConfig) -> dict:
     objects, camera = scene.objects, frame.camera  # scene order
 
     network = load_network(weights_path(config.weights))
-    database = CodebookDatabase(config.db_dir)
+    database = CodebookDatabase(resolve_codebook_dir(config.db_dir, config.views))
     for obj in tqdm(objects, desc="codebooks", unit="object"):
         database.ensure(network, obj, config.views, progress=True)
     targets = [k for k in range(len(objects)) if frame.visible_fraction[k] >= config.min_visible]

@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from envs.scene import ClutterScene, SceneConfig
 from ove6d.apps.reports import write_results
-from ove6d.cache import default_codebook_dir
+from ove6d.cache import resolve_codebook_dir
 from ove6d.camera import Camera
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.estimator import STAGES, EstimatorConfig, PoseEstimator
@@ -152,7 +152,7 @@ def format_report(report: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ove6d.apps.estimator_profile",
                                      description=__doc__.split("\n\n")[0])
-    parser.add_argument("--db-dir", default=default_codebook_dir(),
+    parser.add_argument("--db-dir", default="",
                         help="codebook database (shared with the demo and the benchmark)")
     parser.add_argument("--out-dir", default="outputs/bench-estimator")
     parser.add_argument("--views", type=int, default=4000, help="codebook viewpoints N")
@@ -164,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     objects = [make_object(f, s) for f, s in split_keys("test", args.per_family)]
-    db = CodebookDatabase(args.db_dir)
+    db = CodebookDatabase(resolve_codebook_dir(args.db_dir, args.views))
     report = {"codebooks": bench_codebooks(db, objects, args.views), "memory": bench_memory(db),
               "estimation": bench_estimation(db, objects, args.scenes, args.objects_max,
                                              args.seed)}

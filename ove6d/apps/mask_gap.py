@@ -23,7 +23,7 @@ from ove6d.apps.clutter_bench.config import BenchConfig
 from ove6d.apps.clutter_bench.frames import object_pool, sim_scene_frames
 from ove6d.apps.clutter_bench.predicted import best_overlap
 from ove6d.apps.reports import command_line, write_report
-from ove6d.cache import default_codebook_dir
+from ove6d.cache import resolve_codebook_dir
 from ove6d.codebook_db import CodebookDatabase, store_codebooks
 from ove6d.estimator import EstimatorConfig, PoseEstimator
 from ove6d.metrics import add_or_adds_error
@@ -118,14 +118,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--clutter", default="light", choices=["light", "dense", "bin"])
     parser.add_argument("--scenes", type=int, default=15, help="bench scenes (seed 0)")
     parser.add_argument("--views", type=int, default=4000, help="codebook viewpoints N")
-    parser.add_argument("--db-dir", default=default_codebook_dir(),
-                        help="codebook database (default: the user cache, as ove6d bench)")
+    parser.add_argument("--db-dir", default="",
+                        help="codebook database (default: the user cache, one folder per N)")
     parser.add_argument("--out-dir", default="outputs/mask-gap", help="output folder")
     parser.add_argument("--doc", default="", help="also write the table to this file")
     args = parser.parse_args(argv)
     if args.scenes < 1 or args.views < 1:
         raise SystemExit("--scenes and --views must be >= 1")
-    rows = measure(args.clutter, args.scenes, args.views, args.db_dir)
+    rows = measure(args.clutter, args.scenes, args.views,
+                   resolve_codebook_dir(args.db_dir, args.views))
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(rows, indent=1))

@@ -39,7 +39,7 @@ from ove6d.apps.clutter_bench.config import BenchConfig
 from ove6d.apps.clutter_bench.frames import object_pool, sim_frames
 from ove6d.apps.clutter_bench.scoring import VISIBILITY_BINS, bin_label
 from ove6d.apps.reports import command_line, write_report
-from ove6d.cache import default_codebook_dir
+from ove6d.cache import resolve_codebook_dir
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.config import add_config_arguments, check_fields, config_from_args
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
@@ -79,7 +79,7 @@ def run(config: BenchConfig) -> list[dict]:
     """Rows of every target of the configured simulated scenes."""
     pool = object_pool(config)
     network = load_network(weights_path(config.weights))
-    database = CodebookDatabase(config.db_dir)
+    database = CodebookDatabase(resolve_codebook_dir(config.db_dir, config.views))
     for obj in tqdm(pool, desc="codebooks", unit="object"):
         database.ensure(network, obj, config.views, progress=True)
     by_name = {o.name: o for o in pool}
@@ -126,8 +126,8 @@ class StageFailuresConfig:
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
     seed: int = field(default=0, metadata={"help": "seed of the scenes"})
     weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or file"})
-    db_dir: str = field(default_factory=default_codebook_dir, metadata={
-        "help": "codebook database (default: the user cache)"})
+    db_dir: str = field(default="", metadata={
+        "help": "codebook database (default: the user cache, one folder per N)"})
     out_dir: str = field(default="outputs/stage-failures", metadata={"help": "output folder"})
     doc: str = field(default="", metadata={"help": "also write the table to this file"})
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig, metadata={

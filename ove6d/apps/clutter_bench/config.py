@@ -7,7 +7,6 @@ from typing import Literal, get_args
 
 from envs.scene import ClutterLevel, SceneConfig, clutter_config
 from envs.sensor import DepthNoiseLevel
-from ove6d.cache import default_codebook_dir
 from ove6d.config import check_fields
 from ove6d.estimator import EstimatorConfig
 from ove6d.identification import IdentifyConfig
@@ -30,9 +29,8 @@ PREDICTED_MASKS = "predicted"
 @dataclass(frozen=True)
 class BenchConfig:
     out_dir: str = field(default="outputs/bench", metadata={"help": "output folder"})
-    db_dir: str = field(default_factory=default_codebook_dir, metadata={
-        "help": "codebook database (built on first use, reused after; default: the user "
-                "cache, $OVE6D_CACHE/codebooks)"})
+    db_dir: str = field(default="", metadata={
+        "help": "codebook database (default: the user cache, one folder per N)"})
     weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or file"})
     objects: str = field(default="test", metadata={
         "help": "test, heldout, or a folder of mesh files (see --units)"})
