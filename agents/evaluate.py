@@ -192,12 +192,13 @@ def format_table(results: list[dict]) -> str:
 def format_families(results: list[dict]) -> str:
     """Successes / episodes per target family, one row per result."""
     families = list(dict.fromkeys(f for r in results for f in r["by_family"]))
-    lines = ["| policy | poses | " + " | ".join(families) + " |",
-             "| --- | --- |" + " ---: |" * len(families)]
+    lines = ["| policy | environment | poses | " + " | ".join(families) + " |",
+             "| --- | --- | --- |" + " ---: |" * len(families)]
     for r in results:
         cells = [f"{r['by_family'][f]['successes']}/{r['by_family'][f]['episodes']}"
                  if f in r["by_family"] else "–" for f in families]
-        lines.append(f"| {Path(r['policy']).name} | {r['poses']} | " + " | ".join(cells) + " |")
+        lines.append(f"| {Path(r['policy']).name} | {r['env']} | {r['poses']} | "
+                     + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -223,6 +224,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="estimated poses scoring less are not valid (default: the "
                              "estimator's, 0.8; 0: every estimate)")
     parser.add_argument("--out-dir", default="outputs/evaluate")
+    parser.add_argument("--doc", default="", help="also write the tables, headed by this "
+                        "command line, to this markdown file (the docs include docs/tables/)")
     add_config_arguments(parser, ParallelConfig)
     args = parser.parse_args(argv)
     if args.episodes < 1:
@@ -244,8 +247,14 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=2))
     plot_success(results, out / "success.png")
-    print(format_table(results))
-    print(format_families(results))
+    tables = f"{format_table(results)}\n\nSuccesses / episodes per target family:\n\n" \
+             f"{format_families(results)}\n"
+    (out / "table.md").write_text(tables)
+    print(tables)
+    if args.doc:
+        command = " ".join(["python -m agents.evaluate", *(sys.argv[1:] if argv is None else argv)])
+        Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.doc).write_text(f"```text\n{command}\n```\n\n{tables}")
     print(f"results: {out / 'results.json'}, plot: {out / 'success.png'}")
     return 0
 

@@ -42,18 +42,25 @@ def test_family_statistics_on_a_hand_made_log():
     assert by_family == {"box": {"episodes": 3, "successes": 1},
                          "can": {"episodes": 1, "successes": 1}}
     assert list(by_family) == ["box", "can"]  # most episodes first
-    table = format_families([{"policy": "runs/a", "poses": "gt", "by_family": by_family},
-                             {"policy": "runs/b", "poses": "gt", "by_family": {"can": {
-                                 "episodes": 2, "successes": 0}}}])
-    assert table.splitlines()[2:] == ["| a | gt | 1/3 | 1/1 |", "| b | gt | – | 0/2 |"]
+    table = format_families([{"policy": "runs/a", "env": "E-v0", "poses": "gt",
+                              "by_family": by_family},
+                             {"policy": "runs/b", "env": "E-v0", "poses": "gt",
+                              "by_family": {"can": {"episodes": 2, "successes": 0}}}])
+    assert table.splitlines()[2:] == ["| a | E-v0 | gt | 1/3 | 1/1 |",
+                                      "| b | E-v0 | gt | – | 0/2 |"]
 
 
-def test_cli_writes_results_and_plot(tmp_path):
-    assert main(["--episodes", "1", "--env", "OVE6D/ClutterGrasp-v0", "--poses", "gt",
-                 "--objects-max", "3", "--out-dir", str(tmp_path)]) == 0
+def test_cli_writes_results_plot_and_tables(tmp_path):
+    argv = ["--episodes", "1", "--env", "OVE6D/ClutterGrasp-v0", "--poses", "gt",
+            "--objects-max", "3", "--out-dir", str(tmp_path), "--doc", str(tmp_path / "doc.md")]
+    assert main(argv) == 0
     results = json.loads((tmp_path / "results.json").read_text())
     assert [(r["policy"], r["poses"]) for r in results] == [("scripted", "gt")]
     assert (tmp_path / "success.png").stat().st_size > 1000
+    tables = (tmp_path / "table.md").read_text()
+    assert "| scripted | OVE6D/ClutterGrasp-v0 | gt | 1 |" in tables
+    assert (tmp_path / "doc.md").read_text() == (
+        f"```text\npython -m agents.evaluate {' '.join(argv)}\n```\n\n{tables}")
 
 
 def test_learned_policies_act_only_in_the_mode_they_were_trained_in(tmp_path):
