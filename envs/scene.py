@@ -145,6 +145,8 @@ class SceneFrame:
         R_obj2cam: (N, 3, 3), t_obj2cam_m: (N, 3) ground-truth poses.
         camera: intrinsics (``camera.K``). R_cam2table, t_cam2table_m: the camera's pose.
         rgb: (H, W, 3) uint8 or None.
+        gripper_mask: (H, W) bool pixels where the camera sees the gripper: what a robot knows
+            of its own body from its kinematics and geometry (self-filtering), not an object.
     """
 
     depth_m: np.ndarray
@@ -159,6 +161,7 @@ class SceneFrame:
     R_cam2table: np.ndarray
     t_cam2table_m: np.ndarray
     rgb: np.ndarray | None = None
+    gripper_mask: np.ndarray | None = None
 
     def mask_visible(self, k: int) -> np.ndarray:
         """(H, W) bool visible mask of scene object ``k``."""
@@ -210,6 +213,8 @@ class ClutterScene:
         self._visual = np.array([m.geom(f"object{i}_visual").id for i in range(len(pool))])
         self._collision = [np.flatnonzero(m.geom_bodyid == b)[1:] for b in self._bodies]
         self._geom_to_label = np.zeros(m.ngeom + 1, dtype=np.int32)
+        self._geom_is_gripper = np.append(_descends_from(m, m.body("wrist").id)[m.geom_bodyid],
+                                          False)
         self._camera_id = m.camera("sensor").id
         self._camera_mount = m.body("camera_mount").mocapid[0]
         self.gripper = Gripper(m, self.data)
@@ -385,7 +390,8 @@ class ClutterScene:
         """
         renderer = self._prepare_renderer()
         depth = render_depth(renderer, self.data, self.camera, self._camera_id, self._option)
-        labels = self._labels(renderer)
+        geoms = self._geoms_seen(renderer)
+        labels = self._geom_to_label[geoms]
         image = self._rgb() if rgb else None
         R, t = self._poses_in_camera()
         count = len(self.active)
@@ -397,13 +403,14 @@ class ClutterScene:
             px_all, boxes = np.zeros(count, dtype=np.int64), np.full((count, 4), -1)
             fraction = np.full(count, np.nan)
         return SceneFrame(depth, labels, masks, px_all, boxes, fraction, R, t,
-                          self.camera, self.R_cam2table.copy(), self.t_cam2table_m.copy(), image)
+                          self.camera, self.R_cam2table.copy(), self.t_cam2table_m.copy(), image,
+                          self._geom_is_gripper[geoms])
 
     def visible_fraction(self) -> np.ndarray:
         """(N,) float64 each scene object's visible fraction from the camera, as
         ``render().visible_fraction``, for the cost of one labels pass and a small window per
         object."""
-        labels = self._labels(self._prepare_renderer())
+        labels = self._geom_to_label[self._geoms_seen(self._prepare_renderer())]
         _, px_all, _ = self._full_silhouettes(*self._poses_in_camera())
         return self._visible_fraction(labels, px_all)
 
@@ -490,13 +497,14 @@ class ClutterScene:
         configure_camera(self.model, self._camera_id, self.camera)
         mujoco.mj_camlight(self.model, self.data)
 
-    def _labels(self, renderer: mujoco.Renderer) -> np.ndarray:
-        """(H, W) int32 instance labels (k + 1 for scene object k, 0 elsewhere)."""
+    def _geoms_seen(self, renderer: mujoco.Renderer) -> np.ndarray:
+        """(H, W) the geom id seen at each pixel (``ngeom`` where none): index
+        ``_geom_to_label`` for instance labels (k + 1 for scene object k, 0 elsewhere)."""
         renderer.enable_segmentation_rendering()
         renderer.update_scene(self.data, camera=self._camera_id, scene_option=self._option)
         geoms = renderer.render()[..., 0]
         renderer.disable_segmentation_rendering()
-        return self._geom_to_label[np.where(geoms < 0, self.model.ngeom, geoms)]
+        return np.where(geoms < 0, self.model.ngeom, geoms)
 
     def _visible_fraction(self, labels: np.ndarray, px_count_all: np.ndarray) -> np.ndarray:
         visible = np.bincount(labels.ravel(), minlength=len(self.active) + 1)[1:]
@@ -640,3 +648,11 @@ def _build_model(pool: Sequence[TabletopObject], camera: Camera, config: SceneCo
                           conaffinity=0, condim=6, friction=[0.9, 0.005, 0.002])
     return spec.compile()
 
+
+def _descends_from(model: mujoco.MjModel, root: int) -> np.ndarray:
+    """(nbody,) bool: the body ``root`` and every body below it in the kinematic tree."""
+    below = np.zeros(model.nbody, dtype=bool)
+    below[root] = True
+    for body in range(model.nbody):  # parents come before their children in MuJoCo's order
+        below[body] |= below[model.body_parentid[body]] and body != 0
+    return below

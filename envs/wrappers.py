@@ -187,10 +187,13 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._keep_estimates(dict(zip(ids, results)))
 
     def _perceive_predicted(self, ids: list[int]) -> None:
-        """Masks from the segmenter; which instance is which object, by verification."""
+        """Masks from the segmenter; which instance is which object, by verification. The
+        gripper's own pixels are no readings first (self-filtering: a robot knows where its
+        body is), so that a gripper near the target is neither an instance nor part of one."""
         base, frame = self.env.unwrapped, self.frame
-        labels = self._segmenter.segment(frame.depth_m, frame.camera).labels
-        found = identify(self._estimator, frame.depth_m, frame.camera, labels,
+        depth = np.where(frame.gripper_mask, 0.0, frame.depth_m).astype(np.float32)
+        labels = self._segmenter.segment(depth, frame.camera).labels
+        found = identify(self._estimator, depth, frame.camera, labels,
                          [base.scene.objects[i].name for i in ids])
         chosen = dict(zip(ids, found))
         target = chosen[base.target]

@@ -144,3 +144,20 @@ def test_occluding_presets_fill_every_visibility_bin_without_interpenetration(na
         scene.close()
     counts = np.histogram(fractions, [0.1, 0.3, 0.5, 0.7, 0.9, 1.01])[0]
     assert len(fractions) >= 25 and counts.min() >= 0.05 * len(fractions), counts
+
+
+def test_the_gripper_mask_is_where_the_gripper_hides_the_scene(scene):
+    import mujoco
+
+    scene.reset(np.random.default_rng(3))
+    scene.gripper.place(np.array([0.0, 0.0, 0.25]), 0.3)  # over the table, in view
+    mujoco.mj_forward(scene.model, scene.data)
+    seen = scene.render(full_masks=False)
+    scene.gripper.place(np.array([0.0, 3.0, 2.0]), 0.0)  # far behind the camera's view
+    mujoco.mj_forward(scene.model, scene.data)
+    gone = scene.render(full_masks=False)
+    changed = np.abs(seen.depth_m - gone.depth_m) > 1e-4
+    assert seen.gripper_mask.sum() > 500 and not gone.gripper_mask.any()
+    overlap = (changed & seen.gripper_mask).sum() / (changed | seen.gripper_mask).sum()
+    assert overlap > 0.97  # the depth changes exactly where the gripper was seen
+    assert not (seen.labels[seen.gripper_mask] > 0).any()  # never an object's pixel
