@@ -31,6 +31,7 @@ from agents.scripted import ScriptedGraspPolicy, ScriptedPickPolicy, episode_inp
 from agents.train import ENVS, GRASP_ENV, load_policy, run_config
 from envs.goal_wrapper import GoalPickWrapper
 from envs.scene import ClutterLevel
+from ove6d.apps.reports import command_line, write_doc
 from ove6d.config import add_config_arguments, config_from_args
 from ove6d.parallel import ParallelConfig, parallel_map, work_parts
 
@@ -251,10 +252,7 @@ def main(argv: list[str] | None = None) -> int:
              f"{format_families(results)}\n"
     (out / "table.md").write_text(tables)
     print(tables)
-    if args.doc:
-        command = " ".join(["python -m agents.evaluate", *(sys.argv[1:] if argv is None else argv)])
-        Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.doc).write_text(f"```text\n{command}\n```\n\n{tables}")
+    write_doc(args.doc, command_line("agents.evaluate", argv), tables)
     print(f"results: {out / 'results.json'}, plot: {out / 'success.png'}")
     return 0
 

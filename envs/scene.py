@@ -213,7 +213,8 @@ class ClutterScene:
         self._visual = np.array([m.geom(f"object{i}_visual").id for i in range(len(pool))])
         self._collision = [np.flatnonzero(m.geom_bodyid == b)[1:] for b in self._bodies]
         self._geom_to_label = np.zeros(m.ngeom + 1, dtype=np.int32)
-        self._geom_is_gripper = np.append(_descends_from(m, m.body("wrist").id)[m.geom_bodyid],
+        # The gripper: the wrist (a body of the world) and everything attached below it.
+        self._geom_is_gripper = np.append(m.body_rootid[m.geom_bodyid] == m.body("wrist").id,
                                           False)
         self._camera_id = m.camera("sensor").id
         self._camera_mount = m.body("camera_mount").mocapid[0]
@@ -648,11 +649,3 @@ def _build_model(pool: Sequence[TabletopObject], camera: Camera, config: SceneCo
                           conaffinity=0, condim=6, friction=[0.9, 0.005, 0.002])
     return spec.compile()
 
-
-def _descends_from(model: mujoco.MjModel, root: int) -> np.ndarray:
-    """(nbody,) bool: the body ``root`` and every body below it in the kinematic tree."""
-    below = np.zeros(model.nbody, dtype=bool)
-    below[root] = True
-    for body in range(model.nbody):  # parents come before their children in MuJoCo's order
-        below[body] |= below[model.body_parentid[body]] and body != 0
-    return below

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ove6d import __version__
+from ove6d.apps.reports import write_doc
 from ove6d.config import add_config_arguments, config_from_args
 
 Handler = Callable[[argparse.Namespace], int]
@@ -78,13 +79,6 @@ def _config_parser(config: str, handler: Handler, doc: bool = False
                                 "files are included into the documentation's pages)")
         return handler
     return build
-
-
-def _write_doc(args: argparse.Namespace, table: str) -> None:
-    """``table`` under the command line that made it, into ``--doc`` when given."""
-    if args.doc:
-        Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.doc).write_text(f"```text\n{args.command_line}\n```\n\n{table}")
 
 
 def _add_db_dir(parser: argparse.ArgumentParser) -> None:
@@ -409,8 +403,9 @@ def _bench(args: argparse.Namespace) -> int:
 
     config = config_from_args(BenchConfig, args)
     results = run_bench(config)
-    print(format_summary(results))
-    _write_doc(args, format_summary(results))
+    table = format_summary(results)
+    print(table)
+    write_doc(args.doc, args.command_line, table)
     csv_note = ", BOP results CSVs" if config.bop_root else ""
     print(f"{results['targets']} targets in {results['seconds']:.0f} s; wrote results.json, "
           f"targets.csv{csv_note} and plots to {config.out_dir}")
@@ -513,7 +508,7 @@ def _seg_eval(args: argparse.Namespace) -> int:
     results = evaluate(config)
     table = (Path(config.out_dir) / "table.md").read_text()
     print(table)
-    _write_doc(args, table)
+    write_doc(args.doc, args.command_line, table)
     print(f"wrote {config.out_dir}/results.json, table.md and pictures in "
           f"{results['seconds']:.0f} s")
     return 0

@@ -22,8 +22,7 @@ from tqdm import tqdm
 from ove6d.apps.clutter_bench.config import BenchConfig
 from ove6d.apps.clutter_bench.frames import object_pool, sim_scene_frames
 from ove6d.apps.clutter_bench.predicted import best_overlap
-from ove6d.apps.reports import command_line, write_report
-from ove6d.cache import resolve_codebook_dir
+from ove6d.apps.reports import command_line, under_command, write_report
 from ove6d.codebook_db import CodebookDatabase, store_codebooks
 from ove6d.estimator import EstimatorConfig, PoseEstimator
 from ove6d.metrics import add_or_adds_error
@@ -55,16 +54,17 @@ def mask_shares(mask: np.ndarray, true: np.ndarray) -> dict[str, float]:
             "bleed": float((mask & ~true).sum() / area), "miss": float((~mask & true).sum() / area)}
 
 
-def measure(clutter: str, scenes: int, views: int, db_dir: str, seed: int = 0) -> list[dict]:
+def measure(clutter: str, scenes: int, views: int, db_dir: str = "", seed: int = 0) -> list[dict]:
     """One row per target at least 10 % visible: family, visible fraction, and per variant
     its ADD(-S) / d (None without a pose) and mask shares."""
-    config = BenchConfig(clutter=clutter, scenes=scenes, views=views, seed=seed).resolved()
+    config = BenchConfig(clutter=clutter, scenes=scenes, views=views, seed=seed,
+                         db_dir=db_dir).resolved()
     pool = object_pool(config)
-    store_codebooks(DEFAULT_WEIGHTS, db_dir, pool, views, ParallelConfig(), "ensure")
+    store_codebooks(DEFAULT_WEIGHTS, config.db_dir, pool, views, ParallelConfig(), "ensure")
     segmenter = InstanceSegmenter()
     planes_kept = InstanceSegmenter(support=SupportConfig(clearance_m=0.0))
     rows = []
-    with PoseEstimator(load_pretrained(), CodebookDatabase(db_dir),
+    with PoseEstimator(load_pretrained(), CodebookDatabase(config.db_dir),
                        EstimatorConfig(icp="after")) as estimator:
         for _, objects, frame, depth, _ in tqdm(sim_scene_frames(config, pool), total=scenes,
                                                 desc=f"mask gap {clutter}", unit="frame"):
@@ -125,12 +125,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.scenes < 1 or args.views < 1:
         raise SystemExit("--scenes and --views must be >= 1")
-    rows = measure(args.clutter, args.scenes, args.views,
-                   resolve_codebook_dir(args.db_dir, args.views))
+    rows = measure(args.clutter, args.scenes, args.views, args.db_dir)
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(rows, indent=1))
-    text = f"```text\n{command_line('ove6d.apps.mask_gap', argv)}\n```\n\n{format_table(rows)}"
+    text = under_command(command_line("ove6d.apps.mask_gap", argv), format_table(rows))
     write_report(text, out, "table.md", args.doc)
     return 0
 

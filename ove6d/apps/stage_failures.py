@@ -39,7 +39,6 @@ from ove6d.apps.clutter_bench.config import BenchConfig
 from ove6d.apps.clutter_bench.frames import object_pool, sim_frames
 from ove6d.apps.clutter_bench.scoring import VISIBILITY_BINS, bin_label
 from ove6d.apps.reports import command_line, write_report
-from ove6d.cache import resolve_codebook_dir
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.config import add_config_arguments, check_fields, config_from_args
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
@@ -79,7 +78,7 @@ def run(config: BenchConfig) -> list[dict]:
     """Rows of every target of the configured simulated scenes."""
     pool = object_pool(config)
     network = load_network(weights_path(config.weights))
-    database = CodebookDatabase(resolve_codebook_dir(config.db_dir, config.views))
+    database = CodebookDatabase(config.resolved().db_dir)
     for obj in tqdm(pool, desc="codebooks", unit="object"):
         database.ensure(network, obj, config.views, progress=True)
     by_name = {o.name: o for o in pool}

@@ -7,6 +7,7 @@ from typing import Literal, get_args
 
 from envs.scene import ClutterLevel, SceneConfig, clutter_config
 from envs.sensor import DepthNoiseLevel
+from ove6d.cache import resolve_codebook_dir
 from ove6d.config import check_fields
 from ove6d.estimator import EstimatorConfig
 from ove6d.identification import IdentifyConfig
@@ -103,11 +104,12 @@ class BenchConfig:
         return self.masks == PREDICTED_MASKS
 
     def resolved(self) -> BenchConfig:
-        """The config with the quick preset applied."""
-        if not self.quick:
-            return self
-        return replace(self, scenes=min(self.scenes, 3), objects_min=4, objects_max=6, views=500,
-                       per_family=self.per_family or 1, quick=False)
+        """The config with the quick preset applied and the codebook folder named (the user
+        cache's for its N when ``db_dir`` is empty)."""
+        config = self if not self.quick else replace(
+            self, scenes=min(self.scenes, 3), objects_min=4, objects_max=6, views=500,
+            per_family=self.per_family or 1, quick=False)
+        return replace(config, db_dir=resolve_codebook_dir(config.db_dir, config.views))
 
     def scene_config(self, pool_size: int | None = None) -> SceneConfig:
         """The clutter preset with the configured object counts (capped at the pool's)."""

@@ -24,7 +24,6 @@ from ove6d.apps.clutter_bench.predicted import (
 from ove6d.apps.clutter_bench.report import write_outputs
 from ove6d.apps.clutter_bench.scoring import aggregate, score_target
 from ove6d.bop import BopDataset, results_csv_name, write_results_csv
-from ove6d.cache import resolve_codebook_dir
 from ove6d.camera import Camera
 from ove6d.codebook_db import CodebookDatabase, store_codebooks
 from ove6d.mesh import ObjectModel
@@ -63,8 +62,7 @@ def run_bench(config: BenchConfig) -> dict:
     start = time.perf_counter()
     source = _source(config)
     network = shared_network(config.weights)
-    db_dir = resolve_codebook_dir(config.db_dir, config.views)
-    store_codebooks(config.weights, db_dir, source.pool, config.views, config.parallel)
+    store_codebooks(config.weights, config.db_dir, source.pool, config.views, config.parallel)
     parts = work_parts(source.count, config.parallel)
     scored = parallel_map(_score_part, [(config, part) for part in parts], config.parallel,
                           desc="bench parts", unit="part")
@@ -117,8 +115,7 @@ def _score_part(work: tuple[BenchConfig, range]) -> _Scored:
     config, part = work
     source = _source(config)
     network = shared_network(config.weights)
-    estimators = make_estimators(config, network, CodebookDatabase(
-        resolve_codebook_dir(config.db_dir, config.views)))
+    estimators = make_estimators(config, network, CodebookDatabase(config.db_dir))
     peers = Peers(source.pool, config.estimator)
     by_name = {o.name: o for o in source.pool}
     index = {o.name: i for i, o in enumerate(source.pool)}
