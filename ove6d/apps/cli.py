@@ -148,6 +148,7 @@ def _codebook_parser(parser: argparse.ArgumentParser) -> Handler:
 
 
 def _segment_parser(parser: argparse.ArgumentParser) -> Handler:
+    from ove6d.segmentation.depth_regions import DepthRegionConfig
     from ove6d.segmentation.instances import GroupingConfig
 
     _add_depth_arguments(parser)
@@ -156,6 +157,7 @@ def _segment_parser(parser: argparse.ArgumentParser) -> Handler:
                         help="write the instance labels as a 16-bit PNG here (and the JSON "
                              "beside it, same stem)")
     add_config_arguments(parser, GroupingConfig)
+    add_config_arguments(parser, DepthRegionConfig)
     return _segment
 
 
@@ -463,6 +465,7 @@ def _depth_and_camera(args: argparse.Namespace):
 def _segment(args: argparse.Namespace) -> int:
     import cv2
 
+    from ove6d.segmentation.depth_regions import DepthRegionConfig
     from ove6d.segmentation.instances import GroupingConfig
     from ove6d.segmentation.segmenter import DEFAULT_SEGMENTER, InstanceSegmenter
 
@@ -471,7 +474,8 @@ def _segment(args: argparse.Namespace) -> int:
         raise ValueError(f"--out-file {out_file}: must be a .png in an existing folder")
     depth, camera = _depth_and_camera(args)
     segmenter = InstanceSegmenter(args.weights or DEFAULT_SEGMENTER,
-                                  config_from_args(GroupingConfig, args))
+                                  config_from_args(GroupingConfig, args),
+                                  regions=config_from_args(DepthRegionConfig, args))
     result = segmenter.segment(depth, camera)
     instances = [{"label": k + 1, "score": round(float(result.scores[k]), 4),
                   "pixels": int((result.labels == k + 1).sum())} for k in range(result.count)]

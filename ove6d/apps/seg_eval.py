@@ -28,13 +28,19 @@ from ove6d.apps.clutter_bench.scoring import VISIBILITY_BINS
 from ove6d.config import check_fields
 from ove6d.files import write_atomically
 from ove6d.segmentation.classical import segment_classical
+from ove6d.segmentation.depth_regions import DepthRegionConfig
 from ove6d.segmentation.metrics import DETECTED_F, segmentation_scores
 from ove6d.segmentation.planes import SupportConfig
 from ove6d.segmentation.segmenter import DEFAULT_SEGMENTER, InstanceSegmenter
 
-SegMethod = Literal["learned", "learned-planes-kept", "classical"]
+SegMethod = Literal["learned", "learned-planes-kept", "learned-uncut", "classical"]
 """``learned-planes-kept``: the segmenter without clearing the support planes' pixels
-(``SupportConfig(clearance_m=0)``), to measure what the clearing buys."""
+(``SupportConfig(clearance_m=0)``); ``learned-uncut``: without deciding instances between depth
+jumps (``DepthRegionConfig(cut_at_jumps=False)``): what each step buys."""
+VARIANTS = {"learned": {},
+            "learned-planes-kept": {"support": SupportConfig(clearance_m=0.0)},
+            "learned-uncut": {"regions": DepthRegionConfig(cut_at_jumps=False)}}
+"""The learned methods' :class:`InstanceSegmenter` settings."""
 OVERALL = ("overlap_p", "overlap_r", "overlap_f", "boundary_p", "boundary_r", "boundary_f")
 
 
@@ -56,7 +62,8 @@ class SegEvalConfig:
         "help": "segmenter weights: shipped name or .safetensors file"})
     methods: tuple[SegMethod, ...] = field(default=("learned", "classical"), metadata={
         "help": "segmentation methods (learned-planes-kept: the segmenter without clearing "
-                "the table's and walls' pixels)"})
+                "the table's and walls' pixels; learned-uncut: without deciding instances "
+                "between depth jumps)"})
     pictures: int = field(default=3, metadata={"help": "frames drawn per preset"})
 
     def __post_init__(self) -> None:
@@ -75,9 +82,8 @@ def evaluate(config: SegEvalConfig) -> dict:
     """Score every method on every preset's frames; returns (and writes) the results."""
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    segmenters = {m: InstanceSegmenter(config.weights, support=SupportConfig(
-        clearance_m=0.0) if m == "learned-planes-kept" else None)
-        for m in config.methods if m != "classical"}
+    segmenters = {m: InstanceSegmenter(config.weights, **VARIANTS[m])
+                  for m in config.methods if m != "classical"}
     start = time.perf_counter()
     results = {"config": asdict(config), "presets": {}}
     for clutter in config.clutters:

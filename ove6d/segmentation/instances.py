@@ -112,10 +112,10 @@ def group_instances(maps: torch.Tensor, out_shape: tuple[int, int], config: Grou
     # A centre between pixels gives 2-4 equal maxima: a ramp far below any real difference
     # makes every value distinct, so the max-pool keeps one of them.
     ramp = torch.arange(h * w, dtype=torch.float64).reshape(h, w) * 1e-12  # float64: distinct
-    ranked = heat.double() + ramp
-    pooled = F.max_pool2d(ranked[None, None], config.nms_px, stride=1,
+    distinct = heat.double() + ramp
+    pooled = F.max_pool2d(distinct[None, None], config.nms_px, stride=1,
                           padding=config.nms_px // 2)[0, 0]
-    peaks = (ranked == pooled) & (heat >= config.centre_min)
+    peaks = (distinct == pooled) & (heat >= config.centre_min)
     rows, cols = torch.nonzero(peaks, as_tuple=True)
     order = torch.argsort(heat[rows, cols], descending=True, stable=True)[: config.centres_max]
     rows, cols = rows[order], cols[order]
@@ -135,29 +135,30 @@ def group_instances(maps: torch.Tensor, out_shape: tuple[int, int], config: Grou
     target = torch.stack([u.float() + big[1, v, u] * OFFSET_SCALE * sx,
                           v.float() + big[2, v, u] * OFFSET_SCALE * sy], 1)
     nearest = torch.cdist(target, centres).argmin(dim=1) if len(u) else u
-    joined = np.zeros(len(centres), dtype=np.int64)
     member = nearest.numpy()
-    np.add.at(joined, member, 1)
+    joined = np.bincount(member, minlength=len(centres))
     fg_probability = torch.sigmoid(big[0])[v, u].numpy()
     mean_probability = np.bincount(member, fg_probability, len(centres)) / np.maximum(joined, 1)
     scores = np.clip(peak_values.numpy(), 0.0, 1.0) * mean_probability
-    keep = joined >= config.min_pixels_for((H, W))
-    ranked = [k for k in np.argsort(-scores, kind="stable") if keep[k]]
-    new_label = np.zeros(len(centres) + 1, dtype=np.int32)
-    new_label[np.array(ranked, dtype=np.int64) + 1] = np.arange(1, len(ranked) + 1)
-    labels[v.numpy(), u.numpy()] = new_label[member + 1]
-    return labels, scores[np.array(ranked, dtype=np.int64)].astype(np.float32)
-
+    labels[v.numpy(), u.numpy()] = member + 1
+    return ranked(labels, scores, config.min_pixels_for((H, W)))
 
 
 def without_pixels(labels: np.ndarray, scores: np.ndarray, remove: np.ndarray,
                    min_pixels: float) -> tuple[np.ndarray, np.ndarray]:
     """``labels`` (H, W) and their ``scores`` (n,) with the pixels ``remove`` (H, W) taken
-    away: an instance left with fewer than ``min_pixels`` pixels is dropped, the rest keep
-    their order, numbered 1.. again."""
-    labels = np.where(remove, 0, labels)
-    counts = np.bincount(labels.ravel(), minlength=len(scores) + 1)[1 : len(scores) + 1]
-    keep = counts >= max(min_pixels, 1)
-    new_label = np.zeros(len(scores) + 1, dtype=np.int32)
-    new_label[1:][keep] = np.arange(1, int(keep.sum()) + 1)
-    return new_label[labels], np.asarray(scores)[keep]
+    away (see :func:`ranked`)."""
+    return ranked(np.where(remove, 0, labels), scores, min_pixels)
+
+
+def ranked(labels: np.ndarray, scores: np.ndarray, min_pixels: float
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """The instances of ``labels`` (H, W) with at least ``min_pixels`` pixels, numbered 1..
+    by decreasing ``scores`` (n,) (ties: the lower label first), and their scores."""
+    scores = np.asarray(scores, dtype=np.float32)
+    counts = np.bincount(labels[labels > 0], minlength=len(scores) + 1)[1 : len(scores) + 1]
+    kept = [k for k in np.argsort(-scores, kind="stable") if counts[k] >= max(min_pixels, 1)]
+    kept = np.array(kept, dtype=np.int64)
+    renumber = np.zeros(len(scores) + 1, dtype=np.int32)
+    renumber[kept + 1] = np.arange(1, len(kept) + 1)
+    return renumber[labels], scores[kept]

@@ -4,7 +4,10 @@
 network's working width, predicts foreground, centre heatmap and offsets, and groups them into
 instances at the input's resolution (:mod:`ove6d.segmentation.instances`), then takes away
 their pixels that lie on the table or a tote wall (:mod:`ove6d.segmentation.planes`: the
-coarse foreground bleeds onto them around every object). Shipped weights live
+coarse foreground bleeds onto them around every object), and decides the instances region by
+region between the depth image's jumps (:mod:`ove6d.segmentation.depth_regions`: bleeding
+across an occluding edge goes back, an object absorbed by a neighbour's instance gets its own).
+Shipped weights live
 in ``ove6d/weights/<name>.safetensors`` with ``<name>.json`` (network config, training config)
 and ``<name>_train_log.csv``, loaded without unpickling.
 
@@ -24,6 +27,7 @@ import torch
 
 from ove6d.camera import Camera
 from ove6d.pretrained import load_weights, weights_path
+from ove6d.segmentation.depth_regions import DepthRegionConfig, split_at_depth_jumps
 from ove6d.segmentation.features import (
     MIN_VALID_FRACTION,
     geometry_channels,
@@ -47,8 +51,8 @@ class Segmentation:
         scores: (n,) float32 confidence of instance k + 1, in [0, 1], decreasing.
         status: ``ok`` (instances found), ``no_objects`` (a valid image without any), or
             ``no_depth`` (fewer than 1 % of the pixels hold a reading: nothing to segment).
-        timings_ms: ``network``, ``grouping`` and ``support`` (clearing the support planes)
-            time.
+        timings_ms: ``network``, ``grouping``, ``support`` (clearing the support planes) and
+            ``regions`` (deciding between depth jumps) time.
     """
 
     labels: np.ndarray
@@ -83,16 +87,19 @@ class InstanceSegmenter:
         weights: shipped weights name or a ``.safetensors`` path; or a :class:`SegNet`.
         grouping: how peaks and foreground become instances.
         support: how instances are cleared of the table's and walls' pixels.
+        regions: how instances are decided between depth jumps.
     """
 
     def __init__(self, weights: str | SegNet = DEFAULT_SEGMENTER,
                  grouping: GroupingConfig | None = None,
-                 support: SupportConfig | None = None) -> None:
+                 support: SupportConfig | None = None,
+                 regions: DepthRegionConfig | None = None) -> None:
         self.network = weights if isinstance(weights, SegNet) else load_segmenter(weights)
         self.network.eval()
         self.network.to(memory_format=torch.channels_last)
         self.grouping = grouping or GroupingConfig()
         self.support = support or SupportConfig()
+        self.regions = regions or DepthRegionConfig()
         self.width_px = self.network.config.width_px
 
     @torch.no_grad()
@@ -118,9 +125,13 @@ class InstanceSegmenter:
         labels, scores = group_instances(maps, camera.shape, self.grouping,
                                          valid=working.readings)
         grouped_ms = 1e3 * (time.perf_counter() - start)
+        min_pixels = self.grouping.min_pixels_for(camera.shape)
         on_support = support_pixels(labels, working.input_m, camera, self.support)
-        labels, scores = without_pixels(labels, scores, on_support,
-                                        self.grouping.min_pixels_for(camera.shape))
+        labels, scores = without_pixels(labels, scores, on_support, min_pixels)
+        supported_ms = 1e3 * (time.perf_counter() - start)
+        labels, scores = split_at_depth_jumps(labels, scores, working.input_m, self.regions,
+                                              min_pixels)
         timings = {"network": network_ms, "grouping": grouped_ms - network_ms,
-                   "support": 1e3 * (time.perf_counter() - start) - grouped_ms}
+                   "support": supported_ms - grouped_ms,
+                   "regions": 1e3 * (time.perf_counter() - start) - supported_ms}
         return Segmentation(labels, scores, "ok" if len(scores) else "no_objects", timings)

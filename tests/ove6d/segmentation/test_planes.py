@@ -54,7 +54,7 @@ def test_instances_grown_onto_the_table_get_their_own_pixels_back():
     on = support_pixels(grown, depth, camera, SupportConfig())
     assert np.array_equal(on, (grown > 0) & (labels == 0))  # the ring, and only the ring
     cleared, scores = without_pixels(grown, np.array([0.9, 0.8]), on, 60)
-    assert np.array_equal(cleared, labels) and scores.tolist() == [0.9, 0.8]
+    assert np.array_equal(cleared, labels) and np.array_equal(scores, np.float32([0.9, 0.8]))
     v, u, points = sampled_points(depth, camera, 8)
     assert np.allclose(points[:, 2], depth[v, u]) and u.max() < camera.width
 
@@ -70,7 +70,8 @@ def test_an_instance_left_without_enough_pixels_is_dropped_and_the_rest_renumber
     labels = np.zeros((10, 10), np.int32)
     labels[0:2, 0:2], labels[5:9, 5:9] = 1, 2
     cleared, scores = without_pixels(labels, np.array([0.9, 0.7]), labels == 1, 4)
-    assert cleared.max() == 1 and (cleared == 1).sum() == 16 and scores.tolist() == [0.7]
+    assert cleared.max() == 1 and (cleared == 1).sum() == 16
+    assert np.array_equal(scores, np.float32([0.7]))
 
 
 @pytest.mark.parametrize("field, value", [("clearance_m", -0.001), ("stride", 0),
