@@ -59,6 +59,7 @@ nav:
       - Scenes, resets and the soak: environments/index.md
       - ClutterPick-v0: environments/clutter-pick.md
       - ClutterGrasp-v0: environments/clutter-grasp.md
+      - ClutterPickGoal-v0: environments/clutter-pick-goal.md
   - The estimator:
       - Which stage fails: stage_failures.md
       - N, K, P ablation: ablation.md

@@ -164,3 +164,38 @@ def test_a_goal_unseen_at_reset_is_placed_at_the_first_valid_pose():
                                t[base.target] + [0.0, 0.0, LIFT_GOAL_M], atol=1e-3)
     assert observation["observation"][18] == 1.0
     env.close()
+
+
+def test_the_goal_id_makes_the_same_episodes_as_the_wrapper_by_hand(env):
+    made = gym.make("OVE6D/ClutterPickGoal-v0", scene_config=CONFIG, pool_per_family=1)
+    try:
+        assert made.spec.max_episode_steps == 150
+        by_id, _ = made.reset(seed=3)
+        by_hand, _ = env.reset(seed=3)
+        for key in ("observation", "achieved_goal", "desired_goal"):
+            np.testing.assert_array_equal(by_id[key], by_hand[key])
+        achieved, desired = np.zeros((2, 3)), np.array([[0.0, 0.0, 0.01], [0.0, 0.0, 1.0]])
+        np.testing.assert_array_equal(  # what HER calls, through gym.make's wrappers
+            made.get_wrapper_attr("compute_reward")(achieved, desired, [{}] * 2), [0, -1])
+    finally:
+        made.close()
+
+
+def test_sb3_her_trains_on_the_goal_id_as_made():
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    made = gym.make("OVE6D/ClutterPickGoal-v0", scene_config=CONFIG, pool_per_family=1,
+                    max_episode_steps=20)
+    model = SAC("MultiInputPolicy", made, replay_buffer_class=HerReplayBuffer, learning_starts=40,
+                batch_size=16, buffer_size=200, seed=0,
+                replay_buffer_kwargs={"n_sampled_goal": 2, "goal_selection_strategy": "future"})
+    model.learn(60)
+    assert model.num_timesteps == 60 and model.replay_buffer.size() == 60
+    made.close()
+
+
+def test_the_goal_id_refuses_a_reward_type_and_a_foreign_perception():
+    with pytest.raises(ValueError, match="reward_type"):
+        gym.make("OVE6D/ClutterPickGoal-v0", reward_type="dense")
+    with pytest.raises(TypeError, match="PoseEstimationConfig"):
+        gym.make("OVE6D/ClutterPickGoal-v0", perception={"masks": "gt"})
