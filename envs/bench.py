@@ -66,8 +66,7 @@ def bench_vector(num_envs: int, steps: int, scene_bank: int) -> dict:
     fill = gym.make(PICK, scene_bank=scene_bank)
     fill.unwrapped.bank.fill(progress=True)
     fill.close()
-    vec = gym.make_vec(PICK, num_envs=num_envs, vectorization_mode="async",
-                       vector_kwargs={"context": "spawn"}, scene_bank=scene_bank)
+    vec = gym.make_vec(PICK, num_envs=num_envs, vectorization_mode="async", scene_bank=scene_bank)
     vec.action_space.seed(0)
     vec.reset(seed=0)
     start = time.perf_counter()

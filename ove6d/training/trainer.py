@@ -222,8 +222,9 @@ def _train(config: TrainConfig, triplets: TripletConfig, augment: AugmentConfig,
         losses_of = torch.nn.parallel.DistributedDataParallel(losses_of)
     data = _Batches((config.per_family, config.families), net_config.input_size, triplets, augment,
                     config.seed, step, config.data, world)
-    # Workers are spawned, not forked: a forked child inherits this process's GL state and
-    # hangs creating its own EGL context.
+    # Workers are spawned, not forked: a forked child inherits this process's GL state, which
+    # is fork-safe only with llvmpipe's rasteriser threads off (ove6d.gl), and a user may
+    # have turned them on.
     loader = torch.utils.data.DataLoader(
         data, batch_size=None, num_workers=config.workers,
         prefetch_factor=4 if config.workers else None,

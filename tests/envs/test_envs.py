@@ -1,3 +1,4 @@
+import os
 import subprocess
 import sys
 
@@ -54,11 +55,17 @@ def test_render_fps_is_simulated_frames_per_second(env):
 
 
 ASYNC_CHECK = """
+import sys
 import gymnasium as gym
 import envs
 from envs.scene import SceneConfig
 small = dict(pool_per_family=1, scene_config=SceneConfig(objects_min=2, objects_max=3,
                                                          settle_max_steps=400))
+if sys.argv[1] == "rendered":  # this process renders before it forks the workers
+    env = gym.make("OVE6D/ClutterGrasp-v0", render_mode="depth_array", **small)
+    env.reset(seed=5)
+    assert env.render().max() > 0
+    env.close()
 for env_id in ("OVE6D/ClutterPick-v0", "OVE6D/ClutterGrasp-v0"):
     vec = gym.make_vec(env_id, num_envs=2, vectorization_mode="async", **small)
     observations, infos = vec.reset(seed=[0, 1])
@@ -73,13 +80,25 @@ print("ok")
 """
 
 
-def test_async_vector_envs_step_both_ids():
-    """In a fresh interpreter, as a training script meets it: forked workers of a process that
-    has already rendered (this test process has) inherit its EGL state and hang, so such a
-    process passes ``vector_kwargs={"context": "spawn"}`` (see docs/environments/index.md)."""
-    result = subprocess.run([sys.executable, "-c", ASYNC_CHECK], capture_output=True, text=True,
-                            timeout=600)
+@pytest.mark.parametrize("before", ["fresh", "rendered"])
+def test_async_vector_envs_step_both_ids_with_forked_workers(before):
+    """In a fresh interpreter, as a training script meets it, and in one that has already
+    rendered: its forked workers (the default context) render too, because llvmpipe
+    rasterises in the rendering thread (``ove6d.gl``); with Mesa's worker threads they hung."""
+    result = subprocess.run([sys.executable, "-c", ASYNC_CHECK, before], capture_output=True,
+                            text=True, timeout=300)
     assert result.returncode == 0 and result.stdout.strip().endswith("ok"), result.stderr[-2000:]
+
+
+def test_headless_gl_is_fork_safe_unless_the_user_chose_threads():
+    code = "import ove6d.gl as g, os; g.select_headless_gl(); print(os.environ['LP_NUM_THREADS'])"
+    env = {k: v for k, v in os.environ.items() if k not in ("LP_NUM_THREADS", "DISPLAY")}
+    env.pop("MUJOCO_GL", None)
+    for chosen, expected in ((None, "0"), ("2", "2")):
+        run_env = env if chosen is None else {**env, "LP_NUM_THREADS": chosen}
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             env=run_env, timeout=60)
+        assert out.stdout.strip() == expected, out.stderr
 
 
 def test_same_seed_same_episode_other_seed_other_scene(env):
