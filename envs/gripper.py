@@ -36,6 +36,11 @@ class Gripper:
         self.geoms = set(np.flatnonzero(np.isin(model.geom_bodyid, [
             self._wrist, model.body("finger_left").id, model.body("finger_right").id])).tolist())
 
+    def __getstate__(self) -> dict:
+        """Without ``data``: the scene that owns this gripper pickles the physics and attaches
+        it again."""
+        return {k: v for k, v in self.__dict__.items() if k != "data"}
+
     # ------------------------------------------------------------------ commands
     @property
     def target(self) -> tuple[np.ndarray, float]:

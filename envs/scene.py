@@ -17,6 +17,7 @@ tote with walls, the camera looking in from above).
 
 from __future__ import annotations
 
+import copy
 import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -185,6 +186,39 @@ class SettledScene:
     settle_steps: int
 
 
+@dataclass(frozen=True)
+class PhysicsSnapshot:
+    """An ``MjData``'s state that ``pickle`` can carry: ``mj_getState(mjSTATE_INTEGRATION)``
+    (time, positions, velocities, actuation, warm start, controls, applied forces, mocap) and
+    the trees' sleep state. Restored, the physics continues as the original's within ~1e-8 m
+    over hundreds of steps (MuJoCo keeps some sleep bookkeeping no API exposes)."""
+
+    integration: np.ndarray
+    tree_asleep: np.ndarray
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel, data: mujoco.MjData) -> PhysicsSnapshot:
+        kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(model, kind))
+        mujoco.mj_getState(model, data, state, kind)
+        return cls(state, data.tree_asleep.copy())
+
+    def restored(self, model: mujoco.MjModel) -> mujoco.MjData:
+        data = mujoco.MjData(model)
+        mujoco.mj_setState(model, data, self.integration, mujoco.mjtState.mjSTATE_INTEGRATION)
+        data.tree_asleep[:] = self.tree_asleep
+        mujoco.mj_forward(model, data)
+        return data
+
+
+def _view_option() -> mujoco.MjvOption:
+    """What the sensor camera draws: neither parked objects nor collision geoms."""
+    option = mujoco.MjvOption()
+    option.geomgroup[_HIDDEN_GROUP] = 0
+    option.geomgroup[_COLLISION_GROUP] = 0
+    return option
+
+
 class ClutterScene:
     """A tabletop with a gripper and a pool of objects (see the module docstring).
 
@@ -219,9 +253,7 @@ class ClutterScene:
         self._camera_id = m.camera("sensor").id
         self._camera_mount = m.body("camera_mount").mocapid[0]
         self.gripper = Gripper(m, self.data)
-        self._option = mujoco.MjvOption()
-        self._option.geomgroup[_HIDDEN_GROUP] = 0
-        self._option.geomgroup[_COLLISION_GROUP] = 0
+        self._option = _view_option()
         self._renderer: mujoco.Renderer | None = None  # depth and labels
         self._rgb_renderer: mujoco.Renderer | None = None  # colour, multisampled
         self._mesh_renderer: MeshRenderer | None = None
@@ -419,6 +451,37 @@ class ClutterScene:
         """(H, W, 3) uint8 colour image through the depth camera."""
         self._update_view()
         return self._rgb()
+
+    def __getstate__(self) -> dict:
+        """For ``pickle``: everything but the GL contexts (a copy makes its own when it first
+        renders) and the view option (rebuilt); the physics as MuJoCo's integration state and
+        sleep state (:class:`PhysicsSnapshot`), since a pickled ``MjData`` of MuJoCo 4.2 drops
+        its sleep state and fails its next step."""
+        state = self._shareable()
+        state["data"] = PhysicsSnapshot.of(self.model, self.data)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if isinstance(self.data, PhysicsSnapshot):
+            self.data = self.data.restored(self.model)
+        self.gripper.data = self.data
+        self._option = _view_option()
+        self._renderer = self._rgb_renderer = self._mesh_renderer = None
+
+    def __deepcopy__(self, memo: dict) -> ClutterScene:
+        """``copy.deepcopy``: as :meth:`__getstate__`, but ``MjData`` copied whole (bit-exact:
+        the copy continues exactly as the original)."""
+        twin = ClutterScene.__new__(ClutterScene)
+        memo[id(self)] = twin
+        twin.__setstate__(copy.deepcopy(self._shareable(), memo))
+        return twin
+
+    def _shareable(self) -> dict:
+        state = self.__dict__.copy()
+        for name in ("_option", "_renderer", "_rgb_renderer", "_mesh_renderer"):
+            state.pop(name)
+        return state
 
     def close(self) -> None:
         """Free the GL contexts."""

@@ -114,14 +114,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             **env.observation_space.spaces,
             "pose_valid": spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32),
             "pose_age_steps": spaces.Box(0.0, MAX_POSE_AGE_STEPS, shape=(1,), dtype=np.float32)})
-        self._estimator: PoseEstimator | None = None
-        self._segmenter: InstanceSegmenter | None = None
-        if self.config.pose_source == "estimate":
-            if self.config.masks == "predicted":
-                self._segmenter = InstanceSegmenter(self.config.segmenter)
-            network, database = ensure_codebooks(base.scene.pool, self.config, progress)
-            self._estimator = PoseEstimator(network, database, self.config.estimator)
-            self._estimator.prepare([obj.name for obj in base.scene.pool])  # no cold first call
+        self._build_perception(progress)
         self._rng = np.random.default_rng()
         self._requested = False
         self._pose = INVALID_POSE.copy()
@@ -160,7 +153,33 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._estimator.close()
         super().close()
 
+    def __getstate__(self) -> dict:
+        """Everything but the estimator and segmenter, which a copy builds again from the
+        config (the codebooks from the database on disk): ``pickle`` and ``copy.deepcopy``
+        give a wrapper that continues the episode."""
+        state = self.__dict__.copy()
+        state.pop("_estimator")
+        state.pop("_segmenter")
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._build_perception(progress=False)
+
     # ------------------------------------------------------------------ internals
+    def _build_perception(self, progress: bool) -> None:
+        """The estimator (and, for predicted masks, the segmenter) the config asks for."""
+        self._estimator: PoseEstimator | None = None
+        self._segmenter: InstanceSegmenter | None = None
+        if self.config.pose_source != "estimate":
+            return
+        if self.config.masks == "predicted":
+            self._segmenter = InstanceSegmenter(self.config.segmenter)
+        pool = self.env.unwrapped.scene.pool
+        network, database = ensure_codebooks(pool, self.config, progress)
+        self._estimator = PoseEstimator(network, database, self.config.estimator)
+        self._estimator.prepare([obj.name for obj in pool])  # no cold first call
+
     def _perceive(self) -> None:
         """Render, corrupt as configured, estimate the target (and maybe all objects)."""
         base = self.env.unwrapped

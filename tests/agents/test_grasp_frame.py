@@ -69,3 +69,13 @@ def test_needs_the_grasp_env_behind_a_pose_wrapper():
         GraspFrameWrapper(gym.make("OVE6D/ClutterGrasp-v0", pool_per_family=1))
     with pytest.raises(TypeError, match="ClutterGrasp"):
         GraspFrameWrapper(make_env("OVE6D/ClutterPick-v0", "gt"))
+
+
+def test_the_frame_wrapper_continues_after_pickle_and_deepcopy():
+    from envs.wrappers import PoseEstimationConfig, PoseEstimationWrapper
+    from tests.envs.test_pickle import SMALL, check_copies_continue
+
+    truth = PoseEstimationConfig(pose_source="ground_truth")
+    env = GraspFrameWrapper(PoseEstimationWrapper(gym.make("OVE6D/ClutterGrasp-v0", **SMALL),
+                                                  truth))
+    check_copies_continue(env, seed=6, before=0, after=1)
