@@ -18,12 +18,14 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
 from envs.gripper import MAX_OPENING_M, narrowest_width, planar_outline
+from envs.human_view import HumanWindow, check_window_system
 from envs.scene import (
     CLUTTER_PRESETS,
     ClutterLevel,
     ClutterScene,
     SceneConfig,
     clutter_config,
+    view_option,
 )
 from envs.scene_bank import SceneBank, check_bank_arguments
 from ove6d.camera import Camera
@@ -59,8 +61,9 @@ class ClutterEnv(gym.Env):
     """Base class; subclasses define the action space and :meth:`step`.
 
     Args:
-        render_mode: None, "rgb_array" (the depth camera's colour view, (H, W, 3) uint8) or
-            "depth_array" (its z-depth, (H, W) float32 metres).
+        render_mode: None, "human" (a window, redrawn at every reset and step: needs a
+            display, :mod:`envs.human_view`), "rgb_array" (the depth camera's colour view,
+            (H, W, 3) uint8) or "depth_array" (its z-depth, (H, W) float32 metres).
         objects: a split name ("train", "val", "test", "heldout") or a list of objects.
         pool_per_family: objects per family in a split's pool (default: 2, or more when the
             scenes need more objects).
@@ -92,7 +95,7 @@ class ClutterEnv(gym.Env):
     ``gymnasium.error.ResetNeeded``, as ``gym.make``'s order check does.
     """
 
-    metadata = {"render_modes": ["rgb_array", "depth_array"], "render_fps": 25}
+    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 25}
     """``render_fps``: simulated frames per second of one step (subclasses set theirs)."""
 
     def __init__(self, render_mode: str | None = None,
@@ -106,7 +109,10 @@ class ClutterEnv(gym.Env):
                          scene_config, camera, reward_type, image_observations,
                          target_min_visible)
         check_bank_arguments(scene_bank, scene_bank_seed, off_allowed=True)
+        if render_mode == "human":
+            check_window_system()
         self.render_mode = render_mode
+        self._window: HumanWindow | None = None
         self.reward_type = reward_type
         self.image_observations = image_observations
         self.target_min_visible = target_min_visible
@@ -144,9 +150,16 @@ class ClutterEnv(gym.Env):
         self._reset_info = {"settle_steps": settle_steps, "visible_fraction": visible_fraction}
         self._start_episode()
         self._needs_reset = False
+        if self.render_mode == "human":
+            self.render()
         return self._observation(None), self._info(diverged=None)
 
     def render(self) -> np.ndarray | None:
+        if self.render_mode == "human":
+            if self._window is None:
+                self._window = HumanWindow(self.scene.model, view_option())
+            self._window.show(self.scene.data)
+            return None
         if self.render_mode == "rgb_array":
             return self.scene.render_rgb()
         if self.render_mode == "depth_array":
@@ -154,7 +167,14 @@ class ClutterEnv(gym.Env):
         return None
 
     def close(self) -> None:
+        if self._window is not None:
+            self._window.close()
+            self._window = None
         self.scene.close()
+
+    def __getstate__(self) -> dict:
+        """Without the window (a copy opens its own when it renders)."""
+        return {**self.__dict__, "_window": None}
 
     def _new_scene(self) -> int:
         """A settled scene and a camera pose drawn from ``np_random`` (from the bank when there
@@ -210,6 +230,8 @@ class ClutterEnv(gym.Env):
         reward = 0.0 if diverged else (parts["success"] if self.reward_type == "sparse"
                                        else sum(parts.values()))
         info = self._info(diverged, parts)
+        if self.render_mode == "human":
+            self.render()
         return self._observation(frame), float(reward), terminated, diverged is not None, info
 
     # ------------------------------------------------------------------ internals

@@ -211,8 +211,8 @@ class PhysicsSnapshot:
         return data
 
 
-def _view_option() -> mujoco.MjvOption:
-    """What the sensor camera draws: neither parked objects nor collision geoms."""
+def view_option() -> mujoco.MjvOption:
+    """What a view of the scene draws: neither parked objects nor collision geoms."""
     option = mujoco.MjvOption()
     option.geomgroup[_HIDDEN_GROUP] = 0
     option.geomgroup[_COLLISION_GROUP] = 0
@@ -253,7 +253,7 @@ class ClutterScene:
         self._camera_id = m.camera("sensor").id
         self._camera_mount = m.body("camera_mount").mocapid[0]
         self.gripper = Gripper(m, self.data)
-        self._option = _view_option()
+        self._option = view_option()
         self._renderer: mujoco.Renderer | None = None  # depth and labels
         self._rgb_renderer: mujoco.Renderer | None = None  # colour, multisampled
         self._mesh_renderer: MeshRenderer | None = None
@@ -466,7 +466,7 @@ class ClutterScene:
         if isinstance(self.data, PhysicsSnapshot):
             self.data = self.data.restored(self.model)
         self.gripper.data = self.data
-        self._option = _view_option()
+        self._option = view_option()
         self._renderer = self._rgb_renderer = self._mesh_renderer = None
 
     def __deepcopy__(self, memo: dict) -> ClutterScene:

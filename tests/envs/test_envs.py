@@ -190,11 +190,11 @@ def test_stepping_after_a_reset_that_raised_asks_for_reset_again():
     env.close()
 
 
-@pytest.mark.parametrize("render_mode", [3, "human", "rgb", ["rgb_array"],
+@pytest.mark.parametrize("render_mode", [3, "Human", "rgb", ["rgb_array"],
                                          np.array(["rgb_array", "depth_array"])])
 def test_unknown_render_modes_raise_naming_the_allowed_ones(render_mode):
     with pytest.raises(ValueError, match=r"render_mode must be None or one of "
-                                         r"\['rgb_array', 'depth_array'\]"):
+                                         r"\['human', 'rgb_array', 'depth_array'\]"):
         ClutterGraspEnv(render_mode=render_mode, **SMALL)
 
 
