@@ -40,7 +40,7 @@ from tqdm import tqdm
 
 from ove6d.descriptors import histogram_descriptor
 from ove6d.mesh import ObjectModel, simplified
-from ove6d.network import OVE6DNet, encode
+from ove6d.network import OVE6DNet, encode, for_inference
 from ove6d.symmetry import Symmetry
 from ove6d.transforms import fibonacci_sphere, viewpoint_rotations
 from ove6d.views import ViewRenderer
@@ -170,6 +170,7 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
     if views < 1:
         raise ValueError(f"a codebook needs at least one view, got {views}")
     start = time.perf_counter()
+    network = for_inference(network)
     R = viewpoint_rotations(fibonacci_sphere(views))
     mesh = simplified(obj.mesh, RENDER_MAX_FACES)
     renderer = ViewRenderer([mesh], [obj.diameter_m], network.config.input_size, crop_margin)

@@ -38,7 +38,13 @@ from ove6d.config import check_fields, check_range
 from ove6d.descriptors import histogram_descriptor
 from ove6d.inplane import alignment_scores, search_inplane
 from ove6d.mesh import surface_samples
-from ove6d.network import OVE6DNet, angle_to_cos_sin, cos_sin_to_angle, rotate_images
+from ove6d.network import (
+    OVE6DNet,
+    angle_to_cos_sin,
+    cos_sin_to_angle,
+    for_inference,
+    rotate_images,
+)
 from ove6d.preprocess import Crop, initial_location, preprocess
 from ove6d.registration import import_open3d, refine_object_pose
 from ove6d.render import MeshRenderer
@@ -227,7 +233,7 @@ class PoseEstimator:
 
     def __init__(self, network: OVE6DNet, codebooks: CodebookDatabase | Mapping[str, Codebook],
                  config: EstimatorConfig | None = None) -> None:
-        self.network = network.eval()
+        self.network = for_inference(network)
         self.config = config or EstimatorConfig()
         self.weights_id = getattr(network, "weights_id", "untrained")
         self._database = codebooks if isinstance(codebooks, CodebookDatabase) else None

@@ -13,6 +13,7 @@ axis (clockwise on screen, since image y points down): ``query ≈ rotate(codebo
 
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -94,7 +95,10 @@ class OVE6DNet(nn.Module):
         self.ocv_fc = nn.Linear(c // 4, 1)
 
     def features(self, images: torch.Tensor) -> torch.Tensor:
-        """(B, 1, S, S) crops -> (B, C, S/8, S/8) feature maps."""
+        """(B, 1, S, S) crops -> (B, C, S/8, S/8) feature maps (channels-last when the
+        network's weights are, see :func:`for_inference`)."""
+        if self.backbone.layers[0][0].weight.is_contiguous(memory_format=torch.channels_last):
+            images = images.contiguous(memory_format=torch.channels_last)
         return self.backbone(images)
 
     def embed(self, features: torch.Tensor) -> torch.Tensor:
@@ -170,6 +174,21 @@ def encode(model: OVE6DNet, crops: np.ndarray, batch_size: int = 256,
             features.append(f.numpy())
     emb = np.concatenate(embeddings) if embeddings else np.zeros((0, model.config.embedding_dim))
     return emb.astype(np.float32), (np.concatenate(features) if keep_features else None)
+
+
+def for_inference(model: OVE6DNet) -> OVE6DNet:
+    """An eval-mode copy of ``model`` for estimation and codebooks: each convolution of the
+    backbone, the viewpoint encoder and the verification head folded with its batch norm into
+    one, and the weights channels-last. The same function to float rounding (embeddings within
+    ~2e-7), about twice as fast on CPU; not for training (no batch norm left). The in-plane
+    head stays as it is: codebooks store its first convolution's view terms, which a folded
+    convolution would change. A copy made from a copy is the same network."""
+    fused = copy.deepcopy(model).eval()
+    for block in [*fused.backbone.layers, fused.ove_conv, *fused.ocv_conv]:
+        if isinstance(block[1], nn.BatchNorm2d):
+            block[0] = nn.utils.fusion.fuse_conv_bn_eval(block[0], block[1])
+            block[1] = nn.Identity()
+    return fused.to(memory_format=torch.channels_last)
 
 
 def count_parameters(model: nn.Module) -> int:

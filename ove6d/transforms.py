@@ -139,9 +139,12 @@ def rotation_angle_rad(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
 def viewpoint_rotations(directions: np.ndarray) -> np.ndarray:
     """Object-to-camera rotations (N, 3, 3) of cameras looking at the object's origin from unit
     ``directions`` (N, 3) (camera positions in the object frame), object +z shown upwards (+x
-    when looking along z). The viewing direction ``R.T @ e_z`` is ``-direction``."""
-    out = np.empty((len(directions), 3, 3))
-    for i, d in enumerate(np.asarray(directions, dtype=np.float64)):
-        up = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.999 else np.array([1.0, 0.0, 0.0])
-        out[i] = look_at_rotation(d, np.zeros(3), up).T
-    return out
+    when looking along z). The viewing direction ``R.T @ e_z`` is ``-direction``. Row by row
+    what :func:`look_at_rotation` gives (transposed), in one vectorised pass."""
+    d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    up = np.where((np.abs(d[:, 2]) < 0.999)[:, None], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
+    z = -d / np.linalg.norm(d, axis=1, keepdims=True)
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=1)  # rows: the camera axes in the object frame

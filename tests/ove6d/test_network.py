@@ -77,3 +77,29 @@ def test_bad_configs():
         NetworkConfig(input_size=40)
     with pytest.raises(ValueError, match="unknown network preset"):
         build_network("huge")
+
+
+def test_the_inference_copy_computes_the_same_network_and_leaves_the_original_trainable():
+    from ove6d.network import for_inference
+
+    model = build_network("cpu")
+    model.train()
+    images = torch.randn(6, 1, model.config.input_size, model.config.input_size)
+    model.features(images)  # the batch norms leave their initial statistics
+    model.eval()
+    fast = for_inference(model)
+    with torch.no_grad():
+        f, g = model.features(images), fast.features(images)
+        np.testing.assert_allclose(g.numpy(), f.numpy(), atol=1e-5)
+        np.testing.assert_allclose(fast.embed(g).numpy(), model.embed(f).numpy(), atol=1e-5)
+        np.testing.assert_allclose(fast.verify(g, g).numpy(), model.verify(f, f).numpy(),
+                                   atol=1e-5)
+        flipped = torch.flip(g, dims=[0]), torch.flip(f, dims=[0])
+        np.testing.assert_allclose(fast.inplane(g, flipped[0]).numpy(),
+                                   model.inplane(f, flipped[1]).numpy(), atol=1e-5)
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())  # untouched
+    assert sum(isinstance(m, torch.nn.BatchNorm2d) for m in fast.modules()) == 1  # the IOR head
+    assert g.is_contiguous(memory_format=torch.channels_last)
+    again = for_inference(fast)
+    with torch.no_grad():
+        np.testing.assert_array_equal(again.features(images).numpy(), g.numpy())

@@ -99,3 +99,16 @@ def test_fibonacci_sphere_is_near_uniform():
     probes = fibonacci_sphere(97) @ axis_angle_matrix(np.array([1.0, 2, 3]), 0.7).T
     nearest = np.arccos(np.clip(probes @ v.T, -1, 1)).min(axis=1)
     assert nearest.max() < 2.5 * np.sqrt(4 * np.pi / 2000)
+
+
+def test_viewpoint_rotations_are_look_at_rotations_row_by_row_poles_included():
+    from ove6d.transforms import fibonacci_sphere, look_at_rotation, viewpoint_rotations
+
+    d = np.concatenate([fibonacci_sphere(500), [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]])
+    R = viewpoint_rotations(d)
+    for direction, R_obj2cam in zip(d, R):
+        up = [0.0, 0.0, 1.0] if abs(direction[2]) < 0.999 else [1.0, 0.0, 0.0]
+        np.testing.assert_array_equal(R_obj2cam, look_at_rotation(direction, np.zeros(3),
+                                                                  np.array(up)).T)
+    np.testing.assert_allclose(np.einsum("nji,nj->ni", R, np.tile([0, 0, 1.0], (len(d), 1))),
+                               -d, atol=1e-12)  # the camera looks along -direction
