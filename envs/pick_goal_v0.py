@@ -4,9 +4,9 @@
 :class:`~envs.goal_wrapper.GoalPickWrapper` (observation ``observation`` / ``achieved_goal`` /
 ``desired_goal``, ``compute_reward`` batched, sparse reward 0 / -1), optionally with the
 pose-estimation wrapper between them (``perception=PoseEstimationConfig(...)``), so
-``target_pose`` and the goal are *perceived*. SB3's ``HerReplayBuffer`` takes the made env as it is (it reaches ``compute_reward`` through
-the wrappers ``gym.make`` adds). The time limit is the pick env's 150 steps
-(``max_episode_steps`` overrides it).
+``target_pose`` and the goal are *perceived*. SB3's ``HerReplayBuffer`` takes the made env as
+it is (it reaches ``compute_reward`` through the wrappers ``gym.make`` adds). The time limit
+is the pick env's 150 steps (``max_episode_steps`` overrides it).
 """
 
 from __future__ import annotations
