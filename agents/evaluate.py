@@ -207,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m agents.evaluate",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--policy", action="append",
-                        help="'scripted', a shipped policy (sac-estimated, sac-gt) or an "
+                        help="'scripted', a shipped policy (sac-estimated, sac-gt, her-pick) or an "
                              "agents.train output folder (repeatable; "
                              "default: scripted)")
     parser.add_argument("--env", choices=ENV_IDS, action="append",

@@ -238,7 +238,8 @@ def run_config(run: str | Path) -> tuple[Path, dict]:
 
 def load_policy(run: str | Path) -> BasePolicy:
     """The trained policy of a run folder written by :func:`train`, or of a shipped run by name
-    (``"sac-estimated"``, ``"sac-gt"``: folders of :data:`POLICIES_DIR`), in evaluation mode.
+    (``"sac-estimated"``, ``"sac-gt"``, ``"her-pick"``: folders of :data:`POLICIES_DIR`), in
+    evaluation mode.
     The algorithm and architecture come from the run's ``config.json``, the weights from
     ``policy.safetensors`` (no unpickling, unlike SB3's ``load`` of ``policy.zip``)."""
     folder, written = run_config(run)

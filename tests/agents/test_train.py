@@ -3,6 +3,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from stable_baselines3 import PPO, SAC
 
 from agents.curves import plot_curves, read_monitor, rolling_mean
@@ -80,9 +81,9 @@ def test_a_rerun_resumes_sac_from_its_numbered_checkpoint(tmp_path):
 
 
 def test_shipped_policies_load_by_name_with_their_own_architecture():
-    for name in ("sac-estimated", "sac-gt"):
+    for name, width in (("sac-estimated", 128), ("sac-gt", 128), ("her-pick", 256)):
         policy = load_policy(name)
-        assert policy.actor.latent_pi[0].out_features == 128
+        assert policy.actor.latent_pi[0].out_features == width
     with pytest.raises(ValueError, match="shipped policies"):
         load_policy("no-such-policy")
 
@@ -93,6 +94,9 @@ def test_the_shipped_her_pick_run_acts_in_todays_goal_spaces_within_its_budget()
     run = Path(__file__).parents[2] / "training" / "her-pick"
     policy = load_policy(run)
     assert policy.actor.latent_pi[0].out_features == 256
+    shipped = load_policy("her-pick")  # the run's policy, shipped in the package by name
+    for key, value in policy.state_dict().items():
+        assert torch.equal(shipped.state_dict()[key], value), key
     observations = {k: np.stack([space.sample() for _ in range(3)])
                     for k, space in goal_spaces()[0].spaces.items()}
     actions = policy.predict(observations, deterministic=True)[0]
