@@ -23,6 +23,13 @@ SMALL = {"objects": OBJECTS,
          "scene_config": SceneConfig(objects_min=2, objects_max=3, settle_max_steps=400)}
 
 
+def _pickled_copy(env: gym.Env) -> gym.Env:
+    """``env`` through pickle and back, in memory: the bytes are this test's own, never a file
+    or anything untrusted (pickle support is what is tested here; the project's files load
+    with safetensors, JSON and ``allow_pickle=False``)."""
+    return pickle.loads(pickle.dumps(env))  # noqa: S301 - a round trip of our own bytes
+
+
 def _untimed(data):
     """``data`` without its ``time_ms`` entries (an estimate's timing is not its state)."""
     if isinstance(data, dict):
@@ -64,7 +71,7 @@ def check_copies_continue(env: gym.Env, seed: int, before: int = 3, after: int =
     env.action_space.seed(seed)
     actions = [env.action_space.sample() for _ in range(before + after)]
     _steps(env, actions[:before]) if before else None
-    copies = {"pickle": pickle.loads(pickle.dumps(env)), "deepcopy": copy.deepcopy(env)}
+    copies = {"pickle": _pickled_copy(env), "deepcopy": copy.deepcopy(env)}
     expected = _steps(env, actions[before:])
     for how, other in copies.items():
         steps = _steps(other, actions[before:])
@@ -83,7 +90,7 @@ def test_made_pick_envs_continue_identically_after_pickle_and_deepcopy(env_id):
 def test_a_grasp_copy_made_after_reset_steps_and_renders_as_the_original():
     env = gym.make("OVE6D/ClutterGrasp-v0", render_mode="depth_array", **SMALL)
     env.reset(seed=2)
-    twin = pickle.loads(pickle.dumps(env))
+    twin = _pickled_copy(env)
     np.testing.assert_array_equal(twin.render(), env.render())  # its own GL context
     action = env.action_space.sample()
     assert data_equivalence(twin.step(action), env.step(action), exact=True)
