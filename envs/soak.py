@@ -12,10 +12,14 @@ per environment and route, writes the summary as JSON to ``out_file`` (atomicall
 never happen did. ``max_minutes`` bounds a run by time instead of episodes.
 
 Memory: the process's resident memory (``VmRSS``, MiB = 2**20 bytes; Linux: without ``/proc``
-the samples read 0) is sampled every ``memory_every`` episodes, at the end of the warm-up and at
-the end (the summary's ``memory``, printed as a table, with the peak ``VmHWM``); the run fails
-when it grew more than ``max_growth_mb`` from the end of the warm-up to its largest sample
-after it (:func:`memory_growth`). The warm-up is ``memory_warmup`` episodes (100) but at most
+the samples read 0) and the part of it only the process holds (:func:`~ove6d.processes.
+private_mb`: heap and anonymous maps, not the pages of mapped files) are sampled every
+``memory_every`` episodes, at the end of the warm-up and at the end (the summary's ``memory``,
+printed as a table, with the peak ``VmHWM``); the run fails when the private memory grew more
+than ``max_growth_mb`` from the end of the warm-up to its largest sample after it
+(:func:`memory_growth`). The rest, pages of memory-mapped files, grows as the estimator reads
+more of its codebooks (each read once; at most the database's size on disk, and the kernel's to
+drop): it is reported, not limited. The warm-up is ``memory_warmup`` episodes (100) but at most
 half the run's (a 60-episode run counts from episode 30), and never ends before every (env id,
 route) of the schedule has run once (making an env, its codebooks loaded, is not growth). A
 run cut short by ``max_minutes`` before its warm-up ended checks nothing.
@@ -46,7 +50,7 @@ from envs.scene import ClutterLevel, SceneConfig, clutter_config
 from envs.wrappers import PoseEstimationConfig, PoseEstimationWrapper
 from ove6d.config import add_config_arguments, check_fields, config_from_args
 from ove6d.files import write_atomically
-from ove6d.processes import peak_rss_mb, resident_mb
+from ove6d.processes import peak_rss_mb, private_mb, resident_mb
 
 EnvId = Literal["OVE6D/ClutterPick-v0", "OVE6D/ClutterGrasp-v0"]
 Route = Literal["env", "ground_truth", "estimate"]
@@ -109,8 +113,8 @@ class SoakConfig:
         "help": "episodes before memory growth counts (at most half the run's; never before "
                 "every env id and route has run once)"})
     max_growth_mb: float = field(default=50.0, metadata={
-        "help": "fail when resident memory grows more than this (MiB) from the end of the "
-                "warm-up to the end (0: no limit)"})
+        "help": "fail when private resident memory (not mapped files) grows more than this "
+                "(MiB) from the end of the warm-up to the end (0: no limit)"})
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -243,16 +247,16 @@ def run_episode(env: gym.Env, seed: int, steps: int) -> dict:
 
 
 def memory_growth(samples: list[tuple[int, float]], warmup: int, max_growth_mb: float) -> dict:
-    """Resident-memory growth after the warm-up, and whether it stays within the limit.
+    """Memory growth after the warm-up, and whether it stays within the limit.
 
     Args:
-        samples: ``(episodes done, resident MiB)`` in increasing episode order.
+        samples: ``(episodes done, MiB)`` in increasing episode order.
         warmup: episodes of the warm-up; growth counts from the last sample at or before it.
         max_growth_mb: the most growth allowed (MiB); 0: no limit.
 
     Returns:
-        ``from_episode`` / ``from_rss_mb`` (the sample growth counts from), ``peak_rss_mb`` (the
-        largest sample after it; ``from_rss_mb`` when none), ``growth_mb`` (their difference,
+        ``from_episode`` / ``from_mb`` (the sample growth counts from), ``peak_mb`` (the
+        largest sample after it; ``from_mb`` when none), ``growth_mb`` (their difference,
         negative when memory fell), ``max_growth_mb`` and ``ok``.
 
     Raises:
@@ -270,7 +274,7 @@ def memory_growth(samples: list[tuple[int, float]], warmup: int, max_growth_mb: 
     start, start_mb = before[-1]
     peak = max((rss for e, rss in samples if e > warmup), default=start_mb)
     growth = peak - start_mb
-    return {"from_episode": start, "from_rss_mb": start_mb, "peak_rss_mb": peak,
+    return {"from_episode": start, "from_mb": start_mb, "peak_mb": peak,
             "growth_mb": growth, "max_growth_mb": max_growth_mb,
             "ok": not max_growth_mb or growth <= max_growth_mb}
 
@@ -280,7 +284,7 @@ def soak(config: SoakConfig) -> dict:
     ``config.out_file`` (every :data:`WRITE_EVERY` episodes while it runs, and at the end)."""
     rows: dict[tuple[str, str], dict] = {}
     crashes: list[dict] = []
-    memory: list[tuple[int, float]] = []
+    memory: list[tuple[int, float, float]] = []  # (episodes done, resident MiB, private MiB)
     warmup = config.warmup_episodes()
     made = _Envs(config)
     start = time.perf_counter()
@@ -310,17 +314,19 @@ def soak(config: SoakConfig) -> dict:
             for key, value in counts.items():
                 row[key] += value
             if (e + 1) % config.memory_every == 0 or e + 1 in (warmup, len(schedule)):
-                memory.append((e + 1, resident_mb()))
+                memory.append((e + 1, resident_mb(), private_mb()))
             bar.set_postfix({**{k.split("_")[0]: sum(r[k] for r in rows.values())
                                 for k in ("crashes", "nonfinite_observations",
                                           "unflagged_divergences")},
-                             "rss_mb": round(memory[-1][1]) if memory else None}, refresh=False)
+                             "private_mb": round(memory[-1][2]) if memory else None},
+                            refresh=False)
             if (e + 1) % WRITE_EVERY == 0 and e + 1 < len(schedule):
                 _write(config, _summary(config, rows, crashes, memory, start, finished=False))
     finally:
         bar.close()
         if rows and (not memory or memory[-1][0] < sum(r["episodes"] for r in rows.values())):
-            memory.append((sum(r["episodes"] for r in rows.values()), resident_mb()))  # cut short
+            memory.append((sum(r["episodes"] for r in rows.values()), resident_mb(),
+                           private_mb()))  # cut short
         made.close()
     summary = _summary(config, rows, crashes, memory, start, finished=True)
     _write(config, summary)
@@ -328,21 +334,23 @@ def soak(config: SoakConfig) -> dict:
 
 
 def _summary(config: SoakConfig, rows: dict, crashes: list[dict],
-             memory: list[tuple[int, float]], start: float, finished: bool) -> dict:
+             memory: list[tuple[int, float, float]], start: float, finished: bool) -> dict:
     """``rows`` (per env id and route) with their per-episode time, totals, the memory samples
     and the verdict: ``ok`` when every count of :data:`FAILURES` is 0 and, once the run is past
-    its warm-up, memory grew no more than ``max_growth_mb``; ``finished`` False while it runs."""
+    its warm-up, private memory grew no more than ``max_growth_mb``; ``finished`` False while it
+    runs."""
     table = [{**row, "seconds_per_episode": row["seconds"] / max(row["episodes"], 1)}
              for row in rows.values()]
     totals = {key: sum(r[key] for r in table) for key in COUNTS}
     warmup = config.warmup_episodes()
-    growth = memory_growth(memory, warmup, config.max_growth_mb) \
-        if memory and memory[-1][0] >= warmup else None
+    growth = memory_growth([(e, private) for e, _, private in memory], warmup,
+                           config.max_growth_mb) if memory and memory[-1][0] >= warmup else None
     # The kernel's high-water mark and resident size are counted apart and can differ by a few
     # pages: the peak reported is never below a sample.
-    peak_mb = max([peak_rss_mb(), *(rss for _, rss in memory)])
+    peak_mb = max([peak_rss_mb(), *(rss for _, rss, _ in memory)])
     memory_report = {"warmup_episodes": warmup, "peak_rss_mb": peak_mb,
-                     "samples": [{"episode": e, "rss_mb": rss} for e, rss in memory],
+                     "samples": [{"episode": e, "rss_mb": rss, "private_mb": private}
+                                 for e, rss, private in memory],
                      "growth": growth}
     return {"config": asdict(config), "finished": finished,
             "stopped_at_time_limit": finished and totals["episodes"] < config.episodes,
@@ -397,17 +405,19 @@ def format_table(summary: dict) -> str:
 def format_memory(summary: dict) -> str:
     """The memory samples as a Markdown table and a line on the growth after the warm-up."""
     memory = summary["memory"]
-    lines = ["| episode | resident MiB |", "| ---: | ---: |"]
-    lines += [f"| {s['episode']} | {s['rss_mb']:.0f} |" for s in memory["samples"]]
+    lines = ["| episode | resident MiB | private MiB | mapped files MiB |",
+             "| ---: | ---: | ---: | ---: |"]
+    lines += [f"| {s['episode']} | {s['rss_mb']:.0f} | {s['private_mb']:.0f} | "
+              f"{s['rss_mb'] - s['private_mb']:.0f} |" for s in memory["samples"]]
     growth = memory["growth"]
     if growth is None:
         lines.append(f"memory growth not checked: the run ended before its "
                      f"{memory['warmup_episodes']}-episode warm-up")
     else:
         limit = f"limit {growth['max_growth_mb']:g}" if growth["max_growth_mb"] else "no limit"
-        lines.append(f"memory growth after episode {growth['from_episode']}: "
-                     f"{growth['growth_mb']:+.0f} MiB ({growth['from_rss_mb']:.0f} -> "
-                     f"{growth['peak_rss_mb']:.0f}; {limit}): "
+        lines.append(f"private memory growth after episode {growth['from_episode']}: "
+                     f"{growth['growth_mb']:+.0f} MiB ({growth['from_mb']:.0f} -> "
+                     f"{growth['peak_mb']:.0f}; {limit}): "
                      f"{'ok' if growth['ok'] else 'TOO MUCH'}; peak "
                      f"{memory['peak_rss_mb']:.0f} MiB")
     return "\n".join(lines)

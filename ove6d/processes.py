@@ -36,15 +36,33 @@ def resident_mb(pid: int | str = "self") -> float:
     return _status_mb(pid, "VmRSS")
 
 
+def private_mb(pid: int | str = "self") -> float:
+    """Resident memory of process ``pid`` that only it holds (``RssAnon + RssShmem``: heap,
+    stacks, anonymous maps), MiB; 0 when unreadable. What ``resident_mb`` adds to it are pages
+    of mapped files (``RssFile``: shared libraries, memory-mapped codebooks), which the kernel
+    can drop and read again, and which a process cannot hold more of than the files' sizes."""
+    status = _status(pid)
+    return (status.get("RssAnon", 0) + status.get("RssShmem", 0)) / 1024
+
+
 def _status_mb(pid: int | str, key: str) -> float:
     """Field ``key`` (kB) of ``/proc/<pid>/status`` in MiB; 0 when unreadable."""
+    return _status(pid).get(key, 0) / 1024
+
+
+def _status(pid: int | str) -> dict[str, int]:
+    """The kB fields of ``/proc/<pid>/status`` (``{"VmRSS": 123456, ...}``); empty when
+    unreadable."""
     try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith(f"{key}:"):
-                return int(line.split()[1]) / 1024
+        lines = Path(f"/proc/{pid}/status").read_text().splitlines()
     except OSError:
-        pass
-    return 0.0
+        return {}
+    fields = {}
+    for line in lines:
+        key, _, value = line.partition(":")
+        if value.strip().endswith(" kB"):
+            fields[key] = int(value.split()[0])
+    return fields
 
 
 def reset_peak_rss() -> None:

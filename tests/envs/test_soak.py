@@ -121,23 +121,24 @@ def test_resident_memory_is_sampled_every_n_episodes_and_reported(tmp_path):
     memory = summary["memory"]
     assert [s["episode"] for s in memory["samples"]] == [2, 3, 4, 6, 7]
     assert all(s["rss_mb"] > 50 for s in memory["samples"])  # an interpreter with MuJoCo
+    assert all(20 < s["private_mb"] < s["rss_mb"] for s in memory["samples"])  # libraries mapped
     assert memory["peak_rss_mb"] >= max(s["rss_mb"] for s in memory["samples"])
     growth = memory["growth"]
     assert growth["from_episode"] == 3 and growth["max_growth_mb"] == 50.0
     assert summary["ok"] == growth["ok"]
     assert json.loads((tmp_path / "soak.json").read_text())["memory"] == memory
     table = format_memory(summary)
-    assert table.startswith("| episode | resident MiB |") and "| 7 |" in table
-    assert "memory growth after episode 3" in table
+    assert table.startswith("| episode | resident MiB | private MiB |") and "| 7 |" in table
+    assert "private memory growth after episode 3" in table
 
 
 def test_memory_growth_after_the_warm_up_beyond_the_limit_fails():
     flat = [(10, 900.0), (100, 1300.0), (150, 1310.0), (200, 1320.0)]
     check = memory_growth(flat, 100, 50.0)  # what the warm-up grew does not count
-    assert check["ok"] and check["from_rss_mb"] == 1300.0 and check["growth_mb"] == 20.0
+    assert check["ok"] and check["from_mb"] == 1300.0 and check["growth_mb"] == 20.0
     growing = [(100, 1300.0), (150, 1349.0), (200, 1351.0), (250, 1340.0)]
     check = memory_growth(growing, 100, 50.0)  # the peak after the warm-up counts, not the end
-    assert not check["ok"] and check["peak_rss_mb"] == 1351.0 and check["growth_mb"] == 51.0
+    assert not check["ok"] and check["peak_mb"] == 1351.0 and check["growth_mb"] == 51.0
     assert memory_growth(growing, 100, 0.0)["ok"]  # no limit
     assert memory_growth(growing, 120, 50.0)["from_episode"] == 100  # the last sample before
     assert memory_growth([(5, 700.0)], 5, 50.0)["growth_mb"] == 0.0
@@ -160,7 +161,7 @@ def test_the_warm_up_waits_for_every_env_and_route_and_the_limit_is_configurable
     with pytest.raises(ValueError, match="memory_every"):
         SoakConfig(memory_every=0)
     readings = iter(range(1000, 100000, 30))  # 30 MiB more at every sample
-    monkeypatch.setattr(soak_module, "resident_mb", lambda: float(next(readings)))
+    monkeypatch.setattr(soak_module, "private_mb", lambda: float(next(readings)))
     args = ["--episodes", "4", "--steps", "1", "--env-ids", "OVE6D/ClutterPick-v0", "--routes",
             "env", "--estimate-every", "0", "--memory-every", "1", "--out-file",
             str(tmp_path / "soak.json"), *SMALL_ARGS]
@@ -170,3 +171,10 @@ def test_the_warm_up_waits_for_every_env_and_route_and_the_limit_is_configurable
     assert not summary["ok"] and summary["totals"]["crashes"] == 0
     assert summary["memory"]["growth"]["growth_mb"] == 60.0
     assert "TOO MUCH" in capsys.readouterr().out
+    # Pages of mapped files (codebooks read further) are reported, not limited.
+    monkeypatch.setattr(soak_module, "private_mb", lambda: 900.0)
+    monkeypatch.setattr(soak_module, "resident_mb", lambda: float(next(readings)))
+    assert main([*args, "--max-growth-mb", "50"]) == 0
+    samples = json.loads((tmp_path / "soak.json").read_text())["memory"]["samples"]
+    assert samples[-1]["rss_mb"] - samples[0]["rss_mb"] == 90.0
+    assert {s["private_mb"] for s in samples} == {900.0}
