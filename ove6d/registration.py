@@ -15,7 +15,14 @@ import numpy as np
 
 def import_open3d() -> ModuleType:
     """``import open3d``, supplying the ``libusb-1.0.so.0`` its Linux wheels link against from
-    the ``libusb-package`` wheel when the system has none (headless servers, containers)."""
+    the ``libusb-package`` wheel when the system has none (headless servers, containers), and
+    limited to one thread (``open3d.utility.set_max_threads(1)``, process-wide).
+
+    One thread makes Open3D reproducible: its parallel reductions (ICP's normal equations) add
+    in an order that changes run to run, so two identical runs differed in the last digits of
+    77 of 600 ICP results of a dense bench, and an argmin over such results can then pick
+    another start. Our calls are small (at most 600 observed points), and one thread was also
+    faster: 2.4 s against 3.0 s for those 600 calls on 2 cores."""
     try:
         import open3d
     except ImportError as exc:
@@ -26,6 +33,7 @@ def import_open3d() -> ModuleType:
         ctypes.CDLL(str(libusb_package.get_library_path()))  # satisfies the soname
         import open3d
     open3d.utility.set_verbosity_level(open3d.utility.VerbosityLevel.Error)
+    open3d.utility.set_max_threads(1)
     return open3d
 
 

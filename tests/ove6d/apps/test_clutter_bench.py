@@ -109,3 +109,21 @@ def test_the_bench_runs_on_predicted_masks_and_says_how_targets_were_identified(
 def test_identity_by_verification_needs_an_ove6d_method():
     with pytest.raises(ValueError, match="OVE6D method"):
         BenchConfig(masks="predicted", methods=("centroid+icp",))
+
+
+def test_two_runs_of_one_bench_write_the_same_targets_but_the_times(tmp_path):
+    """Reproducible: a second run of the same bench writes the same ``targets.csv`` in every
+    column but the time per object, to the last digit (ICP from many starts and RANSAC run on
+    Open3D, whose parallel reductions would differ run to run)."""
+    import dataclasses
+
+    config = BenchConfig(out_dir=str(tmp_path / "first"), db_dir=str(tmp_path / "db"),
+                         quick=True, clutter="dense", scenes=1, per_family=1, overlays=0,
+                         methods=("ove6d+icp", "fpfh+ransac+icp"))
+    run_bench(config)
+    run_bench(dataclasses.replace(config, out_dir=str(tmp_path / "second")))
+    first, second = ([{k: v for k, v in row.items() if k != "ms"}
+                      for row in csv.DictReader(open(tmp_path / run / "targets.csv"))]
+                     for run in ("first", "second"))
+    assert len(first) >= 8
+    assert first == second
