@@ -15,8 +15,8 @@ virtual camera maps to the real camera as ``R_obj2cam = R_ray @ R_virtual``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -50,36 +50,22 @@ class Crop:
 
 def ray_rotation(direction: np.ndarray) -> np.ndarray:
     """Smallest rotation (3, 3) taking the optical axis +z onto ``direction`` (3,)."""
-    d = np.asarray(direction, dtype=np.float64)
-    d = d / np.linalg.norm(d)
-    z = np.array([0.0, 0.0, 1.0])
-    axis = np.cross(z, d)
-    s, c = np.linalg.norm(axis), float(np.dot(z, d))
+    x, y, z = (float(c) for c in direction)
+    norm = math.sqrt(x * x + y * y + z * z)
+    x, y, c = x / norm, y / norm, z / norm
+    s = math.hypot(x, y)  # |z × d|, the axis (-y, x, 0) / s
     if s < 1e-12:
         return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
-    k = axis / s
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    kx, ky = -y / s, x / s
+    K = np.array([[0.0, 0.0, ky], [0.0, 0.0, -kx], [-ky, kx, 0.0]])
     return np.eye(3) + s * K + (1 - c) * (K @ K)
 
 
 def initial_location(depth_m: np.ndarray, mask: np.ndarray, camera: Camera
                      ) -> tuple[np.ndarray, float] | None:
     """``(t_init_m, d_c)`` from the valid masked depth, or None when no pixel is valid."""
-    valid = mask & np.isfinite(depth_m) & (depth_m > 0)
-    if not valid.any():
-        return None
-    v, u = np.nonzero(valid)
-    d_c = float(np.median(depth_m[valid]))
-    ray = camera.pixel_rays(np.array([[u.mean(), v.mean()]]))[0]
-    return ray * d_c, d_c
-
-
-@lru_cache(maxsize=8)
-def _pixel_grid(size: int) -> np.ndarray:
-    """(size², 2) pixel coordinates ``(u, v)`` in row-major order (read-only, shared)."""
-    grid = np.stack(np.meshgrid(np.arange(size), np.arange(size)), -1).reshape(-1, 2)
-    grid.setflags(write=False)
-    return grid
+    v, u = _valid_pixels(depth_m, mask)
+    return _location(depth_m, v, u, camera) if len(v) else None
 
 
 def preprocess(depth_m: np.ndarray, mask: np.ndarray | None, camera: Camera, diameter_m: float,
@@ -95,29 +81,49 @@ def preprocess(depth_m: np.ndarray, mask: np.ndarray | None, camera: Camera, dia
         margin: crop side as a multiple of the diameter at the object's distance.
     """
     mask = depth_m > 0 if mask is None else np.asarray(mask, dtype=bool)
-    located = initial_location(depth_m, mask, camera)
-    if located is None:
+    v, u = _valid_pixels(depth_m, mask)
+    if not len(v):
         return None
-    t_init, d_c = located
+    t_init, d_c = _location(depth_m, v, u, camera)
     R_ray = ray_rotation(t_init)
     focal = size * float(np.linalg.norm(t_init)) / (margin * diameter_m)
     centre = (size - 1) / 2
     virtual = Camera(size, size, focal, focal, centre, centre, camera.znear_m, camera.zfar_m)
-    # For every virtual pixel: its ray in the real camera, then the real pixel it hits.
-    rays = virtual.pixel_rays(_pixel_grid(size)) @ R_ray.T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = camera.project(rays)
-    map_u = np.nan_to_num(uv[:, 0], nan=-1e6).reshape(size, size).astype(np.float32)
-    map_v = np.nan_to_num(uv[:, 1], nan=-1e6).reshape(size, size).astype(np.float32)
-    depth = np.where(mask & np.isfinite(depth_m), depth_m, 0.0).astype(np.float32)
-    sampled = cv2.remap(depth, map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
-                        borderValue=0.0)
-    valid = sampled > 0
-    # z along the virtual axis: the sampled point is z_real · ray / ray_z, dotted with its axis.
-    rays = rays.reshape(size, size, 3)
-    z_virtual = sampled * (rays @ R_ray[:, 2]) / rays[..., 2]
+    # The virtual camera turns about the real one's centre: a virtual pixel maps to a real one
+    # by the homography H = K · R_ray · K_virtual⁻¹, whose third row w is the ray's real z over
+    # its virtual z (w <= 0: the ray points behind the real camera). Sampled from the bounding
+    # box of the masked pixels (all else is background).
+    top, left = int(v.min()), int(u.min())
+    source = np.zeros((int(v.max()) + 1 - top, int(u.max()) + 1 - left), np.float32)
+    source[v - top, u - left] = depth_m[v, u]
+    H = np.array([[1.0, 0.0, -left], [0.0, 1.0, -top], [0.0, 0.0, 1.0]]) @ camera.K @ R_ray \
+        @ np.linalg.inv(virtual.K)
+    sampled = cv2.warpPerspective(source, H, (size, size), flags=cv2.INTER_NEAREST
+                                  | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT,
+                                  borderValue=0.0)
+    grid = np.arange(size, dtype=np.float64)
+    w = H[2, 0] * grid[None, :] + H[2, 1] * grid[:, None] + H[2, 2]
+    valid = (sampled > 0) & (w > 0)
     if not valid.any():
         return None
+    # z along the virtual axis: the sampled point is z_real · ray / ray_z, and the ray's virtual
+    # z is 1, so its depth along the virtual axis is z_real / w.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_virtual = sampled / w
     reference = float(np.median(z_virtual[valid]))
     image = np.where(valid, (reference - z_virtual) / diameter_m + OFFSET, BACKGROUND)
     return Crop(image.astype(np.float32), valid, t_init, R_ray, d_c, virtual)
+
+
+def _valid_pixels(depth_m: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of the mask's pixels with finite depth > 0."""
+    return np.nonzero(mask & np.isfinite(depth_m) & (depth_m > 0))
+
+
+def _location(depth_m: np.ndarray, v: np.ndarray, u: np.ndarray, camera: Camera
+              ) -> tuple[np.ndarray, float]:
+    """``(t_init_m, d_c)``: the median depth of pixels ``(v, u)`` along the ray through their
+    centroid."""
+    d_c = float(np.median(depth_m[v, u]))
+    ray = camera.pixel_rays(np.array([[u.mean(), v.mean()]]))[0]
+    return ray * d_c, d_c
