@@ -39,6 +39,7 @@ import trimesh
 from tqdm import tqdm
 
 from ove6d.descriptors import histogram_descriptor
+from ove6d.devices import module_device, to_numpy
 from ove6d.mesh import ObjectModel, simplified
 from ove6d.network import OVE6DNet, encode, for_inference
 from ove6d.symmetry import Symmetry
@@ -165,8 +166,8 @@ class Codebook:
 def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
                    distance_factor: float = 5.0, crop_margin: float = 1.3,
                    batch_size: int = 500, progress: bool = False) -> Codebook:
-    """Render, preprocess and encode ``views`` viewpoints of ``obj`` (in memory); ``progress``
-    shows a bar on stderr."""
+    """Render, preprocess and encode ``views`` viewpoints of ``obj`` (in memory), the network
+    where its parameters are; ``progress`` shows a bar on stderr."""
     if views < 1:
         raise ValueError(f"a codebook needs at least one view, got {views}")
     start = time.perf_counter()
@@ -181,7 +182,8 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
             c, r = renderer.render_crops(0, R[s : s + batch_size], distance_factor * obj.diameter_m)
             e, f = encode(network, c, keep_features=True)
             with torch.no_grad():
-                t = network.inplane_view_terms(torch.from_numpy(f)).numpy()
+                t = to_numpy(network.inplane_view_terms(
+                    torch.from_numpy(f).to(module_device(network))))
             histograms.append(histogram_descriptor(c))
             rotations.append(r)
             terms.append(t.astype(np.float16))

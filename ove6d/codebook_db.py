@@ -240,8 +240,8 @@ StoreMode = Literal["ensure", "add", "overwrite"]
 
 def store_codebooks(weights: str, db_dir: str | Path,
                     objects: Sequence[ObjectModel | Callable[[], ObjectModel]], views: int,
-                    parallel: ParallelConfig | None = None, mode: StoreMode = "ensure"
-                    ) -> list[tuple[str, bool]]:
+                    parallel: ParallelConfig | None = None, mode: StoreMode = "ensure",
+                    device: str = "cpu") -> list[tuple[str, bool]]:
     """Codebooks of every object with the network ``weights`` (a shipped name or a file), built
     here one after another, or as parallel Ray tasks (one writer per object id; the
     database's locks keep concurrent writers apart).
@@ -251,19 +251,20 @@ def store_codebooks(weights: str, db_dir: str | Path,
             symmetry found, where its codebook is built).
         mode: ``ensure`` (:meth:`CodebookDatabase.ensure`: up-to-date ones are kept), ``add``
             (a taken id is an error) or ``overwrite`` (:meth:`CodebookDatabase.add`).
+        device: where the network encodes the views (:func:`~ove6d.devices.resolve_device`).
 
     Returns:
         ``(object id, whether it was (re)built)`` per object, in order.
     """
-    work = [(weights, str(db_dir), obj, views, mode) for obj in objects]
+    work = [(weights, str(db_dir), obj, views, mode, device) for obj in objects]
     return parallel_map(_ensure_one, work, parallel or ParallelConfig(), desc="codebooks",
                         unit="object")
 
 
 def _ensure_one(work: tuple) -> tuple[str, bool]:
-    weights, db_dir, source, views, mode = work
+    weights, db_dir, source, views, mode, device = work
     obj = source if isinstance(source, ObjectModel) else source()
-    database, network = CodebookDatabase(db_dir), shared_network(weights)
+    database, network = CodebookDatabase(db_dir), shared_network(weights, device)
     if mode == "ensure":
         return obj.name, database.ensure(network, obj, views, progress=True)
     database.add(network, obj, views, overwrite=mode == "overwrite", progress=True)

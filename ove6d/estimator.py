@@ -36,6 +36,7 @@ from ove6d.codebook import Codebook, dequantize_crops
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.config import check_fields, check_range
 from ove6d.descriptors import histogram_descriptor
+from ove6d.devices import module_device, to_numpy
 from ove6d.inplane import alignment_scores, search_inplane
 from ove6d.mesh import surface_samples
 from ove6d.network import (
@@ -225,7 +226,8 @@ class PoseEstimator:
     """Estimate poses of objects whose codebooks are in a database (or given directly).
 
     Args:
-        network: the network that made the codebooks (its ``weights_id`` is checked).
+        network: the network that made the codebooks (its ``weights_id`` is checked); it runs
+            on the device of its parameters (``network.to("cuda")`` before: on the GPU).
         codebooks: a :class:`CodebookDatabase` (opened lazily, per object id) or a mapping
             object id → :class:`Codebook`.
         config: cascade settings.
@@ -234,6 +236,7 @@ class PoseEstimator:
     def __init__(self, network: OVE6DNet, codebooks: CodebookDatabase | Mapping[str, Codebook],
                  config: EstimatorConfig | None = None) -> None:
         self.network = for_inference(network)
+        self._device = module_device(self.network)
         self.config = config or EstimatorConfig()
         self.weights_id = getattr(network, "weights_id", "untrained")
         self._database = codebooks if isinstance(codebooks, CodebookDatabase) else None
@@ -404,8 +407,8 @@ class PoseEstimator:
 
     @torch.no_grad()
     def _encode(self, images: np.ndarray) -> tuple[torch.Tensor, np.ndarray]:
-        features = self.network.features(torch.from_numpy(images)[:, None])
-        return features, self.network.embed(features).numpy()
+        features = self.network.features(torch.from_numpy(images)[:, None].to(self._device))
+        return features, to_numpy(self.network.embed(features))
 
     @torch.no_grad()
     def _cascade(self, depth: np.ndarray, camera: Camera, mask: np.ndarray, codebook: Codebook,
@@ -423,13 +426,13 @@ class PoseEstimator:
         clock.lap("retrieve")
 
         terms = torch.from_numpy(_read_rows(codebook.inplane_terms, top, np.float32))
-        cos_sin = self.network.inplane_from_terms(query_features, terms)
-        theta = cos_sin_to_angle(cos_sin).numpy()
+        cos_sin = self.network.inplane_from_terms(query_features, terms.to(self._device))
+        theta = to_numpy(cos_sin_to_angle(cos_sin))
         views = dequantize_crops(codebook.crops.rows(top))
         if cfg.inplane_search_deg > 0:
             theta, alignment = search_inplane(crop.image, views, theta, cfg.outlier_factor,
                                               cfg.inplane_search_deg)
-            cos_sin = angle_to_cos_sin(torch.from_numpy(theta).float())
+            cos_sin = angle_to_cos_sin(torch.from_numpy(theta).float()).to(self._device)
         elif cfg.verification == "depth":
             alignment = alignment_scores(crop.image, views, theta[:, None],
                                          cfg.outlier_factor)[:, 0]
@@ -437,10 +440,11 @@ class PoseEstimator:
         clock.lap("inplane")
 
         if cfg.verification == "network":  # the views' feature maps, from their crops
-            view_features = self.network.features(torch.from_numpy(views)[:, None])
+            view_features = self.network.features(torch.from_numpy(views)[:, None]
+                                                  .to(self._device))
             query = query_features.expand(k, -1, -1, -1)
             verification = self.network.verify(query, rotate_images(view_features, cos_sin))
-            verification = verification.numpy()
+            verification = to_numpy(verification)
         else:
             verification = alignment
         order = np.argsort(-verification, kind="stable")

@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ove6d.config import check_fields
+from ove6d.devices import module_device, to_numpy
 
 
 @dataclass(frozen=True)
@@ -162,16 +163,18 @@ def cos_sin_to_angle(cos_sin: torch.Tensor) -> torch.Tensor:
 @torch.no_grad()
 def encode(model: OVE6DNet, crops: np.ndarray, batch_size: int = 256,
            keep_features: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
-    """Embed crops (N, S, S) float32 in eval mode: embeddings (N, D) float32 and, when asked,
-    feature maps (N, C, S/8, S/8) float32."""
+    """Embed crops (N, S, S) float32 in eval mode, on the device of the model's parameters:
+    embeddings (N, D) float32 and, when asked, feature maps (N, C, S/8, S/8) float32 (NumPy, on
+    the CPU)."""
     model.eval()
+    device = module_device(model)
     embeddings, features = [], []
     for start in range(0, len(crops), batch_size):
         x = torch.from_numpy(np.ascontiguousarray(crops[start : start + batch_size]))[:, None]
-        f = model.features(x.float())
-        embeddings.append(model.embed(f).numpy())
+        f = model.features(x.to(device, torch.float32))
+        embeddings.append(to_numpy(model.embed(f)))
         if keep_features:
-            features.append(f.numpy())
+            features.append(to_numpy(f))
     emb = np.concatenate(embeddings) if embeddings else np.zeros((0, model.config.embedding_dim))
     return emb.astype(np.float32), (np.concatenate(features) if keep_features else None)
 

@@ -17,6 +17,7 @@ from typing import TypeVar
 
 from safetensors.torch import load_file, save_file
 
+from ove6d.devices import resolve_device
 from ove6d.network import NetworkConfig, OVE6DNet
 
 WEIGHTS_DIR = Path(__file__).parent / "weights"
@@ -102,7 +103,8 @@ def export_run(run_dir: str | Path, name: str, out_dir: str | Path = WEIGHTS_DIR
 
 
 @functools.lru_cache(maxsize=2)
-def shared_network(weights: str) -> OVE6DNet:
-    """The network of ``weights`` (a shipped name or a file), loaded once per process and
-    shared (inference only: estimators put it in eval mode)."""
-    return load_network(weights_path(weights))
+def shared_network(weights: str, device: str = "cpu") -> OVE6DNet:
+    """The network of ``weights`` (a shipped name or a file) on ``device`` (``"auto"``,
+    ``"cpu"`` or ``"cuda"``, see :func:`~ove6d.devices.resolve_device`), loaded once per process
+    and shared (inference only: estimators put it in eval mode)."""
+    return load_network(weights_path(weights)).to(resolve_device(device))

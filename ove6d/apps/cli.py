@@ -108,6 +108,7 @@ def _export_weights_parser(parser: argparse.ArgumentParser) -> Handler:
 
 
 def _codebook_parser(parser: argparse.ArgumentParser) -> Handler:
+    from ove6d.devices import DEVICE_NAMES
     from ove6d.objects.library import SPLITS
     from ove6d.parallel import ParallelConfig
 
@@ -131,6 +132,9 @@ def _codebook_parser(parser: argparse.ArgumentParser) -> Handler:
     add.add_argument("--views", type=int, default=4000, help="codebook viewpoints N")
     add.add_argument("--weights", default=None, help="network weights (default: shipped)")
     add.add_argument("--overwrite", action="store_true", help="replace an existing codebook")
+    add.add_argument("--device", default="cpu", choices=DEVICE_NAMES,
+                     help="where the network encodes the views (auto: cuda when torch sees a "
+                          "GPU; Ray tasks run on the CPU)")
     add_config_arguments(add, ParallelConfig)
     add.set_defaults(handler=_codebook_add)
     listing = actions.add_parser("list", help="objects in a database (and unusable entries)")
@@ -301,11 +305,16 @@ def _codebook_add(args: argparse.Namespace) -> int:
         raise ValueError(f"--views must be >= 1, got {args.views}")
     if args.object_id and not args.mesh:
         raise ValueError("--object-id names the object of one --mesh")
+    parallel = config_from_args(ParallelConfig, args)
+    if args.device != "cpu" and parallel.uses_ray:
+        raise ValueError(f"--device {args.device} builds in this process: Ray tasks run on the "
+                         "CPU")
     one = bool(args.mesh or args.family)
     start = time.perf_counter()
     added = store_codebooks(args.weights or DEFAULT_WEIGHTS, args.db_dir, _objects_to_add(args),
-                            args.views, config_from_args(ParallelConfig, args),
-                            "overwrite" if args.overwrite else "add" if one else "ensure")
+                            args.views, parallel,
+                            "overwrite" if args.overwrite else "add" if one else "ensure",
+                            device=args.device)
     built = [name for name, was_built in added if was_built]
     if one:
         print(f"added {added[0][0]} ({args.views} views) in {time.perf_counter() - start:.1f} "

@@ -24,6 +24,7 @@ from ove6d.cache import resolve_codebook_dir
 from ove6d.camera import Camera
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.config import check_fields
+from ove6d.devices import DeviceName, resolve_device
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.identification import identify
 from ove6d.metrics import add_or_adds_error, rotation_error, translation_error
@@ -41,6 +42,9 @@ class DemoConfig:
         "help": "codebook database (default: the user cache, one folder per N)"})
     weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or .safetensors"})
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
+    device: DeviceName = field(default="cpu", metadata={
+        "help": "where the network runs (codebooks, estimates): cpu, cuda, or auto (cuda when "
+                "torch sees a GPU)"})
     seed: int = field(default=0, metadata={"help": "seed of the arrangement"})
     clutter: ClutterLevel = field(default="dense", metadata={
         "help": "clutter preset: how the objects are dropped and seen"})
@@ -81,7 +85,7 @@ def run_demo(config: DemoConfig) -> dict:
     scene.close()
     objects, camera = scene.objects, frame.camera  # scene order
 
-    network = load_network(weights_path(config.weights))
+    network = load_network(weights_path(config.weights)).to(resolve_device(config.device))
     database = CodebookDatabase(resolve_codebook_dir(config.db_dir, config.views))
     for obj in tqdm(objects, desc="codebooks", unit="object"):
         database.ensure(network, obj, config.views, progress=True)

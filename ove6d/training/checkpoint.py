@@ -17,7 +17,7 @@ from ove6d.files import write_atomically
 def write_checkpoint(out: Path, model: nn.Module, optimizer: torch.optim.Optimizer,
                      meta: dict) -> None:
     """Write the model, the optimizer and ``meta`` (JSON: step, wall_s, configs) into ``out``."""
-    state = {k: v.contiguous() for k, v in model.state_dict().items()}
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     write_atomically(out / "model.safetensors", lambda p: save_file(state, p))
     tensors = optimizer_tensors(optimizer)
     write_atomically(out / "optimizer.safetensors", lambda p: save_file(tensors, p))
@@ -39,7 +39,7 @@ def previous_wall_s(out: Path) -> float:
 def optimizer_tensors(optimizer: torch.optim.Optimizer) -> dict[str, torch.Tensor]:
     """``{"<param id>.<name>": tensor}`` of every tensor in the optimizer's per-parameter state."""
     state = optimizer.state_dict()["state"]
-    return {f"{pid}.{name}": value.contiguous() for pid, entry in state.items()
+    return {f"{pid}.{name}": value.cpu().contiguous() for pid, entry in state.items()
             for name, value in entry.items() if isinstance(value, torch.Tensor)}
 
 

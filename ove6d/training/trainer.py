@@ -28,6 +28,7 @@ from torch import nn
 from tqdm import tqdm
 
 from ove6d.config import check_fields
+from ove6d.devices import DeviceName, module_device, resolve_device
 from ove6d.network import PRESETS, NetworkConfig, OVE6DNet, angle_to_cos_sin, rotate_images
 from ove6d.objects.library import FamilySet, family_set, make_object, split_keys
 from ove6d.pretrained import load_network, weights_path
@@ -76,6 +77,9 @@ class TrainConfig:
     bf16: bool = field(default=True, metadata={"help": "bfloat16 autocast (CPU AMX)"})
     workers: int = field(default=1, metadata={"help": "render processes (0: in the trainer)"})
     threads: int = field(default=0, metadata={"help": "torch threads (0: all cores)"})
+    device: DeviceName = field(default="cpu", metadata={
+        "help": "where the network trains: cpu, cuda, or auto (cuda when torch sees a GPU); "
+                "data-parallel ranks (torchrun) train on the CPU"})
     checkpoint_minutes: float = field(default=3.0, metadata={"help": "checkpoint period"})
     log_every: int = field(default=20, metadata={"help": "steps between log rows"})
     val_every: int = field(default=200, metadata={"help": "steps between validations"})
@@ -99,15 +103,17 @@ def validate(model: OVE6DNet, batches: list[dict[str, torch.Tensor]], config: Tr
     """Losses and in-batch retrieval accuracy (query -> its own anchor ranked first among
     the batch's anchors, symmetry-equivalent pairs excluded) on fixed validation batches."""
     model.eval()
+    device = module_device(model)
     sums: dict[str, float] = {}
     for batch in batches:
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=config.bf16):
+        batch = {k: v.to(device) for k, v in batch.items()}
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=config.bf16):
             losses = compute_losses(model, batch, config)
             n = len(batch["anchors"])
             features = model.features(torch.cat([batch["anchors"], batch["queries"]]).unsqueeze(1))
             e = model.embed(features).float()
         similarity = (e[n:] @ e[:n].T).masked_fill(batch["ignore"], float("-inf"))
-        accuracy = (similarity.argmax(dim=1) == torch.arange(n)).float().mean()
+        accuracy = (similarity.argmax(dim=1) == torch.arange(n, device=device)).float().mean()
         for k, v in {**losses, "top1": accuracy}.items():
             sums[k] = sums.get(k, 0.0) + float(v) / len(batches)
     model.train()
@@ -201,13 +207,17 @@ def train(config: TrainConfig, triplets: TripletConfig | None = None,
 
 def _train(config: TrainConfig, triplets: TripletConfig, augment: AugmentConfig,
            world: World) -> Path:
+    device = resolve_device(config.device)
+    if world.size > 1 and device.type != "cpu":
+        raise ValueError(f"data-parallel training (torchrun, {world.size} ranks) runs on the CPU "
+                         f"(gloo); got device {config.device!r}")
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if config.threads or world.local_size > 1:
         torch.set_num_threads(config.threads or max(1, (os.cpu_count() or 1) // world.local_size))
     torch.manual_seed(config.seed)
     net_config = PRESETS[config.preset]
-    model = OVE6DNet(net_config).to(memory_format=torch.channels_last)
+    model = OVE6DNet(net_config).to(device, memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
                                  weight_decay=config.weight_decay)
     step = _resume(out, model, optimizer, config, net_config, triplets, augment)
@@ -248,8 +258,8 @@ def _train(config: TrainConfig, triplets: TripletConfig, augment: AugmentConfig,
             lr = _cosine_lr(step, config)
             for group in optimizer.param_groups:
                 group["lr"] = lr
-            batch = {k: torch.as_tensor(v) for k, v in arrays.items()}
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=config.bf16):
+            batch = {k: torch.as_tensor(v).to(device) for k, v in arrays.items()}
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=config.bf16):
                 losses = losses_of(batch)
             optimizer.zero_grad(set_to_none=True)
             losses["loss"].backward()
@@ -370,7 +380,7 @@ def _resume(out: Path, model: OVE6DNet, optimizer: torch.optim.Optimizer, config
     if state["network"] != asdict(net_config):
         raise ValueError(f"{out} holds a run of another network ({state['network']}); "
                          "use a new --out-dir")
-    free = ("steps", "max_minutes", "stop_at", "workers", "threads", "data")
+    free = ("steps", "max_minutes", "stop_at", "workers", "threads", "data", "device")
     saved = {**state["train"], **{k: getattr(config, k) for k in free}}
     if config != TrainConfig(**saved):
         _log.warning("resuming %s with changed options; the log keeps both", out)

@@ -9,6 +9,7 @@ from envs.scene import ClutterLevel, SceneConfig, clutter_config
 from envs.sensor import DepthNoiseLevel
 from ove6d.cache import resolve_codebook_dir
 from ove6d.config import check_fields
+from ove6d.devices import DeviceName
 from ove6d.estimator import EstimatorConfig
 from ove6d.identification import IdentifyConfig
 from ove6d.objects.library import SPLITS, per_family_for
@@ -59,6 +60,9 @@ class BenchConfig:
     segmenter: str = field(default=DEFAULT_SEGMENTER, metadata={
         "help": "with --masks predicted: segmenter weights, shipped name or file"})
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
+    device: DeviceName = field(default="cpu", metadata={
+        "help": "where the network runs (codebooks, estimates): cpu, cuda, or auto (cuda when "
+                "torch sees a GPU); Ray tasks run on the CPU"})
     methods: tuple[Method, ...] = field(default=METHODS, metadata={"help": "methods to run"})
     overlays: int = field(default=3, metadata={"help": "frames drawn with poses"})
     seed: int = field(default=0, metadata={"help": "seed of scenes, noise and masks"})
@@ -93,6 +97,9 @@ class BenchConfig:
         self.scene_config()  # objects_min <= objects_max
         if not self.methods:
             raise ValueError("BenchConfig.methods is empty")
+        if self.device != "cpu" and self.parallel.uses_ray:
+            raise ValueError(f"--device {self.device} runs in this process: Ray tasks "
+                             "(--ray-workers, --ray-address) run the network on the CPU")
         if self.predicted_masks and self.identity == "verify" and \
                 not any(m not in PEERS for m in self.methods):
             raise ValueError("--masks predicted --identity verify identifies instances with an "

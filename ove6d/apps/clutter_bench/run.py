@@ -61,8 +61,9 @@ def run_bench(config: BenchConfig) -> dict:
         mask_degradation(config.masks)  # fail early on bad names
     start = time.perf_counter()
     source = _source(config)
-    network = shared_network(config.weights)
-    store_codebooks(config.weights, config.db_dir, source.pool, config.views, config.parallel)
+    network = shared_network(config.weights, config.device)
+    store_codebooks(config.weights, config.db_dir, source.pool, config.views, config.parallel,
+                    device=config.device)
     parts = work_parts(source.count, config.parallel)
     scored = parallel_map(_score_part, [(config, part) for part in parts], config.parallel,
                           desc="bench parts", unit="part")
@@ -114,7 +115,7 @@ def _score_part(work: tuple[BenchConfig, range]) -> _Scored:
     """Every method on the frames ``part`` (a Ray task, or the whole run in this process)."""
     config, part = work
     source = _source(config)
-    network = shared_network(config.weights)
+    network = shared_network(config.weights, config.device)
     estimators = make_estimators(config, network, CodebookDatabase(config.db_dir))
     peers = Peers(source.pool, config.estimator)
     by_name = {o.name: o for o in source.pool}
