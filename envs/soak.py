@@ -52,9 +52,12 @@ from ove6d.config import add_config_arguments, check_fields, config_from_args
 from ove6d.files import write_atomically
 from ove6d.processes import peak_rss_mb, private_mb, resident_mb
 
-EnvId = Literal["OVE6D/ClutterPick-v0", "OVE6D/ClutterGrasp-v0"]
+EnvId = Literal["OVE6D/ClutterPick-v0", "OVE6D/ClutterGrasp-v0", "OVE6D/ClutterPickGoal-v0"]
 Route = Literal["env", "ground_truth", "estimate"]
 ENV_IDS: tuple[EnvId, ...] = ("OVE6D/ClutterPick-v0", "OVE6D/ClutterGrasp-v0")
+"""The default environments (``OVE6D/ClutterPickGoal-v0``, the pick env in goal form, on
+``--env-ids``; its wrapper routes put the estimator inside it, as ``perception``)."""
+GOAL_ENV_ID = "OVE6D/ClutterPickGoal-v0"
 CRASH_EXAMPLES = 5
 """Crashes whose summary the report keeps (all are counted)."""
 WRITE_EVERY = 50
@@ -189,13 +192,15 @@ class _Envs:
 
     def _make(self, env_id: str, route: str) -> gym.Env:
         c = self.config
-        env = gym.make(env_id, scene_config=c.scene_config(), pool_per_family=c.per_family or None,
-                       image_observations=c.image_observations)
-        if route == "env":
-            return env
-        poses = "ground_truth" if route == "ground_truth" else "estimate"
-        return PoseEstimationWrapper(env, PoseEstimationConfig(pose_source=poses, views=c.views,
-                                                               db_dir=c.db_dir))
+        kwargs = {"scene_config": c.scene_config(), "pool_per_family": c.per_family or None,
+                  "image_observations": c.image_observations}
+        perception = None if route == "env" else PoseEstimationConfig(
+            pose_source="ground_truth" if route == "ground_truth" else "estimate",
+            views=c.views, db_dir=c.db_dir)
+        if env_id == GOAL_ENV_ID:  # the wrapper goes between the pick env and the goal form
+            return gym.make(env_id, perception=perception, **kwargs)
+        env = gym.make(env_id, **kwargs)
+        return env if perception is None else PoseEstimationWrapper(env, perception)
 
     def discard(self, env_id: str, route: str) -> None:
         env = self._made.pop((env_id, route), None)

@@ -178,3 +178,13 @@ def test_the_warm_up_waits_for_every_env_and_route_and_the_limit_is_configurable
     samples = json.loads((tmp_path / "soak.json").read_text())["memory"]["samples"]
     assert samples[-1]["rss_mb"] - samples[0]["rss_mb"] == 90.0
     assert {s["private_mb"] for s in samples} == {900.0}
+
+
+def test_the_goal_form_soaks_by_id_with_the_estimator_inside_it(tmp_path):
+    summary = soak(SoakConfig(env_ids=("OVE6D/ClutterPickGoal-v0",), episodes=6, steps=3,
+                              routes=("env", "ground_truth"), out_file=str(tmp_path / "goal.json"),
+                              max_growth_mb=0.0, **{**SMALL, "estimate_every": 3, "views": 100,
+                                 "db_dir": str(tmp_path / "db")}))
+    assert summary["ok"], (format_table(summary), summary["crash_examples"])
+    assert {r["route"] for r in summary["rows"]} == {"env", "ground_truth", "estimate"}
+    assert summary["totals"]["steps"] == 18
