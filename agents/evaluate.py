@@ -89,6 +89,21 @@ def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int
 def _play(work: tuple[Agent, str, str, range, dict, bool]) -> list[dict]:
     """The episodes of some seeds in one environment (a Ray task, or the whole run here)."""
     agent, env_id, poses, seeds, settings, progress = work
+    policy, env = make_agent_env(agent, env_id, poses, progress=progress, **settings)
+    try:
+        return [play_episode(agent, policy, env, seed)
+                for seed in tqdm(seeds, desc=f"{Path(agent.name).name} {env_id} {poses}",
+                                 unit="episode", disable=not progress)]
+    finally:
+        env.close()
+
+
+def make_agent_env(agent: Agent, env_id: str, poses: str, progress: bool = False,
+                   **settings) -> tuple[object, gym.Env]:
+    """The policy of ``agent`` and the env it acts in: ``env_id`` behind the pose-estimation
+    wrapper for ``poses`` and, for a learned policy, the observation form it was trained on
+    (goal-conditioned per-step pick, or the grasp frame). ``settings``: :func:`make_env`'s
+    (``views``, ``clutter``, ``render_mode``, ...)."""
     if agent.learned:
         policy = load_policy(agent.name)
     else:
@@ -99,29 +114,28 @@ def _play(work: tuple[Agent, str, str, range, dict, bool]) -> list[dict]:
                             **settings)
     if agent.learned:
         env = GoalPickWrapper(env) if goal else GraspFrameWrapper(env)
-    log = []
-    try:
-        for seed in tqdm(seeds, desc=f"{Path(agent.name).name} {env_id} {poses}",
-                         unit="episode", disable=not progress):
-            observation, info = env.reset(seed=seed)
-            estimate = info["pose_estimate"]
-            if not agent.learned:
-                policy.reset(*episode_inputs(env, info))
-            done = False
-            while not done:
-                action = (policy.predict(observation, deterministic=True)[0] if agent.learned
-                          else policy(observation))
-                observation, _, terminated, truncated, info = env.step(action)
-                done = terminated or truncated
-            log.append({"seed": seed, "target": info["target_name"],
-                        "family": env.unwrapped.target_object.family,
-                        "success": bool(info["is_success"]), "divergence": info["divergence"],
-                        **{k: estimate.get(k) for k in ("status", "valid", "add_correct",
-                                                        "translation_error_m",
-                                                        "rotation_error_deg", "time_ms")}})
-    finally:
-        env.close()
-    return log
+    return policy, env
+
+
+def play_episode(agent: Agent, policy, env: gym.Env, seed: int) -> dict:
+    """One episode from ``reset(seed=seed)`` to its end; its log entry (target, success,
+    divergence, the first estimate's status and errors)."""
+    observation, info = env.reset(seed=seed)
+    estimate = info["pose_estimate"]
+    if not agent.learned:
+        policy.reset(*episode_inputs(env, info))
+    done = False
+    while not done:
+        action = (policy.predict(observation, deterministic=True)[0] if agent.learned
+                  else policy(observation))
+        observation, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    return {"seed": seed, "target": info["target_name"],
+            "family": env.unwrapped.target_object.family,
+            "success": bool(info["is_success"]), "divergence": info["divergence"],
+            **{k: estimate.get(k) for k in ("status", "valid", "add_correct",
+                                            "translation_error_m", "rotation_error_deg",
+                                            "time_ms")}}
 
 
 def pose_statistics(log: list[dict]) -> dict:

@@ -17,6 +17,10 @@ estimator stands behind (status "ok"), 0 when estimation failed or was "low_conf
 object moves). ``info["pose_estimate"]`` has the status, score and errors against the current
 ground truth of the pose in the observation, and ``time_ms`` in the reset or step that
 estimated it.
+
+Rendering: with ``render_mode="rgb_array"`` the frames (Gymnasium's ``RecordVideo`` records
+them) carry the target's outline at its true pose now (green) and at the pose in the
+observation (magenta, when valid), and the estimate's status.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import Literal
 
+import cv2
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -45,6 +50,7 @@ from ove6d.network import OVE6DNet
 from ove6d.pretrained import DEFAULT_WEIGHTS, load_network, weights_path
 from ove6d.segmentation.segmenter import DEFAULT_SEGMENTER, InstanceSegmenter
 from ove6d.transforms import matrix_from_quat_wxyz
+from ove6d.visualize import ESTIMATE_COLOR, TRUE_COLOR, draw_outline, silhouette
 
 PoseSource = Literal["estimate", "ground_truth"]
 MaskSource = Literal[MaskLevel, "predicted"]
@@ -140,6 +146,33 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if due and not (terminated or truncated):
             self._perceive()
         return self._observation(observation), reward, terminated, truncated, self._info(info)
+
+    def render(self):
+        """The env's frame; an ``rgb_array`` frame with the target's true outline (green), the
+        outline of the pose in the observation (magenta, when valid) and the estimate's
+        status (see the module docstring)."""
+        image = self.env.render()
+        if self.render_mode != "rgb_array" or image is None or self.frame is None:
+            return image
+        image = np.ascontiguousarray(image).copy()
+        base, frame = self.env.unwrapped, self.frame
+        mesh = base.target_object.mesh
+        R_t2c = frame.R_cam2table.T
+        R, t = base.scene.object_poses()
+        poses = [(R[base.target], t[base.target], TRUE_COLOR, 2)]
+        if self._valid():
+            poses.append((matrix_from_quat_wxyz(self._pose[3:].astype(np.float64)),
+                          self._pose[:3].astype(np.float64), ESTIMATE_COLOR, 1))
+        for R_obj, t_obj, color, thickness in poses:
+            draw_outline(image, silhouette(mesh.vertices, mesh.faces, R_t2c @ R_obj,
+                                           R_t2c @ (t_obj - frame.t_cam2table_m), frame.camera),
+                         color, thickness)
+        for row, (text, color) in enumerate((
+                (f"perceived: {self._estimate_info.get('status', '')}, {self._age} steps old",
+                 ESTIMATE_COLOR), ("true", TRUE_COLOR))):
+            cv2.putText(image, text, (6, 16 + 16 * row), cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, 1,
+                        cv2.LINE_AA)
+        return image
 
     def request_estimate(self) -> None:
         """Estimate again at the next step (``when="on_demand"``)."""

@@ -1,4 +1,5 @@
-"""Images for people: coloured depth, instance labels and side-by-side montages (uint8 BGR)."""
+"""Images for people: coloured depth, instance labels, side-by-side montages (uint8 BGR) and
+pose outlines."""
 
 from __future__ import annotations
 
@@ -65,6 +66,29 @@ def draw_outline(image: np.ndarray, mask: np.ndarray, color: tuple[int, int, int
 
 
 TRUE_COLOR, ESTIMATE_COLOR = (80, 220, 80), (255, 0, 255)
+"""Green and magenta: the same in RGB and BGR."""
+
+
+def silhouette(vertices: np.ndarray, faces: np.ndarray, R_obj2cam: np.ndarray,
+               t_obj2cam_m: np.ndarray, camera) -> np.ndarray:
+    """(H, W) bool: the pixels a mesh covers at a pose, unoccluded, its triangles filled after
+    projection (no GL context: for drawing, not for scoring).
+
+    Args:
+        vertices: (V, 3) metres, object frame. faces: (F, 3) vertex indices.
+        camera: a :class:`~ove6d.camera.Camera`; triangles with a vertex behind it are left out.
+
+    Convention: OpenCV camera axes (x right, y down, z forward), object-to-camera pose.
+    """
+    points = np.asarray(vertices, dtype=np.float64) @ np.asarray(R_obj2cam).T + t_obj2cam_m
+    mask = np.zeros(camera.shape, dtype=np.uint8)
+    faces = np.asarray(faces)
+    ahead = faces[(points[faces, 2] > 0).all(axis=1)]
+    if len(ahead):
+        uv = camera.project(points)
+        triangles = np.round(uv[ahead]).astype(np.int32)
+        cv2.fillPoly(mask, list(triangles), 1)
+    return mask.astype(bool)
 
 
 def pose_overlay(depth_m: np.ndarray, camera, renderer, poses) -> np.ndarray:

@@ -140,3 +140,25 @@ def test_bad_configuration_and_bad_env_raise(db_dir):
         PoseEstimationConfig(every_k_steps=0)
     with pytest.raises(TypeError, match="clutter env"):
         PoseEstimationWrapper(gym.make("CartPole-v1"), PoseEstimationConfig(db_dir=db_dir))
+
+
+def test_rgb_frames_outline_the_target_where_it_is(db_dir):
+    """The frames RecordVideo records: the target's outline (true and perceived, the same here)
+    on the boundary of its unoccluded silhouette, and the status written in the corner."""
+    import cv2
+
+    env = PoseEstimationWrapper(gym.make("OVE6D/ClutterPick-v0", objects=OBJECTS,
+                                         scene_config=SCENE, render_mode="rgb_array"),
+                                PoseEstimationConfig(pose_source="ground_truth"))
+    _, info = env.reset(seed=1)
+    plain, drawn = env.env.render(), env.render()
+    assert drawn.shape == plain.shape and drawn.dtype == np.uint8
+    changed = (plain != drawn).any(axis=-1)
+    assert changed[:40].any()  # the status line
+    full = env.unwrapped.scene.render().masks_full[info["target_index"]].astype(np.uint8)
+    boundary = full - cv2.erode(full, np.ones((3, 3), np.uint8))
+    far = cv2.distanceTransform((1 - boundary).astype(np.uint8), cv2.DIST_L2, 3) > 4.0
+    outline = changed.copy()
+    outline[:40] = False
+    assert outline.sum() > 20 and not (outline & far).any()  # a 2 px line, anti-aliased
+    env.close()
