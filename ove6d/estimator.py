@@ -8,8 +8,9 @@ selection by the depth outlier ratio at ``0.1·diameter`` → optional point-to-
 (Open3D), on every hypothesis before selection or on the winner after it. When none of the P
 fits (best outlier ratio above ``more_above_ratio``: typically a heavily occluded target whose
 crop misleads verification), the next hypotheses of the verification ranking, up to
-``top_p_more``, are refined and scored too, and ICP after selection starts from each of the
-best ``icp_starts`` (a small visible patch fits several rotations; ICP tells them apart).
+``top_p_more``, are refined and scored too, and ICP after selection starts from the best
+``icp_starts`` (a small visible patch fits several rotations; ICP tells them apart),
+``icp_per_round`` at a time until one fits.
 
 Convention: poses are object-to-camera, OpenCV camera axes (x right, y down, z forward),
 metres. Depth is z-depth in metres; 0, NaN and inf mean "no reading". The outlier ratio is
@@ -88,6 +89,10 @@ class EstimatorConfig:
         "help": "icp=after: hypotheses ICP starts from when none fits (best outlier ratio "
                 "above more_above_ratio); the one agreeing best after ICP wins (1: the "
                 "selected one only)"})
+    icp_per_round: int = field(default=5, metadata={
+        "help": "icp=after from several starts: ICP from this many at a time, best first, "
+                "stopping after the round where one fits (outlier ratio at most "
+                "more_above_ratio); 0: all icp_starts at once"})
     retrieval: RetrievalMode = field(default="learned", metadata={
         "help": "viewpoint retrieval: learned embeddings or non-learned depth histograms"})
     min_mask_pixels: int = field(default=30, metadata={"help": "smaller masks are refused"})
@@ -115,8 +120,8 @@ class EstimatorConfig:
                            ("icp_points", 100_000), ("min_mask_pixels", None),
                            ("render_size", 512), ("location_iterations", 20),
                            ("top_p_more", 1000), ("renderer_objects", 100_000),
-                           ("icp_starts", 1000)):
-            check_range(self, name, 0 if name == "top_p_more" else 1, high)
+                           ("icp_starts", 1000), ("icp_per_round", 1000)):
+            check_range(self, name, 0 if name in ("top_p_more", "icp_per_round") else 1, high)
         if self.top_p > self.topk:
             raise ValueError(f"top_p ({self.top_p}) cannot exceed topk ({self.topk})")
         check_range(self, "outlier_factor", 0, 1, low_open=True)
@@ -572,15 +577,26 @@ class PoseEstimator:
                    hypotheses: tuple[Hypothesis, ...]) -> tuple[np.ndarray, np.ndarray, float]:
         """``icp="after"``: ICP from the selected hypothesis or, when none fits (best outlier
         ratio above ``more_above_ratio``: a heavily occluded target, whose visible patch
-        several rotations explain), from each of the best ``icp_starts``. Returns the pose and
-        outlier ratio that agree best of the selected one and the ICP results (ICP is kept
-        unless it made the depth agree less)."""
+        several rotations explain), from the best ``icp_starts``, ``icp_per_round`` at a time
+        in their order, until a round's result fits. Returns the pose and outlier ratio that
+        agree best of the selected one and the ICP results tried (ICP is kept unless it made
+        the depth agree less)."""
         best = hypotheses[0]
         starts = hypotheses[: self.config.icp_starts
                             if best.outlier_ratio > self.config.more_above_ratio else 1]
-        refined = [self._icp(window, codebook, h.R_obj2cam, h.t_obj2cam_m) for h in starts]
-        R_icp, t_icp = np.array([r for r, _ in refined]), np.array([t for _, t in refined])
-        ratios = self._outlier_ratios(window, index, R_icp, t_icp, codebook.diameter_m)
+        per_round = self.config.icp_per_round or len(starts)
+        R_tried, t_tried, ratios_tried = [], [], []
+        for first in range(0, len(starts), per_round):
+            refined = [self._icp(window, codebook, h.R_obj2cam, h.t_obj2cam_m)
+                       for h in starts[first : first + per_round]]
+            R_tried.append(np.array([R for R, _ in refined]))
+            t_tried.append(np.array([t for _, t in refined]))
+            ratios_tried.append(self._outlier_ratios(window, index, R_tried[-1], t_tried[-1],
+                                                     codebook.diameter_m))
+            if ratios_tried[-1].min() <= self.config.more_above_ratio:  # one fits: stop
+                break
+        R_icp, t_icp = np.concatenate(R_tried), np.concatenate(t_tried)
+        ratios = np.concatenate(ratios_tried)
         j = int(np.argmin(ratios))
         if ratios[j] <= best.outlier_ratio:
             return R_icp[j], t_icp[j], float(ratios[j])

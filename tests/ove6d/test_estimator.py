@@ -306,6 +306,40 @@ def test_icp_starts_from_several_hypotheses_only_when_none_fits(scene):
     assert right["many"] > right["one"], right  # 9 against 5 of 12 when written
 
 
+def test_icp_from_many_starts_in_rounds_stops_once_one_fits(scene, monkeypatch):
+    """``icp_per_round``: ICP from the starts a few at a time, in their order, stopping after
+    the round where one fits; the answer then fits, and otherwise it is the all-at-once one."""
+    network, objects, codebooks, _ = scene
+    calls = {"calls": 0}
+    original = PoseEstimator._icp
+
+    def counted(self, *args):
+        calls["calls"] += 1
+        return original(self, *args)
+
+    monkeypatch.setattr(PoseEstimator, "_icp", counted)
+    rounds = EstimatorConfig(icp="after", icp_starts=20, icp_per_round=3)
+    at_once = EstimatorConfig(icp="after", icp_starts=20, icp_per_round=0)
+    stopped = 0
+    with PoseEstimator(network, codebooks, rounds) as a, PoseEstimator(network, codebooks,
+                                                                       at_once) as b:
+        for obj, depth, mask, _, _ in _half_hidden(objects, seed=6, count=4):
+            calls["calls"] = 0
+            first = a.estimate_one(depth, CAMERA, obj.name, mask)
+            tried = calls["calls"]
+            calls["calls"] = 0
+            second = b.estimate_one(depth, CAMERA, obj.name, mask)
+            assert tried <= calls["calls"] and (tried == calls["calls"] or tried % 3 == 0)
+            if tried < calls["calls"]:  # stopped early: at a fitting pose
+                stopped += 1
+                assert 1.0 - first.score <= rounds.more_above_ratio + 1e-12
+            else:
+                np.testing.assert_allclose(first.t_obj2cam_m, second.t_obj2cam_m, atol=1e-9)
+    assert stopped >= 1
+    with pytest.raises(ValueError, match="icp_per_round"):
+        EstimatorConfig(icp_per_round=-1)
+
+
 def test_the_renderer_grows_by_doubling_as_new_objects_appear(tmp_path, monkeypatch):
     """Objects arriving one at a time do not each recompile the hypothesis renderer: it grows to
     at least twice its size with more of the database's objects (O(log n) rebuilds)."""
