@@ -15,8 +15,8 @@ Memory: the process's resident memory (``VmRSS``, MiB = 2**20 bytes; Linux: with
 the samples read 0) and the part of it only the process holds (:func:`~ove6d.processes.
 private_mb`: heap and anonymous maps, not the pages of mapped files) are sampled every
 ``memory_every`` episodes, at the end of the warm-up and at the end (the summary's ``memory``,
-printed as a table, with the peak ``VmHWM``); the run fails when the private memory grew more
-than ``max_growth_mb`` from the end of the warm-up to its largest sample after it
+printed as a table, with the peak ``VmHWM``); the run fails when the private memory rose more
+than ``max_growth_mb`` from one sample to a later one, from the end of the warm-up on
 (:func:`memory_growth`). The rest, pages of memory-mapped files, grows as the estimator reads
 more of its codebooks (each read once; at most the database's size on disk, and the kernel's to
 drop): it is reported, not limited. The warm-up is ``memory_warmup`` episodes (100) but at most
@@ -252,17 +252,19 @@ def run_episode(env: gym.Env, seed: int, steps: int) -> dict:
 
 
 def memory_growth(samples: list[tuple[int, float]], warmup: int, max_growth_mb: float) -> dict:
-    """Memory growth after the warm-up, and whether it stays within the limit.
+    """Memory growth after the warm-up, and whether it stays within the limit: the largest
+    rise from a sample to a later one, from the last sample at or before the warm-up's end on
+    (a warm-up that ends on a passing high does not hide what grows after it).
 
     Args:
         samples: ``(episodes done, MiB)`` in increasing episode order.
-        warmup: episodes of the warm-up; growth counts from the last sample at or before it.
+        warmup: episodes of the warm-up.
         max_growth_mb: the most growth allowed (MiB); 0: no limit.
 
     Returns:
-        ``from_episode`` / ``from_mb`` (the sample growth counts from), ``peak_mb`` (the
-        largest sample after it; ``from_mb`` when none), ``growth_mb`` (their difference,
-        negative when memory fell), ``max_growth_mb`` and ``ok``.
+        ``from_episode`` / ``from_mb`` (the low the largest rise starts from), ``peak_mb`` (the
+        high it reaches; ``from_mb`` when memory never rose), ``growth_mb`` (their difference,
+        >= 0), ``max_growth_mb`` and ``ok``.
 
     Raises:
         ValueError: no sample at or before ``warmup``, episodes not increasing, a negative
@@ -273,11 +275,17 @@ def memory_growth(samples: list[tuple[int, float]], warmup: int, max_growth_mb: 
         raise ValueError(f"memory samples must have increasing episodes, got {episodes}")
     if not max_growth_mb >= 0:
         raise ValueError(f"max_growth_mb must be >= 0 (0: no limit), got {max_growth_mb}")
-    before = [(e, rss) for e, rss in samples if e <= warmup]
+    before = [e for e, _ in samples if e <= warmup]
     if not before:
         raise ValueError(f"no memory sample at or before the warm-up's end (episode {warmup})")
-    start, start_mb = before[-1]
-    peak = max((rss for e, rss in samples if e > warmup), default=start_mb)
+    after = [(e, mb) for e, mb in samples if e >= before[-1]]
+    low_episode, low = after[0]
+    start, start_mb, peak = low_episode, low, low
+    for episode, mb in after:
+        if mb < low:
+            low_episode, low = episode, mb
+        elif mb - low > peak - start_mb:
+            start, start_mb, peak = low_episode, low, mb
     growth = peak - start_mb
     return {"from_episode": start, "from_mb": start_mb, "peak_mb": peak,
             "growth_mb": growth, "max_growth_mb": max_growth_mb,
@@ -420,8 +428,9 @@ def format_memory(summary: dict) -> str:
                      f"{memory['warmup_episodes']}-episode warm-up")
     else:
         limit = f"limit {growth['max_growth_mb']:g}" if growth["max_growth_mb"] else "no limit"
-        lines.append(f"private memory growth after episode {growth['from_episode']}: "
-                     f"{growth['growth_mb']:+.0f} MiB ({growth['from_mb']:.0f} -> "
+        lines.append(f"private memory growth after the warm-up (episode "
+                     f"{memory['warmup_episodes']}): {growth['growth_mb']:+.0f} MiB "
+                     f"({growth['from_mb']:.0f} at episode {growth['from_episode']} -> "
                      f"{growth['peak_mb']:.0f}; {limit}): "
                      f"{'ok' if growth['ok'] else 'TOO MUCH'}; peak "
                      f"{memory['peak_rss_mb']:.0f} MiB")

@@ -124,12 +124,12 @@ def test_resident_memory_is_sampled_every_n_episodes_and_reported(tmp_path):
     assert all(20 < s["private_mb"] < s["rss_mb"] for s in memory["samples"])  # libraries mapped
     assert memory["peak_rss_mb"] >= max(s["rss_mb"] for s in memory["samples"])
     growth = memory["growth"]
-    assert growth["from_episode"] == 3 and growth["max_growth_mb"] == 50.0
+    assert growth["from_episode"] >= 3 and growth["max_growth_mb"] == 50.0
     assert summary["ok"] == growth["ok"]
     assert json.loads((tmp_path / "soak.json").read_text())["memory"] == memory
     table = format_memory(summary)
     assert table.startswith("| episode | resident MiB | private MiB |") and "| 7 |" in table
-    assert "private memory growth after episode 3" in table
+    assert "private memory growth after the warm-up (episode 3)" in table
 
 
 def test_memory_growth_after_the_warm_up_beyond_the_limit_fails():
@@ -142,6 +142,11 @@ def test_memory_growth_after_the_warm_up_beyond_the_limit_fails():
     assert memory_growth(growing, 100, 0.0)["ok"]  # no limit
     assert memory_growth(growing, 120, 50.0)["from_episode"] == 100  # the last sample before
     assert memory_growth([(5, 700.0)], 5, 50.0)["growth_mb"] == 0.0
+    # A warm-up ending on a passing high hides nothing that grows after it.
+    dip = [(100, 1300.0), (250, 1250.0), (500, 1290.0), (750, 1280.0), (1000, 1310.0)]
+    check = memory_growth(dip, 100, 50.0)
+    assert check["growth_mb"] == 60.0 and check["from_episode"] == 250 and not check["ok"]
+    assert memory_growth([(100, 1300.0), (200, 1200.0)], 100, 50.0)["growth_mb"] == 0.0
     with pytest.raises(ValueError, match="warm-up"):
         memory_growth(growing, 50, 50.0)
     with pytest.raises(ValueError, match="increasing"):
