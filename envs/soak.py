@@ -116,8 +116,8 @@ class SoakConfig:
         "help": "episodes before memory growth counts (at most half the run's; never before "
                 "every env id and route has run once)"})
     max_growth_mb: float = field(default=50.0, metadata={
-        "help": "fail when private resident memory (not mapped files) grows more than this "
-                "(MiB) from the end of the warm-up to the end (0: no limit)"})
+        "help": "fail when private resident memory (not mapped files) rises more than this "
+                "(MiB) from one sample to a later one after the warm-up (0: no limit)"})
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -172,6 +172,7 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
         raise ValueError(f"a codebook needs at least one view, got {views}")
     start = time.perf_counter()
     network = for_inference(network)
+    device = module_device(network)
     R = viewpoint_rotations(fibonacci_sphere(views))
     mesh = simplified(obj.mesh, RENDER_MAX_FACES)
     renderer = ViewRenderer([mesh], [obj.diameter_m], network.config.input_size, crop_margin)
@@ -182,8 +183,7 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
             c, r = renderer.render_crops(0, R[s : s + batch_size], distance_factor * obj.diameter_m)
             e, f = encode(network, c, keep_features=True)
             with torch.no_grad():
-                t = to_numpy(network.inplane_view_terms(
-                    torch.from_numpy(f).to(module_device(network))))
+                t = to_numpy(network.inplane_view_terms(torch.from_numpy(f).to(device)))
             histograms.append(histogram_descriptor(c))
             rotations.append(r)
             terms.append(t.astype(np.float16))
