@@ -249,8 +249,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                          [base.scene.objects[i].name for i in ids])
         chosen = dict(zip(ids, found))
         target = chosen[base.target]
-        self.target_mask = labels == target.label if target.label else \
-            np.zeros(frame.camera.shape, dtype=bool)
+        self.target_mask = target.mask(labels)
         self._keep_estimates({i: a.estimate for i, a in chosen.items()})
 
     def _keep_estimates(self, estimates: dict[int, PoseEstimate]) -> None:

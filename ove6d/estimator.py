@@ -340,6 +340,30 @@ class PoseEstimator:
                 similarity[i] = float(np.max(codebook.embeddings @ embedding))
         return similarity
 
+    def agreement(self, depth_m: np.ndarray, camera: Camera, mask: np.ndarray,
+                  estimate: PoseEstimate, inlier_factor: float) -> float:
+        """``1 −`` the outlier ratio of ``estimate``'s pose on ``mask`` with mask pixels counted
+        as inliers only within ``inlier_factor ×`` the diameter of the render (occlusion still
+        decided at ``outlier_factor``): a stricter score than the estimate's own, to tell apart
+        objects of nearly one shape (0 without a pose).
+
+        Raises:
+            ValueError: as :meth:`estimate`; ``inlier_factor`` not in (0, 1].
+        """
+        if not 0 < inlier_factor <= 1:
+            raise ValueError(f"inlier_factor must be in (0, 1], got {inlier_factor}")
+        if not estimate.has_pose:
+            return 0.0
+        depth = _check_depth(depth_m, camera)
+        codebook = self.codebook(estimate.object_id)
+        self._ensure_renderer({codebook.object_id})
+        window = self._window(depth, camera, _check_mask(mask, camera, codebook.object_id),
+                              estimate.t_init_m, codebook.diameter_m)
+        ratio = self._outlier_ratios(window, self._renderer_ids.index(codebook.object_id),
+                                     estimate.R_obj2cam[None], estimate.t_obj2cam_m[None],
+                                     codebook.diameter_m, inlier_factor)[0]
+        return 1.0 - float(ratio)
+
     def prepare(self, object_ids: Sequence[str]) -> None:
         """Open these codebooks and set up the hypothesis renderer (GL context included) now,
         so that the first :meth:`estimate` call is as fast as the next ones (the renderer
@@ -558,15 +582,18 @@ class PoseEstimator:
         return t_p
 
     def _outlier_ratios(self, window: _Window, index: int, R: np.ndarray, t: np.ndarray,
-                        diameter_m: float) -> np.ndarray:
-        """(M,) depth outlier ratios of poses (see the module docstring)."""
+                        diameter_m: float, inlier_factor: float | None = None) -> np.ndarray:
+        """(M,) depth outlier ratios of poses (see the module docstring); a mask pixel is an
+        inlier within ``inlier_factor·d`` of the render (default ``outlier_factor``, which
+        always decides occlusion)."""
         threshold = self.config.outlier_factor * diameter_m
+        tolerance = threshold if inlier_factor is None else inlier_factor * diameter_m
         renders = self._renderer.render_depth_batch(window.camera, R, t, index)
         scene, mask = window.depth_m, window.mask
         ratios = np.ones(len(R))
         for j, render in enumerate(renders):
             drawn = render > 0
-            inlier = drawn & mask & (np.abs(render - scene) <= threshold)
+            inlier = drawn & mask & (np.abs(render - scene) <= tolerance)
             considered = ((drawn & ~window.occluded(render, threshold)) | mask) & ~window.holes
             count = int(considered.sum())
             if count:

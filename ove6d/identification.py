@@ -1,21 +1,29 @@
 """Which predicted instance shows object X: identity by OVE6D's own evidence, not by ids.
 
 With a segmenter's masks the estimator no longer knows which mask belongs to the object it is
-asked for. For each named object: instances wider than the object can be (3-D extent above
-``extent_slack`` × its diameter; generous, since predicted instances may merge neighbours)
-are ruled out; the rest are ranked by the cheap first step of the cascade, the cosine
-similarity of the instance's crop to the object's codebook
-(:meth:`PoseEstimator.retrieval_similarity`, every pair in one batch); the cascade runs on the
-``candidates`` most similar ones. Objects and instances are then paired by verification, the
-best pairs first (``ok`` before ``low_confidence``, then score ``1 − outlier ratio``), one
-object per instance; an object whose tried instances all went to others tries its next
-candidates. A wrong object posed on an instance rarely fits its depth, so verification tells
-instances apart far better than the similarity alone. The trials run in one batch, without
-ICP and without the extra hypotheses the cascade tries when none fits
-(:meth:`PoseEstimator.settings`); the chosen pairs run once more with the estimator's own
-settings.
+asked for. The masks offered to each named object are the predicted instances and, with
+``join_touching``, the unions of two touching ones (a segmenter often splits a long object, a
+tool's handle from its head; the object's pose on the union tells whether it is one). A mask
+whose 3-D extent exceeds ``extent_slack`` × the object's diameter cannot be the object and is
+not offered (:func:`mask_extent_m`: the widest spread of its points along 13 directions, which
+a true mask's points cannot exceed by more than noise). The rest are ranked by the cascade's
+cheap first step, the cosine similarity of the mask's crop to the object's codebook
+(:meth:`PoseEstimator.retrieval_similarity`, every pair in one batch), and the cascade runs on
+the ``candidates`` most similar ones, with ICP from its selected hypothesis
+(``refine_trials``). Objects and masks are then paired by a strict agreement, the share of
+the mask's depth explained within ``inlier_factor`` × the diameter
+(:meth:`PoseEstimator.agreement`; the estimate's own score allows 0.1 × d, which two cans of
+nearly one size both meet), the best pairs first, each instance to one object; an object whose
+tried masks all went to others tries its next candidates. The trials run in one batch,
+without the extra hypotheses and ICP starts the cascade tries when none fits (those are for
+the winner; a wrong object is exactly the case where none fits); a chosen pair runs once
+more with the estimator's own settings where those could answer otherwise (another ICP mode,
+or a trial whose selection did not fit).
 
-Convention: labels (H, W) integer, 0 = not an object; poses as :mod:`ove6d.estimator`.
+Measured on the bench's frames (docs/segmentation.md, "Poses on predicted masks").
+
+Convention: labels (H, W) integer, 0 = not an object; instances are their labels 1..n;
+poses as :mod:`ove6d.estimator`.
 """
 
 from __future__ import annotations
@@ -28,23 +36,39 @@ import numpy as np
 
 from ove6d.camera import Camera
 from ove6d.config import check_fields, check_range
-from ove6d.estimator import PoseEstimate, PoseEstimator
+from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
+
+_DIRECTIONS = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [1, -1, 0], [1, 0, 1],
+                        [1, 0, -1], [0, 1, 1], [0, 1, -1], [1, 1, 1], [1, 1, -1], [1, -1, 1],
+                        [-1, 1, 1]], dtype=np.float64)
+_DIRECTIONS /= np.linalg.norm(_DIRECTIONS, axis=1, keepdims=True)
+_TRIMMED_PERCENT = 2.0
+"""Per side, the share of a mask's points its extent ignores (flying pixels at edges)."""
 
 
 @dataclass(frozen=True)
 class IdentifyConfig:
-    """How instances are offered to each named object (see the module docstring)."""
+    """How masks are offered to each named object (see the module docstring)."""
 
     candidates: int = field(default=3, metadata={
-        "help": "instances the cascade runs on per object: the most similar ones"})
-    extent_slack: float = field(default=2.0, metadata={
-        "help": "an instance wider (3-D) than this × the object's diameter is not the object"})
+        "help": "masks the cascade runs on per object: the most similar ones"})
+    extent_slack: float = field(default=1.2, metadata={
+        "help": "a mask whose 3-D extent exceeds this × the object's diameter is not the "
+                "object"})
+    join_touching: bool = field(default=True, metadata={
+        "help": "also offer the union of two touching instances (a split object)"})
+    inlier_factor: float = field(default=0.05, metadata={
+        "help": "pairs are ranked by the share of the mask's depth within this × the "
+                "diameter of the object's pose"})
+    refine_trials: bool = field(default=True, metadata={
+        "help": "ICP from the selected hypothesis in every trial (sharper evidence)"})
 
     def __post_init__(self) -> None:
         check_fields(self)
         if self.candidates < 1:
             raise ValueError(f"IdentifyConfig.candidates must be >= 1, got {self.candidates}")
         check_range(self, "extent_slack", 0.0, None, low_open=True)
+        check_range(self, "inlier_factor", 0.0, 1.0, low_open=True)
 
 
 @dataclass(frozen=True)
@@ -52,41 +76,66 @@ class Identified:
     """One named object's answer.
 
     Attributes:
-        object_id: the object asked for. label: the instance chosen (0: none fitted).
-        estimate: the pose on that instance (status ``no_instance`` when no instance could
-            be the object); its ``timings_ms`` add ``identify``, what ranking and the other
-            tries cost, to its ``total``. tried: the instance labels the cascade ran on.
-        similarity: the chosen instance's retrieval similarity (-1 without one).
+        object_id: the object asked for. instances: the labels of the mask chosen (one, or
+            two touching ones joined; empty: none fitted).
+        estimate: the pose on that mask (status ``no_instance`` when no mask could be the
+            object); its ``timings_ms`` add ``identify``, what ranking and the other tries
+            cost, to its ``total``. tried: the masks the cascade ran on, as label tuples.
+        similarity: the chosen mask's retrieval similarity (-1 without one).
+        agreement: the chosen pair's strict agreement the pairing went by (0 without one).
     """
 
     object_id: str
-    label: int
+    instances: tuple[int, ...]
     estimate: PoseEstimate
-    tried: tuple[int, ...] = ()
+    tried: tuple[tuple[int, ...], ...] = ()
     similarity: float = -1.0
+    agreement: float = 0.0
+
+    def mask(self, labels: np.ndarray) -> np.ndarray:
+        """(H, W) bool: the chosen instances' pixels in ``labels`` (all False without one)."""
+        return np.isin(labels, self.instances) if self.instances else np.zeros(
+            np.shape(labels), dtype=bool)
 
 
-def instance_extents_m(depth_m: np.ndarray, camera: Camera, labels: np.ndarray) -> np.ndarray:
-    """(n,) 3-D extent in metres of instances 1..n: the diagonal of the box spanned by the 5th
-    to 95th percentiles of their back-projected points along each camera axis (0 without
-    readings)."""
-    n = int(labels.max(initial=0))
-    extents = np.zeros(n)
-    valid = depth_m > 0
-    for k in range(1, n + 1):
-        mask = (labels == k) & valid
-        if mask.sum() < 3:
-            continue
-        points = camera.backproject(depth_m, mask)
-        lo, hi = np.percentile(points, [5, 95], axis=0)
-        extents[k - 1] = float(np.linalg.norm(hi - lo))
-    return extents
+def mask_extent_m(depth_m: np.ndarray, camera: Camera, mask: np.ndarray) -> float:
+    """3-D extent in metres of a mask's points: the largest spread between the 2nd and 98th
+    percentiles of their projections on 13 directions (the axes, face and body diagonals).
+    At most the diameter of the object the points lie on, up to noise (unlike the diagonal
+    of their bounding box, up to √3 × it); 0 with fewer than 3 readings."""
+    valid = np.asarray(mask, dtype=bool) & (depth_m > 0)
+    if valid.sum() < 3:
+        return 0.0
+    projected = camera.backproject(depth_m, valid) @ _DIRECTIONS.T
+    lo, hi = np.percentile(projected, [_TRIMMED_PERCENT, 100 - _TRIMMED_PERCENT], axis=0)
+    return float((hi - lo).max())
+
+
+def touching_pairs(labels: np.ndarray, gap_px: int = 2) -> list[tuple[int, int]]:
+    """Pairs ``(a, b)``, ``a < b``, of instance labels whose pixels come within ``gap_px``
+    of each other along a row or a column."""
+    labels = np.asarray(labels)
+    pairs: set[tuple[int, int]] = set()
+    for shift in range(1, gap_px + 1):
+        for a, b in ((labels[:, :-shift], labels[:, shift:]),
+                     (labels[:-shift], labels[shift:])):
+            meet = (a > 0) & (b > 0) & (a != b)
+            for u, v in zip(a[meet].ravel(), b[meet].ravel()):
+                pairs.add((int(min(u, v)), int(max(u, v))))
+    return sorted(pairs)
+
+
+def offered_masks(labels: np.ndarray, join_touching: bool) -> list[tuple[int, ...]]:
+    """The masks identification offers, as label tuples: every instance, then (with
+    ``join_touching``) every touching pair."""
+    singles = [(k,) for k in range(1, int(np.asarray(labels).max(initial=0)) + 1)]
+    return singles + (touching_pairs(labels) if join_touching else [])
 
 
 def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labels: np.ndarray,
              object_ids: Sequence[str], config: IdentifyConfig | None = None
              ) -> list[Identified]:
-    """Choose an instance of ``labels`` for each of ``object_ids`` and estimate its pose there
+    """Choose a mask of ``labels`` for each of ``object_ids`` and estimate its pose there
     (see the module docstring); answers in the order of ``object_ids``.
 
     Raises:
@@ -98,77 +147,101 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
     depth = np.nan_to_num(np.asarray(depth_m, dtype=np.float32), nan=0.0, posinf=0.0)
     if labels.shape != depth.shape:
         raise ValueError(f"labels {labels.shape} and depth {depth.shape} differ in shape")
-    n = int(labels.max(initial=0))
-    masks = [labels == k for k in range(1, n + 1)]
-    extents = instance_extents_m(depth, camera, labels)
     start = time.perf_counter()
-    pairs = [(o, k) for o in range(len(object_ids)) for k in range(n)
-             if extents[k] <= config.extent_slack
-             * estimator.codebook(object_ids[o]).diameter_m]
+    offered = offered_masks(labels, config.join_touching)
+    masks = [np.isin(labels, instances) for instances in offered]
+    extents = [mask_extent_m(depth, camera, mask) for mask in masks]
+    diameters = [estimator.codebook(o).diameter_m for o in object_ids]
+    pairs = [(o, m) for o in range(len(object_ids)) for m in range(len(offered))
+             if extents[m] <= config.extent_slack * diameters[o]]
     similarity = estimator.retrieval_similarity(
-        depth, camera, [(object_ids[o], masks[k]) for o, k in pairs])
+        depth, camera, [(object_ids[o], masks[m]) for o, m in pairs])
     ranked: list[list[tuple[float, int]]] = [[] for _ in object_ids]
-    for (o, k), s in zip(pairs, similarity):
+    for (o, m), s in zip(pairs, similarity):
         if s > -1.0:
-            ranked[o].append((float(s), k))
+            ranked[o].append((float(s), m))
     for candidates in ranked:
         candidates.sort(key=lambda c: -c[0])
     spent_ms = [1e3 * (time.perf_counter() - start) / max(len(object_ids), 1)] * len(object_ids)
-    tries: dict[tuple[int, int], PoseEstimate] = {}
+    tries: dict[tuple[int, int], tuple[PoseEstimate, float]] = {}
 
     def attempt(pairs: list[tuple[int, int]]) -> None:
-        """The cascade on these (object, instance) pairs, in one batch."""
-        found = estimator.estimate(depth, camera, [(object_ids[o], masks[k]) for o, k in pairs])
-        for (o, k), estimate in zip(pairs, found):
-            tries[o, k] = estimate
-            spent_ms[o] += estimate.timings_ms.get("total", 0.0)
+        """The cascade on these (object, mask) pairs, in one batch, and their agreement."""
+        found = estimator.estimate(depth, camera, [(object_ids[o], masks[m]) for o, m in pairs])
+        for (o, m), estimate in zip(pairs, found):
+            begin = time.perf_counter()
+            agreement = estimator.agreement(depth, camera, masks[m], estimate,
+                                            config.inlier_factor)
+            tries[o, m] = estimate, agreement
+            spent_ms[o] += estimate.timings_ms.get("total", 0.0) + _ms_since(begin)
 
-    # Trials: neither ICP nor the extra hypotheses tried when none fits (those are for the
-    # winner; a wrong object is exactly the case where none fits).
-    trial = {"icp": "off", "top_p_more": 0}
+    def free(o: int, taken: set[int]) -> list[int]:
+        return [m for _, m in ranked[o] if taken.isdisjoint(offered[m])]
+
+    trial = {"icp": "after" if config.refine_trials else "off", "icp_starts": 1,
+             "top_p_more": 0}
     with estimator.settings(**trial):
-        attempt([(o, k) for o, candidates in enumerate(ranked)
-                 for _, k in candidates[: config.candidates]])
-        chosen = _assign(tries)
-        retry = []
-        for o in [o for o in range(len(object_ids)) if o not in chosen]:  # theirs were taken
-            free = [k for _, k in ranked[o] if k not in chosen.values()]
-            retry += [(o, k) for k in free[: config.candidates] if (o, k) not in tries]
+        attempt([(o, m) for o, candidates in enumerate(ranked)
+                 for _, m in candidates[: config.candidates]])
+        chosen = _assign(tries, offered)
+        taken = {k for m in chosen.values() for k in offered[m]}
+        retry = [(o, m) for o in range(len(object_ids)) if o not in chosen
+                 for m in free(o, taken)[: config.candidates] if (o, m) not in tries]
         if retry:
             attempt(retry)
-        rest = {(o, k): e for (o, k), e in tries.items()
-                if o not in chosen and k not in chosen.values()}
-        chosen.update(_assign(rest))
-    if chosen and estimator.config != replace(estimator.config, **trial):
-        attempt(list(chosen.items()))  # the chosen pairs once more, with the own settings
+            rest = {(o, m): tried for (o, m), tried in tries.items()
+                    if o not in chosen and taken.isdisjoint(offered[m])}
+            chosen.update(_assign(rest, offered))
+    again = [(o, m) for o, m in chosen.items()
+             if _differs_with_own_settings(tries[o, m][0], estimator.config, trial["icp"])]
+    if again:
+        final = estimator.estimate(depth, camera, [(object_ids[o], masks[m]) for o, m in again])
+        for (o, m), estimate in zip(again, final):
+            tries[o, m] = estimate, tries[o, m][1]
+            spent_ms[o] += estimate.timings_ms.get("total", 0.0)
     answers = []
     for o, object_id in enumerate(object_ids):
-        tried = tuple(k + 1 for oo, k in tries if oo == o)
+        tried = tuple(offered[m] for oo, m in tries if oo == o)
         if o not in chosen:
-            answers.append(Identified(object_id, 0, PoseEstimate(
+            answers.append(Identified(object_id, (), PoseEstimate(
                 object_id, "no_instance", timings_ms={"identify": spent_ms[o],
                                                       "total": spent_ms[o]},
                 message="no predicted instance can be this object (none, or every one wider "
                 "than the object or taken by another)"), tried))
             continue
-        k = chosen[o]
-        estimate = tries[o, k]
-        own = estimate.timings_ms.get("total", 0.0)
-        timings = {**estimate.timings_ms, "identify": spent_ms[o] - own, "total": spent_ms[o]}
-        answers.append(Identified(object_id, k + 1, replace(estimate, timings_ms=timings), tried,
-                                  next(s for s, kk in ranked[o] if kk == k)))
+        m = chosen[o]
+        estimate, agreement = tries[o, m]
+        spent = estimate.timings_ms.get("total", 0.0)
+        timings = {**estimate.timings_ms, "identify": spent_ms[o] - spent, "total": spent_ms[o]}
+        answers.append(Identified(object_id, offered[m], replace(estimate, timings_ms=timings),
+                                  tried, next(s for s, mm in ranked[o] if mm == m), agreement))
     return answers
 
 
-def _assign(tries: dict[tuple[int, int], PoseEstimate]) -> dict[int, int]:
-    """Object → instance, the best verified pairs first (``ok``, then score), one object per
-    instance and one instance per object."""
-    def rank(pair: tuple[int, int]) -> tuple[bool, float]:
-        estimate = tries[pair]
-        return estimate.ok, estimate.score if estimate.has_pose else -1.0
+def _differs_with_own_settings(trial: PoseEstimate, own: EstimatorConfig, trial_icp: str
+                               ) -> bool:
+    """Whether the cascade with the estimator's own settings could answer otherwise than this
+    trial did: another ICP mode, or a selection that did not fit (its best outlier ratio above
+    ``more_above_ratio``), where the own settings try more hypotheses or ICP starts."""
+    if own.icp != trial_icp:
+        return True
+    if not trial.hypotheses or trial.hypotheses[0].outlier_ratio <= own.more_above_ratio:
+        return False
+    return own.top_p_more > own.top_p or (own.icp == "after" and own.icp_starts > 1)
 
+
+def _assign(tries: dict[tuple[int, int], tuple[PoseEstimate, float]],
+            offered: list[tuple[int, ...]]) -> dict[int, int]:
+    """Object → offered mask, the pairs of highest agreement first, one object per instance
+    and one mask per object."""
     chosen: dict[int, int] = {}
-    for o, k in sorted(tries, key=rank, reverse=True):
-        if o not in chosen and k not in chosen.values() and tries[o, k].has_pose:
-            chosen[o] = k
+    taken: set[int] = set()
+    for (o, m), (estimate, _) in sorted(tries.items(), key=lambda item: -item[1][1]):
+        if o not in chosen and taken.isdisjoint(offered[m]) and estimate.has_pose:
+            chosen[o] = m
+            taken.update(offered[m])
     return chosen
+
+
+def _ms_since(start: float) -> float:
+    return 1e3 * (time.perf_counter() - start)

@@ -111,9 +111,10 @@ def run_demo(config: DemoConfig) -> dict:
     rows = [_score(objects[k], estimated.get(k), frame, k) for k in range(len(objects))]
     if predicted is not None:
         for k, answer in zip(targets, found):
-            rows[k].update(instance=answer.label, instance_correct=bool(
-                answer.label and np.bincount(frame.labels[predicted.labels == answer.label],
-                                             minlength=k + 2).argmax() == k + 1))
+            mask = answer.mask(predicted.labels)
+            rows[k].update(instances=list(answer.instances), instance_correct=bool(
+                mask.any() and np.bincount(frame.labels[mask], minlength=k + 2).argmax()
+                == k + 1))
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(out / "overlay.png"), overlay)

@@ -1,4 +1,5 @@
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -170,6 +171,25 @@ def test_poses_below_min_score_are_low_confidence_but_returned(scene):
     assert noisy.score < 0.5 and "min_score" in noisy.message
     text = json.dumps(noisy.to_json(), allow_nan=False)  # strict JSON
     assert json.loads(text)["status"] == "low_confidence"
+
+
+def test_agreement_is_the_score_at_the_outlier_factor_and_stricter_below_it(scene):
+    network, objects, codebooks, renderer = scene
+    obj, depth, mask, R, t = next(_queries(objects, renderer, seed=3, count=1))
+    with PoseEstimator(network, codebooks, EstimatorConfig(icp="after")) as estimator:
+        found = estimator.estimate_one(depth, CAMERA, obj.name, mask)
+        assert found.ok
+        assert estimator.agreement(depth, CAMERA, mask, found, 0.1) == pytest.approx(found.score)
+        exact = replace(found, R_obj2cam=R, t_obj2cam_m=t)
+        assert estimator.agreement(depth, CAMERA, mask, exact, 0.02) > 0.9  # window resampling
+        # 5 % of the diameter further away: within the score's 10 %, not within 2 %
+        farther = replace(exact, t_obj2cam_m=t * (1 + 0.05 * obj.diameter_m / t[2]))
+        assert estimator.agreement(depth, CAMERA, mask, farther, 0.1) > 0.9
+        assert estimator.agreement(depth, CAMERA, mask, farther, 0.02) < 0.2
+        assert estimator.agreement(depth, CAMERA, mask, PoseEstimate(obj.name, "no_depth"),
+                                   0.05) == 0.0
+        with pytest.raises(ValueError, match="inlier_factor"):
+            estimator.agreement(depth, CAMERA, mask, found, 0.0)
 
 
 def test_to_json_writes_null_for_non_finite_numbers():

@@ -6,7 +6,7 @@ import pytest
 from ove6d.camera import Camera
 from ove6d.codebook import build_codebook
 from ove6d.estimator import EstimatorConfig, PoseEstimator
-from ove6d.identification import IdentifyConfig, identify, instance_extents_m
+from ove6d.identification import IdentifyConfig, identify, mask_extent_m, touching_pairs
 from ove6d.objects.library import make_object
 from ove6d.pretrained import load_pretrained
 from ove6d.render import MeshRenderer
@@ -45,7 +45,7 @@ def test_each_object_gets_its_own_instance_whatever_the_label_order(touching):
     swapped = np.select([frame.labels == 1, frame.labels == 2], [2, 1], 0)  # box = 1
     with PoseEstimator(network, codebooks) as estimator:
         found = identify(estimator, frame.depth_m, CAMERA, swapped, [o.name for o in objects])
-    assert [f.label for f in found] == [2, 1]
+    assert [f.instances for f in found] == [(2,), (1,)]
     assert all(f.estimate.has_pose and f.similarity > 0 for f in found)
     assert all(f.estimate.timings_ms["total"] >= f.estimate.timings_ms["identify"] >= 0
                for f in found)
@@ -58,7 +58,7 @@ def test_the_answer_is_the_estimators_own_estimate_on_the_chosen_instance(touchi
         # Trials ran without ICP; the answer is the full cascade's (ICP sums in parallel: 1e-4)
         for f in found:
             own = estimator.estimate_one(frame.depth_m, CAMERA, f.object_id,
-                                         frame.labels == f.label)
+                                         f.mask(frame.labels))
             assert "icp" in f.estimate.timings_ms
             np.testing.assert_allclose(f.estimate.R_obj2cam, own.R_obj2cam, atol=1e-4)
             np.testing.assert_allclose(f.estimate.t_obj2cam_m, own.t_obj2cam_m, atol=1e-4)
@@ -67,13 +67,13 @@ def test_the_answer_is_the_estimators_own_estimate_on_the_chosen_instance(touchi
 def test_an_instance_wider_than_the_object_is_not_offered(touching):
     network, objects, codebooks, frame = touching
     merged = (frame.labels > 0).astype(np.int32)  # both objects in one instance
-    extent = instance_extents_m(frame.depth_m, CAMERA, merged)[0]
+    extent = mask_extent_m(frame.depth_m, CAMERA, merged > 0)
     bottle = objects[0]
     assert extent > 1.0 * bottle.diameter_m
     with PoseEstimator(network, codebooks) as estimator:
         strict = identify(estimator, frame.depth_m, CAMERA, merged, [bottle.name],
                           IdentifyConfig(extent_slack=0.9 * extent / bottle.diameter_m))
-    assert strict[0].label == 0 and strict[0].estimate.status == "no_instance"
+    assert strict[0].instances == () and strict[0].estimate.status == "no_instance"
 
 
 def test_one_instance_is_given_to_one_object_only(touching):
@@ -81,8 +81,8 @@ def test_one_instance_is_given_to_one_object_only(touching):
     only_box = np.where(frame.labels == 2, 1, 0)
     with PoseEstimator(network, codebooks) as estimator:
         found = identify(estimator, frame.depth_m, CAMERA, only_box, [o.name for o in objects])
-    assert sorted(f.label for f in found) == [0, 1]
-    assert found[1].label == 1  # the box's instance goes to the box
+    assert sorted(f.instances for f in found) == [(), (1,)]
+    assert found[1].instances == (1,)  # the box's instance goes to the box
 
 
 def test_labels_of_another_size_are_refused(touching):
@@ -102,3 +102,41 @@ def test_settings_change_the_config_for_a_block_only(touching):
         with pytest.raises(TypeError), estimator.settings(no_such_field=1):
             pass
         assert estimator.config == EstimatorConfig(icp="after")
+
+
+def test_touching_pairs_on_a_hand_made_label_image():
+    labels = np.array([[1, 1, 0, 0, 2],
+                       [1, 0, 0, 0, 2],
+                       [3, 3, 0, 4, 4]])
+    assert touching_pairs(labels, gap_px=1) == [(1, 3), (2, 4)]
+    assert touching_pairs(labels, gap_px=2) == [(1, 3), (2, 4), (3, 4)]  # 3 and 4: one gap
+
+
+def test_a_mask_extent_is_at_most_the_diameter_and_a_box_diagonal_is_not(touching):
+    *_, frame = touching
+    objects = touching[1]
+    for k, obj in enumerate(objects):
+        mask = frame.mask(k)
+        extent = mask_extent_m(frame.depth_m, CAMERA, mask)
+        points = CAMERA.backproject(frame.depth_m, mask)
+        box_diagonal = np.linalg.norm(points.max(axis=0) - points.min(axis=0))
+        assert 0.5 * obj.diameter_m < extent <= 1.01 * obj.diameter_m < box_diagonal
+
+
+@pytest.mark.parametrize("join", [True, False])
+def test_an_object_split_in_two_instances_gets_both_when_joining(touching, join):
+    network, objects, codebooks, frame = touching
+    box = frame.mask(1)
+    columns = np.nonzero(box.any(axis=0))[0]
+    middle = (columns.min() + columns.max()) // 2
+    split = np.zeros(box.shape, dtype=np.int32)
+    split[box] = 1
+    split[box & (np.arange(box.shape[1]) > middle)[None]] = 2  # the box's right half
+    with PoseEstimator(network, codebooks) as estimator:
+        found = identify(estimator, frame.depth_m, CAMERA, split, [objects[1].name],
+                         IdentifyConfig(join_touching=join))[0]
+    if join:
+        assert found.instances == (1, 2) and found.estimate.ok
+        np.testing.assert_array_equal(found.mask(split), box)
+    else:
+        assert len(found.instances) == 1 and found.agreement < 0.8

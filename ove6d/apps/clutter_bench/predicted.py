@@ -8,7 +8,9 @@ method estimates on the instances it chose and is charged its identification tim
 ``overlap`` takes the instance overlapping the target's true mask most
 (what the paper's protocol does to isolate mask quality). Either way every target is scored;
 one without an instance gets an empty mask (no pose). The right instance for a target is the
-one overlapping its true visible mask most (none when nothing overlaps it).
+one overlapping its true visible mask most (none when nothing overlaps it); a target's mask is
+right when it holds its right instance and every instance in it overlaps that target's true
+mask more than any other's (identification may join two touching instances).
 """
 
 from __future__ import annotations
@@ -32,6 +34,16 @@ def best_overlap(labels: np.ndarray, mask: np.ndarray) -> int:
     return int(counts.argmax()) if counts.max() > 0 else 0
 
 
+def instance_owners(labels: np.ndarray, true_masks: list[np.ndarray]) -> dict[int, int]:
+    """Instance label → the index of the true mask it overlaps most (-1: none)."""
+    if not true_masks:
+        return {}
+    overlap = np.array([np.bincount(labels[m].ravel(), minlength=int(labels.max(initial=0)) + 1)
+                        for m in true_masks]).reshape(len(true_masks), -1)
+    return {k: int(overlap[:, k].argmax()) if overlap[:, k].max() > 0 else -1
+            for k in range(1, overlap.shape[1])}
+
+
 class PredictedMasks:
     """Segmentation and identity for the frames of one bench part."""
 
@@ -48,22 +60,23 @@ class PredictedMasks:
         labels = self.segmenter.segment(frame.depth_m, frame.camera).labels
         self.segment_ms.append(1e3 * (time.perf_counter() - start))
         right = [best_overlap(labels, t.mask) for t in frame.targets]
+        owners = instance_owners(labels, [t.mask for t in frame.targets])
         names = [t.name for t in frame.targets]
         answers: dict[str, list[PoseEstimate]] = {}
         if self.config.identity == "overlap":
-            by, chosen = "overlap", right
+            by, chosen = "overlap", [(r,) if r else () for r in right]
         else:
             by = next(m for m in self.config.methods if m not in PEERS)
             found = identify(estimators[by], frame.depth_m, frame.camera, labels, names,
                              self.config.identify)
-            chosen = [a.label for a in found]
+            chosen = [a.instances for a in found]
             answers[by] = [a.estimate for a in found]
-        masks = [labels == k if k else np.zeros_like(t.mask)
-                 for k, t in zip(chosen, frame.targets)]
+        masks = [np.isin(labels, c) for c in chosen]
         rows = [{"scene": frame.scene_id, "im_id": frame.im_id, "object": t.name,
-                 "visible_fraction": t.visible, "identified_by": by, "instance": k,
-                 "right_instance": r, "correct": bool(k and k == r)}
-                for t, k, r in zip(frame.targets, chosen, right)]
+                 "visible_fraction": t.visible, "identified_by": by, "instances": list(c),
+                 "right_instance": r,
+                 "correct": bool(r and r in c and all(owners[k] == i for k in c))}
+                for i, (t, c, r) in enumerate(zip(frame.targets, chosen, right))]
         targets = [replace(t, mask=m) for t, m in zip(frame.targets, masks)]
         return replace(frame, targets=targets), answers, rows
 

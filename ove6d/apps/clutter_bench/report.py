@@ -18,12 +18,17 @@ def write_outputs(out: Path, rows: list[dict], results: dict) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=2))
     (out / "table.md").write_text(format_summary(results) + "\n")
-    with open(out / "targets.csv", "w", newline="") as f:
+    write_rows_csv(out / "targets.csv", rows)
+    plot_recall_vs_visibility(out / "recall_vs_visibility.png", results)
+    plot_error_cdfs(out / "error_cdf.png", rows, list(results["methods"]))
+
+
+def write_rows_csv(path: Path, rows: list[dict]) -> None:
+    """One row per dict, the columns those of the first (a header only without rows)."""
+    with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["scene"])
         writer.writeheader()
         writer.writerows(rows)
-    plot_recall_vs_visibility(out / "recall_vs_visibility.png", results)
-    plot_error_cdfs(out / "error_cdf.png", rows, list(results["methods"]))
 
 
 def _pyplot():

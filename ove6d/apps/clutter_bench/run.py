@@ -21,7 +21,7 @@ from ove6d.apps.clutter_bench.predicted import (
     charge_identification,
     identity_summary,
 )
-from ove6d.apps.clutter_bench.report import write_outputs
+from ove6d.apps.clutter_bench.report import write_outputs, write_rows_csv
 from ove6d.apps.clutter_bench.scoring import aggregate, score_target
 from ove6d.bop import BopDataset, results_csv_name, write_results_csv
 from ove6d.camera import Camera
@@ -88,6 +88,10 @@ def run_bench(config: BenchConfig) -> dict:
                                            "p90": float(np.percentile(segment_ms, 90))}}
     out = Path(config.out_dir)
     write_outputs(out, rows, results)
+    if config.predicted_masks:  # which instances each target was given, and were they right
+        write_rows_csv(out / "identity.csv", [
+            {**r, "instances": "+".join(map(str, r["instances"]))}
+            for s in scored for r in s.identity])
     overlays = [image for s in scored for image in s.overlays][: config.overlays]
     for n, image in enumerate(overlays):
         cv2.imwrite(str(out / f"overlay_{n}.png"), image)

@@ -104,6 +104,13 @@ def test_the_bench_runs_on_predicted_masks_and_says_how_targets_were_identified(
     assert masks["segment_ms"]["median"] > 0
     recall = results["methods"]["ove6d"]["all"]["add_recall"]
     assert 0.0 <= recall <= 1.0
+    with open(tmp_path / "out" / "identity.csv") as f:
+        identity_rows = list(csv.DictReader(f))
+    assert len(identity_rows) == results["targets"]
+    share = np.mean([row["correct"] == "True" for row in identity_rows])
+    assert share == pytest.approx(summary["correct"])
+    assert all(row["correct"] == "False" or str(row["right_instance"]) in
+               row["instances"].split("+") for row in identity_rows)
 
 
 def test_identity_by_verification_needs_an_ove6d_method():
