@@ -100,6 +100,16 @@ def _cloud(o3d: ModuleType, points: np.ndarray, normals: np.ndarray | None = Non
     return cloud
 
 
+def camera_facing_normals(points_m: np.ndarray, radius_m: float) -> np.ndarray:
+    """(N, 3) unit normals of camera-frame points (N, 3) from their neighbours within
+    ``radius_m`` (at most 30; Open3D), each turned towards the camera at the origin."""
+    o3d = import_open3d()
+    cloud = _cloud(o3d, points_m)
+    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius_m, max_nn=30))
+    cloud.orient_normals_towards_camera_location(np.zeros(3))
+    return np.asarray(cloud.normals)
+
+
 def fpfh_ransac_pose(observed_points: np.ndarray, model_points: np.ndarray,
                      model_normals: np.ndarray, voxel_m: float, seed: int = 0,
                      max_iterations: int = 100_000) -> tuple[np.ndarray, np.ndarray]:

@@ -18,11 +18,12 @@ from ove6d.pretrained import DEFAULT_WEIGHTS
 from ove6d.segmentation.segmenter import DEFAULT_SEGMENTER
 
 Method = Literal["ove6d", "ove6d+icp", "histogram", "histogram+icp", "fpfh+ransac+icp",
-                 "centroid+icp"]
+                 "ppf+icp", "centroid+icp"]
 METHODS: tuple[str, ...] = get_args(Method)
 """OVE6D without and with ICP; the same cascade with the non-learned histogram retrieval; the
-classic depth-only peer; the centroid with the identity rotation + ICP."""
-PEERS = ("fpfh+ransac+icp", "centroid+icp")
+classic depth-only peers (FPFH + RANSAC, point-pair features); the centroid with the identity
+rotation + ICP."""
+PEERS = ("fpfh+ransac+icp", "ppf+icp", "centroid+icp")
 """The methods that are not OVE6D's cascade."""
 Identity = Literal["verify", "overlap"]
 PREDICTED_MASKS = "predicted"

@@ -1,9 +1,10 @@
 """The benchmark's methods, each answering with the estimator's :class:`PoseEstimate`.
 
 OVE6D's variants run :class:`PoseEstimator` (all targets of a frame in one call); the peers
-run per target: Open3D FPFH + RANSAC, or the centroid estimate ``t_init`` with the identity
-rotation, each followed by the same ICP as OVE6D's (:func:`refine_object_pose`). The peers
-rank nothing: their score is 1.
+run per target: Open3D FPFH + RANSAC, point-pair features (:mod:`ove6d.ppf`, each object's
+pairs hashed once), or the centroid estimate ``t_init`` with the identity rotation, each
+followed by the same ICP as OVE6D's (:func:`refine_object_pose`). The peers rank nothing:
+their score is 1.
 """
 
 from __future__ import annotations
@@ -16,10 +17,13 @@ from ove6d.apps.clutter_bench.config import PEERS, BenchConfig
 from ove6d.apps.clutter_bench.frames import Frame
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.mesh import ObjectModel, surface_samples
+from ove6d.ppf import PpfModel, build_ppf_model, ppf_pose
 from ove6d.preprocess import initial_location
-from ove6d.registration import fpfh_ransac_pose, refine_object_pose
+from ove6d.registration import camera_facing_normals, fpfh_ransac_pose, refine_object_pose
 
 MIN_PEER_POINTS = 30
+PPF_NORMAL_RADIUS = 0.05
+"""Observed points' normals for the PPF peer from neighbours within this × the diameter."""
 
 
 class Peers:
@@ -29,6 +33,14 @@ class Peers:
         self.objects = {o.name: o for o in pool}
         self.surfaces = {o.name: surface_samples(o.mesh) for o in pool}
         self.icp = icp
+        self._ppf_models: dict[str, PpfModel] = {}
+
+    def ppf_model(self, name: str) -> PpfModel:
+        """The object's hashed point pairs, built on first use."""
+        if name not in self._ppf_models:
+            self._ppf_models[name] = build_ppf_model(*self.surfaces[name],
+                                                     self.objects[name].diameter_m)
+        return self._ppf_models[name]
 
     def estimate(self, method: str, frame: Frame) -> list[PoseEstimate]:
         """``method``'s estimate of every target of ``frame``."""
@@ -44,6 +56,9 @@ class Peers:
         t_init = initial_location(frame.depth_m, mask, frame.camera)[0]
         if method == "fpfh+ransac+icp":
             R, t = fpfh_ransac_pose(observed, *surface, voxel_m=0.05 * obj.diameter_m)
+        elif method == "ppf+icp":
+            normals = camera_facing_normals(observed, PPF_NORMAL_RADIUS * obj.diameter_m)
+            R, t, _ = ppf_pose(self.ppf_model(name), observed, normals)
         elif method == "centroid+icp":
             R, t = np.eye(3), t_init
         else:

@@ -126,7 +126,7 @@ def test_two_runs_of_one_bench_write_the_same_targets_but_the_times(tmp_path):
 
     config = BenchConfig(out_dir=str(tmp_path / "first"), db_dir=str(tmp_path / "db"),
                          quick=True, clutter="dense", scenes=1, per_family=1, overlays=0,
-                         methods=("ove6d+icp", "fpfh+ransac+icp"))
+                         methods=("ove6d+icp", "fpfh+ransac+icp", "ppf+icp"))
     run_bench(config)
     run_bench(dataclasses.replace(config, out_dir=str(tmp_path / "second")))
     first, second = ([{k: v for k, v in row.items() if k != "ms"}
