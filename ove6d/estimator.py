@@ -10,7 +10,8 @@ fits (best outlier ratio above ``more_above_ratio``: typically a heavily occlude
 crop misleads verification), the next hypotheses of the verification ranking, up to
 ``top_p_more``, are refined and scored too, and ICP after selection starts from the best
 ``icp_starts`` (a small visible patch fits several rotations; ICP tells them apart),
-``icp_per_round`` at a time until one fits.
+``icp_per_round`` at a time until one fits, the first of them the pose point-pair features
+(:mod:`ove6d.ppf`) find for the target's points (``icp_ppf_start``).
 
 Convention: poses are object-to-camera, OpenCV camera axes (x right, y down, z forward),
 metres. Depth is z-depth in metres; 0, NaN and inf mean "no reading". The outlier ratio is
@@ -47,8 +48,9 @@ from ove6d.network import (
     for_inference,
     rotate_images,
 )
+from ove6d.ppf import PPF_NORMAL_RADIUS, PpfModel, build_ppf_model, ppf_pose
 from ove6d.preprocess import Crop, initial_location, preprocess
-from ove6d.registration import import_open3d, refine_object_pose
+from ove6d.registration import camera_facing_normals, import_open3d, refine_object_pose
 from ove6d.render import MeshRenderer
 from ove6d.transforms import inplane_rotation
 
@@ -68,8 +70,10 @@ STAGES = ("preprocess", "encode", "retrieve", "inplane", "verify", "refine", "se
 class EstimatorConfig:
     """Cascade settings; the defaults are the paper's (K=50, P=5, no ICP) but for the location
     refinement, occlusion-aware by default (``location="paper"`` is the paper's: measured in
-    docs/benchmarks.md, it loses 2 points of ADD(-S) on dense clutter and on light). The codebook's
-    size N is the codebook's own (:meth:`CodebookDatabase.ensure`)."""
+    docs/benchmarks.md, it loses 2 points of ADD(-S) on dense clutter and on light), and, with
+    ``icp="after"``, a point-pair-feature pose as the first ICP start when no hypothesis fits
+    (``icp_ppf_start``; docs/benchmarks.md, "Point-pair features"). The codebook's size N is
+    the codebook's own (:meth:`CodebookDatabase.ensure`)."""
 
     topk: int = field(default=50, metadata={"help": "retrieved viewpoints K"})
     top_p: int = field(default=5, metadata={"help": "verified hypotheses P kept for selection"})
@@ -93,6 +97,9 @@ class EstimatorConfig:
         "help": "icp=after from several starts: ICP from this many at a time, best first, "
                 "stopping after the round where one fits (outlier ratio at most "
                 "more_above_ratio); 0: all icp_starts at once"})
+    icp_ppf_start: bool = field(default=True, metadata={
+        "help": "icp=after, when no hypothesis fits: ICP first from the point-pair-feature "
+                "pose of the target's points (ove6d.ppf), then from the hypotheses"})
     retrieval: RetrievalMode = field(default="learned", metadata={
         "help": "viewpoint retrieval: learned embeddings or non-learned depth histograms"})
     min_mask_pixels: int = field(default=30, metadata={"help": "smaller masks are refused"})
@@ -253,6 +260,7 @@ class PoseEstimator:
         self._renderer_ids: list[str] = []
         self._last_used: dict[str, None] = {}  # object ids, least recently estimated first
         self._surface_points: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._ppf_models: dict[str, PpfModel] = {}
 
     # ---------------------------------------------------------------- public API
     def estimate(self, depth_m: np.ndarray, camera: Camera,
@@ -605,17 +613,21 @@ class PoseEstimator:
         """``icp="after"``: ICP from the selected hypothesis or, when none fits (best outlier
         ratio above ``more_above_ratio``: a heavily occluded target, whose visible patch
         several rotations explain), from the best ``icp_starts``, ``icp_per_round`` at a time
-        in their order, until a round's result fits. Returns the pose and outlier ratio that
+        in their order, until a round's result fits; with ``icp_ppf_start`` the first start is
+        the point-pair-feature pose of the target's points. Returns the pose and outlier ratio that
         agree best of the selected one and the ICP results tried (ICP is kept unless it made
         the depth agree less)."""
         best = hypotheses[0]
-        starts = hypotheses[: self.config.icp_starts
-                            if best.outlier_ratio > self.config.more_above_ratio else 1]
+        fits = best.outlier_ratio <= self.config.more_above_ratio
+        starts = [(h.R_obj2cam, h.t_obj2cam_m)
+                  for h in hypotheses[: 1 if fits else self.config.icp_starts]]
+        if not fits and self.config.icp_ppf_start and len(window.points_m) >= 3:
+            starts.insert(0, self._ppf_pose(window, codebook))
         per_round = self.config.icp_per_round or len(starts)
         R_tried, t_tried, ratios_tried = [], [], []
         for first in range(0, len(starts), per_round):
-            refined = [self._icp(window, codebook, h.R_obj2cam, h.t_obj2cam_m)
-                       for h in starts[first : first + per_round]]
+            refined = [self._icp(window, codebook, R, t)
+                       for R, t in starts[first : first + per_round]]
             R_tried.append(np.array([R for R, _ in refined]))
             t_tried.append(np.array([t for _, t in refined]))
             ratios_tried.append(self._outlier_ratios(window, index, R_tried[-1], t_tried[-1],
@@ -636,6 +648,17 @@ class PoseEstimator:
         return refine_object_pose(window.points_m,
                                   self._model_surface(codebook), codebook.diameter_m, R, t,
                                   self.config.icp_iterations, self.config.icp_points)
+
+    def _ppf_pose(self, window: _Window, codebook: Codebook) -> tuple[np.ndarray, np.ndarray]:
+        """The point-pair-feature pose of the window's target points (the object's pairs
+        hashed on first use)."""
+        if codebook.object_id not in self._ppf_models:
+            self._ppf_models[codebook.object_id] = build_ppf_model(
+                *self._model_surface(codebook), codebook.diameter_m)
+        points = window.points_m
+        normals = camera_facing_normals(points, PPF_NORMAL_RADIUS * codebook.diameter_m)
+        R, t, _ = ppf_pose(self._ppf_models[codebook.object_id], points, normals)
+        return R, t
 
     def _model_surface(self, codebook: Codebook) -> tuple[np.ndarray, np.ndarray]:
         """Surface samples and face normals (object frame) of a codebook's mesh, cached."""

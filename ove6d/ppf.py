@@ -22,6 +22,9 @@ import numpy as np
 
 from ove6d.config import check_fields, check_range
 
+PPF_NORMAL_RADIUS = 0.05
+"""Observed points' normals from their neighbours within this × the diameter."""
+
 
 @dataclass(frozen=True)
 class PpfConfig:

@@ -414,3 +414,30 @@ def test_the_renderer_keeps_at_most_renderer_objects_the_most_recent_first(scene
         expected = large.estimate(frame.depth_m, CAMERA, targets)
     for a, b in zip(results, expected):
         np.testing.assert_allclose(a.t_obj2cam_m, b.t_obj2cam_m, atol=1e-9)
+
+
+def test_a_point_pair_feature_pose_starts_icp_first_only_where_no_hypothesis_fits(scene,
+                                                                                  monkeypatch):
+    network, objects, codebooks, renderer = scene
+    calls = []
+    original = PoseEstimator._ppf_pose
+
+    def counted(self, window, codebook):
+        calls.append(codebook.object_id)
+        return original(self, window, codebook)
+
+    monkeypatch.setattr(PoseEstimator, "_ppf_pose", counted)
+    queries = list(_half_hidden(objects, seed=6, count=4))
+    recall = {}
+    for ppf in (False, True):
+        config = EstimatorConfig(icp="after", icp_ppf_start=ppf)
+        right, unfit = 0, 0
+        with PoseEstimator(network, codebooks, config) as estimator:
+            for obj, depth, mask, R, t in queries:
+                found = estimator.estimate_one(depth, CAMERA, obj.name, mask)
+                unfit += found.hypotheses[0].outlier_ratio > config.more_above_ratio
+                right += _add(found.R_obj2cam, found.t_obj2cam_m, obj, R, t) < 0.1 * obj.diameter_m
+        recall[ppf] = right / len(queries)
+        assert len(calls) == (unfit if ppf else 0)
+        calls.clear()
+    assert recall[True] >= recall[False]

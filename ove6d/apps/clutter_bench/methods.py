@@ -17,13 +17,11 @@ from ove6d.apps.clutter_bench.config import PEERS, BenchConfig
 from ove6d.apps.clutter_bench.frames import Frame
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.mesh import ObjectModel, surface_samples
-from ove6d.ppf import PpfModel, build_ppf_model, ppf_pose
+from ove6d.ppf import PPF_NORMAL_RADIUS, PpfModel, build_ppf_model, ppf_pose
 from ove6d.preprocess import initial_location
 from ove6d.registration import camera_facing_normals, fpfh_ransac_pose, refine_object_pose
 
 MIN_PEER_POINTS = 30
-PPF_NORMAL_RADIUS = 0.05
-"""Observed points' normals for the PPF peer from neighbours within this × the diameter."""
 
 
 class Peers:
