@@ -119,7 +119,8 @@ class EstimatorConfig:
         "help": "poses scoring less (1 - outlier ratio) are 'low_confidence', not 'ok'"})
     renderer_objects: int = field(default=64, metadata={
         "help": "meshes the hypothesis renderer holds at most (~1.3 MB each), the most "
-                "recently estimated first; a frame with more objects gets them all"})
+                "recently estimated first; a frame with more objects gets them all (also "
+                "the objects whose point-pair tables are kept)"})
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -651,13 +652,16 @@ class PoseEstimator:
 
     def _ppf_pose(self, window: _Window, codebook: Codebook) -> tuple[np.ndarray, np.ndarray]:
         """The point-pair-feature pose of the window's target points (the object's pairs
-        hashed on first use)."""
-        if codebook.object_id not in self._ppf_models:
-            self._ppf_models[codebook.object_id] = build_ppf_model(
-                *self._model_surface(codebook), codebook.diameter_m)
+        hashed on first use; the ``renderer_objects`` most recently used objects' are kept)."""
+        model = self._ppf_models.pop(codebook.object_id, None)
+        if model is None:
+            model = build_ppf_model(*self._model_surface(codebook), codebook.diameter_m)
+        self._ppf_models[codebook.object_id] = model  # the most recent last
+        while len(self._ppf_models) > self.config.renderer_objects:
+            self._ppf_models.pop(next(iter(self._ppf_models)))
         points = window.points_m
         normals = camera_facing_normals(points, PPF_NORMAL_RADIUS * codebook.diameter_m)
-        R, t, _ = ppf_pose(self._ppf_models[codebook.object_id], points, normals)
+        R, t, _ = ppf_pose(model, points, normals)
         return R, t
 
     def _model_surface(self, codebook: Codebook) -> tuple[np.ndarray, np.ndarray]:

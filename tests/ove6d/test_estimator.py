@@ -441,3 +441,12 @@ def test_a_point_pair_feature_pose_starts_icp_first_only_where_no_hypothesis_fit
         assert len(calls) == (unfit if ppf else 0)
         calls.clear()
     assert recall[True] >= recall[False]
+
+
+def test_point_pair_tables_are_kept_for_renderer_objects_objects_at_most(scene):
+    network, objects, codebooks, renderer = scene
+    config = EstimatorConfig(icp="after", renderer_objects=1, more_above_ratio=0.0)
+    with PoseEstimator(network, codebooks, config) as estimator:  # nothing fits: PPF each time
+        for obj, depth, mask, _, _ in _half_hidden(objects, seed=6, count=1):
+            estimator.estimate_one(depth, CAMERA, obj.name, mask)
+            assert list(estimator._ppf_models) == [obj.name]
