@@ -48,9 +48,9 @@ from ove6d.network import (
     for_inference,
     rotate_images,
 )
-from ove6d.ppf import PPF_NORMAL_RADIUS, PpfModel, build_ppf_model, ppf_pose
+from ove6d.ppf import PpfModel, build_ppf_model, ppf_pose_of_points
 from ove6d.preprocess import Crop, initial_location, preprocess
-from ove6d.registration import camera_facing_normals, import_open3d, refine_object_pose
+from ove6d.registration import import_open3d, refine_object_pose
 from ove6d.render import MeshRenderer
 from ove6d.transforms import inplane_rotation
 
@@ -349,29 +349,34 @@ class PoseEstimator:
                 similarity[i] = float(np.max(codebook.embeddings @ embedding))
         return similarity
 
-    def agreement(self, depth_m: np.ndarray, camera: Camera, mask: np.ndarray,
-                  estimate: PoseEstimate, inlier_factor: float) -> float:
-        """``1 −`` the outlier ratio of ``estimate``'s pose on ``mask`` with mask pixels counted
-        as inliers only within ``inlier_factor ×`` the diameter of the render (occlusion still
-        decided at ``outlier_factor``): a stricter score than the estimate's own, to tell apart
-        objects of nearly one shape (0 without a pose).
+    def agreements(self, depth_m: np.ndarray, camera: Camera,
+                   targets: Sequence[tuple[np.ndarray, PoseEstimate]], inlier_factor: float
+                   ) -> np.ndarray:
+        """(n,) ``1 −`` the outlier ratio of each estimate's pose on its mask with mask pixels
+        counted as inliers only within ``inlier_factor ×`` the diameter of the render
+        (occlusion still decided at ``outlier_factor``): a stricter score than the estimate's
+        own, to tell apart objects of nearly one shape (0 without a pose).
 
         Raises:
             ValueError: as :meth:`estimate`; ``inlier_factor`` not in (0, 1].
         """
         if not 0 < inlier_factor <= 1:
             raise ValueError(f"inlier_factor must be in (0, 1], got {inlier_factor}")
-        if not estimate.has_pose:
-            return 0.0
         depth = _check_depth(depth_m, camera)
-        codebook = self.codebook(estimate.object_id)
-        self._ensure_renderer({codebook.object_id})
-        window = self._window(depth, camera, _check_mask(mask, camera, codebook.object_id),
-                              estimate.t_init_m, codebook.diameter_m)
-        ratio = self._outlier_ratios(window, self._renderer_ids.index(codebook.object_id),
-                                     estimate.R_obj2cam[None], estimate.t_obj2cam_m[None],
-                                     codebook.diameter_m, inlier_factor)[0]
-        return 1.0 - float(ratio)
+        posed = {e.object_id for _, e in targets if e.has_pose}
+        if posed:
+            self._ensure_renderer(posed)
+        agreement = np.zeros(len(targets))
+        for i, (mask, estimate) in enumerate(targets):
+            if not estimate.has_pose:
+                continue
+            codebook = self.codebook(estimate.object_id)
+            window = self._window(depth, camera, _check_mask(mask, camera, codebook.object_id),
+                                  estimate.t_init_m, codebook.diameter_m)
+            agreement[i] = 1.0 - self._outlier_ratios(
+                window, self._renderer_ids.index(codebook.object_id), estimate.R_obj2cam[None],
+                estimate.t_obj2cam_m[None], codebook.diameter_m, inlier_factor)[0]
+        return agreement
 
     def prepare(self, object_ids: Sequence[str]) -> None:
         """Open these codebooks and set up the hypothesis renderer (GL context included) now,
@@ -659,9 +664,7 @@ class PoseEstimator:
         self._ppf_models[codebook.object_id] = model  # the most recent last
         while len(self._ppf_models) > self.config.renderer_objects:
             self._ppf_models.pop(next(iter(self._ppf_models)))
-        points = window.points_m
-        normals = camera_facing_normals(points, PPF_NORMAL_RADIUS * codebook.diameter_m)
-        R, t, _ = ppf_pose(model, points, normals)
+        R, t, _ = ppf_pose_of_points(model, window.points_m)
         return R, t
 
     def _model_surface(self, codebook: Codebook) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,7 @@ cheap first step, the cosine similarity of the mask's crop to the object's codeb
 the ``candidates`` most similar ones, with ICP from its selected hypothesis
 (``refine_trials``). Objects and masks are then paired by a strict agreement, the share of
 the mask's depth explained within ``inlier_factor`` × the diameter
-(:meth:`PoseEstimator.agreement`; the estimate's own score allows 0.1 × d, which two cans of
+(:meth:`PoseEstimator.agreements`; the estimate's own score allows 0.1 × d, which two cans of
 nearly one size both meet), the best pairs first, each instance to one object; an object whose
 tried masks all went to others tries its next candidates. The trials run in one batch,
 without the extra hypotheses and ICP starts the cascade tries when none fits (those are for
@@ -168,15 +168,14 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
     def attempt(pairs: list[tuple[int, int]]) -> None:
         """The cascade on these (object, mask) pairs, in one batch, and their agreement."""
         found = estimator.estimate(depth, camera, [(object_ids[o], masks[m]) for o, m in pairs])
-        for (o, m), estimate in zip(pairs, found):
-            begin = time.perf_counter()
-            agreement = estimator.agreement(depth, camera, masks[m], estimate,
-                                            config.inlier_factor)
-            tries[o, m] = estimate, agreement
-            spent_ms[o] += estimate.timings_ms.get("total", 0.0) + _ms_since(begin)
-
-    def free(o: int, taken: set[int]) -> list[int]:
-        return [m for _, m in ranked[o] if taken.isdisjoint(offered[m])]
+        begin = time.perf_counter()
+        agreement = estimator.agreements(depth, camera, [(masks[m], e) for (_, m), e
+                                                         in zip(pairs, found)],
+                                         config.inlier_factor)
+        each_ms = 1e3 * (time.perf_counter() - begin) / max(len(pairs), 1)
+        for (o, m), estimate, agrees in zip(pairs, found, agreement):
+            tries[o, m] = estimate, float(agrees)
+            spent_ms[o] += estimate.timings_ms.get("total", 0.0) + each_ms
 
     trial = {"icp": "after" if config.refine_trials else "off", "icp_starts": 1,
              "top_p_more": 0}
@@ -186,7 +185,8 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
         chosen = _assign(tries, offered)
         taken = {k for m in chosen.values() for k in offered[m]}
         retry = [(o, m) for o in range(len(object_ids)) if o not in chosen
-                 for m in free(o, taken)[: config.candidates] if (o, m) not in tries]
+                 for m in [m for _, m in ranked[o] if taken.isdisjoint(offered[m])]
+                 [: config.candidates] if (o, m) not in tries]
         if retry:
             attempt(retry)
             rest = {(o, m): tried for (o, m), tried in tries.items()
@@ -241,7 +241,3 @@ def _assign(tries: dict[tuple[int, int], tuple[PoseEstimate, float]],
             chosen[o] = m
             taken.update(offered[m])
     return chosen
-
-
-def _ms_since(start: float) -> float:
-    return 1e3 * (time.perf_counter() - start)

@@ -21,8 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ove6d.config import check_fields, check_range
+from ove6d.registration import camera_facing_normals
 
-PPF_NORMAL_RADIUS = 0.05
+NORMAL_RADIUS = 0.05
 """Observed points' normals from their neighbours within this × the diameter."""
 
 
@@ -133,6 +134,14 @@ def ppf_pose(model: PpfModel, scene_points: np.ndarray, scene_normals: np.ndarra
     return R, t, total
 
 
+def ppf_pose_of_points(model: PpfModel, points_m: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`ppf_pose` of camera-frame points (N, 3) whose normals are estimated from their
+    neighbours within ``NORMAL_RADIUS ×`` the diameter, turned towards the camera (Open3D)."""
+    normals = camera_facing_normals(points_m, NORMAL_RADIUS * model.diameter_m)
+    return ppf_pose(model, points_m, normals)
+
+
 def _check_oriented(points: np.ndarray, normals: np.ndarray, name: str
                     ) -> tuple[np.ndarray, np.ndarray]:
     points = np.asarray(points, dtype=np.float64)
@@ -175,7 +184,7 @@ def _pair_features(points: np.ndarray, normals: np.ndarray, first: np.ndarray,
              for a in (angle(n1, unit), angle(n2, unit), angle(n1, n2))]
     step = np.floor(distance / (config.distance_step * diameter_m)).astype(np.int64)
     keys = ((step * bins + parts[0]) * bins + parts[1]) * bins + parts[2]
-    local = np.einsum("nij,nj->ni", _to_x_axis(n1), d)
+    local = np.einsum("nij,nj->ni", _to_x_axis(normals)[first], d)  # one per point
     return keys, np.arctan2(local[:, 2], local[:, 1])
 
 

@@ -119,9 +119,8 @@ def fpfh_ransac_pose(observed_points: np.ndarray, model_points: np.ndarray,
     o3d = import_open3d()
     o3d.utility.random.seed(seed)
     reg = o3d.pipelines.registration
-    observed = _cloud(o3d, observed_points).voxel_down_sample(voxel_m)
-    observed.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel_m, max_nn=30))
-    observed.orient_normals_towards_camera_location(np.zeros(3))
+    down = np.asarray(_cloud(o3d, observed_points).voxel_down_sample(voxel_m).points)
+    observed = _cloud(o3d, down, camera_facing_normals(down, 2 * voxel_m))
     model = _cloud(o3d, model_points, model_normals).voxel_down_sample(voxel_m)
     search = o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel_m, max_nn=100)
     result = reg.registration_ransac_based_on_feature_matching(

@@ -179,17 +179,20 @@ def test_agreement_is_the_score_at_the_outlier_factor_and_stricter_below_it(scen
     with PoseEstimator(network, codebooks, EstimatorConfig(icp="after")) as estimator:
         found = estimator.estimate_one(depth, CAMERA, obj.name, mask)
         assert found.ok
-        assert estimator.agreement(depth, CAMERA, mask, found, 0.1) == pytest.approx(found.score)
+
+        def agree(estimate, inlier_factor):
+            return estimator.agreements(depth, CAMERA, [(mask, estimate)], inlier_factor)[0]
+
+        assert agree(found, 0.1) == pytest.approx(found.score)
         exact = replace(found, R_obj2cam=R, t_obj2cam_m=t)
-        assert estimator.agreement(depth, CAMERA, mask, exact, 0.02) > 0.9  # window resampling
+        assert agree(exact, 0.02) > 0.9  # window resampling
         # 5 % of the diameter further away: within the score's 10 %, not within 2 %
         farther = replace(exact, t_obj2cam_m=t * (1 + 0.05 * obj.diameter_m / t[2]))
-        assert estimator.agreement(depth, CAMERA, mask, farther, 0.1) > 0.9
-        assert estimator.agreement(depth, CAMERA, mask, farther, 0.02) < 0.2
-        assert estimator.agreement(depth, CAMERA, mask, PoseEstimate(obj.name, "no_depth"),
-                                   0.05) == 0.0
+        assert agree(farther, 0.1) > 0.9
+        assert agree(farther, 0.02) < 0.2
+        assert agree(PoseEstimate(obj.name, "no_depth"), 0.05) == 0.0
         with pytest.raises(ValueError, match="inlier_factor"):
-            estimator.agreement(depth, CAMERA, mask, found, 0.0)
+            agree(found, 0.0)
 
 
 def test_to_json_writes_null_for_non_finite_numbers():
