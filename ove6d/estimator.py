@@ -48,7 +48,7 @@ from ove6d.network import (
     for_inference,
     rotate_images,
 )
-from ove6d.ppf import PpfModel, build_ppf_model, ppf_pose_of_points
+from ove6d.ppf import PpfModel, build_ppf_model, ppf_poses_of_points
 from ove6d.preprocess import Crop, initial_location, preprocess
 from ove6d.registration import import_open3d, refine_object_pose
 from ove6d.render import MeshRenderer
@@ -100,6 +100,9 @@ class EstimatorConfig:
     icp_ppf_start: bool = field(default=True, metadata={
         "help": "icp=after, when no hypothesis fits: ICP first from the point-pair-feature "
                 "pose of the target's points (ove6d.ppf), then from the hypotheses"})
+    icp_ppf_poses: int = field(default=1, metadata={
+        "help": "icp_ppf_start: the point-pair-feature poses (clusters of most votes) ICP "
+                "starts from"})
     retrieval: RetrievalMode = field(default="learned", metadata={
         "help": "viewpoint retrieval: learned embeddings or non-learned depth histograms"})
     min_mask_pixels: int = field(default=30, metadata={"help": "smaller masks are refused"})
@@ -115,6 +118,11 @@ class EstimatorConfig:
         "help": "verified hypotheses tried in all when none of the P fits (P..this; <= P: off)"})
     more_above_ratio: float = field(default=0.1, metadata={
         "help": "the P 'fit' when the best outlier ratio is at most this"})
+    accept_ratio: float = field(default=0.05, metadata={
+        "help": "icp=after with the PPF start, when none of the P fits: ICP from the PPF pose "
+                "and the P ends the search at this outlier ratio or lower; above it the next "
+                "hypotheses (top_p_more) are made and tried too (a wrong pose may fit at "
+                "more_above_ratio)"})
     min_score: float = field(default=MIN_SCORE, metadata={
         "help": "poses scoring less (1 - outlier ratio) are 'low_confidence', not 'ok'"})
     renderer_objects: int = field(default=64, metadata={
@@ -128,7 +136,8 @@ class EstimatorConfig:
                            ("icp_points", 100_000), ("min_mask_pixels", None),
                            ("render_size", 512), ("location_iterations", 20),
                            ("top_p_more", 1000), ("renderer_objects", 100_000),
-                           ("icp_starts", 1000), ("icp_per_round", 1000)):
+                           ("icp_starts", 1000), ("icp_per_round", 1000),
+                           ("icp_ppf_poses", 100)):
             check_range(self, name, 0 if name in ("top_p_more", "icp_per_round") else 1, high)
         if self.top_p > self.topk:
             raise ValueError(f"top_p ({self.top_p}) cannot exceed topk ({self.topk})")
@@ -137,6 +146,7 @@ class EstimatorConfig:
             check_range(self, "inplane_search_deg", MIN_INPLANE_STEP_DEG, 90)
         check_range(self, "render_margin", 1, 10)
         check_range(self, "more_above_ratio", 0, 1)
+        check_range(self, "accept_ratio", 0, 1)
         check_range(self, "min_score", 0, 1)
 
 
@@ -501,24 +511,39 @@ class PoseEstimator:
                                                     crop.R_ray @ R_virtual[kept], crop.t_init_m,
                                                     clock)
         more = order[p : max(p, min(cfg.top_p_more, k))]
-        if len(more) and ratios.min() > cfg.more_above_ratio:  # none fits: try the next ones
-            R_m, t_m, ratios_m = self._located_and_scored(
-                window, index, codebook, crop.R_ray @ R_virtual[more], crop.t_init_m, clock)
-            kept = np.concatenate([kept, more])
-            R_p, t_p = np.concatenate([R_p, R_m]), np.concatenate([t_p, t_m])
-            ratios = np.concatenate([ratios, ratios_m])
-        ranked = np.argsort(ratios, kind="stable")
+        fits = ratios.min() <= cfg.more_above_ratio
+        # with the PPF start, ICP from it and the P first; the next ones unless one is accepted
+        ppf_first = (cfg.icp == "after" and cfg.icp_ppf_start and not fits
+                     and len(window.points_m) >= 3)
+        if len(more) and not fits and not ppf_first:
+            kept, R_p, t_p, ratios = self._with_more(window, index, codebook, crop, R_virtual,
+                                                     more, (kept, R_p, t_p, ratios), clock)
         clock.lap("select")
-
+        ranked = np.argsort(ratios, kind="stable")
+        R, t, ratio = R_p[ranked[0]], t_p[ranked[0]], float(ratios[ranked[0]])
+        if cfg.icp == "after":
+            starts = [(R_p[j], t_p[j]) for j in ranked[: 1 if fits else cfg.icp_starts]]
+            if ppf_first:
+                starts = self._ppf_poses(window, codebook) + starts
+            R, t, ratio = self._icp_rounds(window, index, codebook, starts, (R, t, ratio))
+            clock.lap("icp")
+            if ppf_first and len(more) and ratio > cfg.accept_ratio:
+                tried = len(ratios)
+                kept, R_p, t_p, ratios = self._with_more(window, index, codebook, crop,
+                                                         R_virtual, more,
+                                                         (kept, R_p, t_p, ratios), clock)
+                ranked = np.argsort(ratios, kind="stable")
+                if ratios[ranked[0]] < ratio:  # a new hypothesis agrees better
+                    R, t, ratio = R_p[ranked[0]], t_p[ranked[0]], float(ratios[ranked[0]])
+                new = [j for j in ranked[: cfg.icp_starts] if j >= tried]
+                fits = ratios[ranked[0]] <= cfg.more_above_ratio  # then ICP from it alone
+                starts = [(R_p[j], t_p[j]) for j in new[: 1 if fits else len(new)]]
+                R, t, ratio = self._icp_rounds(window, index, codebook, starts, (R, t, ratio))
+                clock.lap("icp")
         hypotheses = tuple(Hypothesis(R_p[j], t_p[j], int(top[kept[j]]),
                                       float(similarity[top[kept[j]]]),
                                       float(verification[kept[j]]), float(ratios[j]))
                            for j in ranked)
-        best = hypotheses[0]
-        R, t, ratio = best.R_obj2cam, best.t_obj2cam_m, best.outlier_ratio
-        if cfg.icp == "after":
-            R, t, ratio = self._icp_after(window, index, codebook, hypotheses)
-            clock.lap("icp")
         timings["total"] = sum(timings.values())
         if not (np.isfinite(R).all() and np.isfinite(t).all() and np.isfinite(ratio)
                 and camera.znear_m <= t[2] <= camera.zfar_m):
@@ -614,38 +639,40 @@ class PoseEstimator:
                 ratios[j] = 1.0 - inlier.sum() / count
         return ratios
 
-    def _icp_after(self, window: _Window, index: int, codebook: Codebook,
-                   hypotheses: tuple[Hypothesis, ...]) -> tuple[np.ndarray, np.ndarray, float]:
-        """``icp="after"``: ICP from the selected hypothesis or, when none fits (best outlier
-        ratio above ``more_above_ratio``: a heavily occluded target, whose visible patch
-        several rotations explain), from the best ``icp_starts``, ``icp_per_round`` at a time
-        in their order, until a round's result fits; with ``icp_ppf_start`` the first start is
-        the point-pair-feature pose of the target's points. Returns the pose and outlier ratio that
-        agree best of the selected one and the ICP results tried (ICP is kept unless it made
-        the depth agree less)."""
-        best = hypotheses[0]
-        fits = best.outlier_ratio <= self.config.more_above_ratio
-        starts = [(h.R_obj2cam, h.t_obj2cam_m)
-                  for h in hypotheses[: 1 if fits else self.config.icp_starts]]
-        if not fits and self.config.icp_ppf_start and len(window.points_m) >= 3:
-            starts.insert(0, self._ppf_pose(window, codebook))
-        per_round = self.config.icp_per_round or len(starts)
-        R_tried, t_tried, ratios_tried = [], [], []
+    def _with_more(self, window: _Window, index: int, codebook: Codebook, crop: Crop,
+                   R_virtual: np.ndarray, more: np.ndarray,
+                   so_far: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], clock: _Clock
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The hypotheses so far (verification ranks ``kept``, rotations, locations, outlier
+        ratios) with the next ones of the verification ranking, ``more``, refined and scored."""
+        kept, R_p, t_p, ratios = so_far
+        R_m, t_m, ratios_m = self._located_and_scored(
+            window, index, codebook, crop.R_ray @ R_virtual[more], crop.t_init_m, clock)
+        return (np.concatenate([kept, more]), np.concatenate([R_p, R_m]),
+                np.concatenate([t_p, t_m]), np.concatenate([ratios, ratios_m]))
+
+    def _icp_rounds(self, window: _Window, index: int, codebook: Codebook,
+                    starts: list[tuple[np.ndarray, np.ndarray]],
+                    incumbent: tuple[np.ndarray, np.ndarray, float]
+                    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """``icp="after"``: ICP from ``starts``, ``icp_per_round`` at a time in their order,
+        stopping after the round where a result fits (outlier ratio at most
+        ``more_above_ratio``). Returns the pose and outlier ratio that agree best of the
+        ``incumbent`` and the results (a result is kept unless it agrees less)."""
+        per_round = self.config.icp_per_round or max(len(starts), 1)
+        best = None  # the first result of the lowest outlier ratio
         for first in range(0, len(starts), per_round):
             refined = [self._icp(window, codebook, R, t)
                        for R, t in starts[first : first + per_round]]
-            R_tried.append(np.array([R for R, _ in refined]))
-            t_tried.append(np.array([t for _, t in refined]))
-            ratios_tried.append(self._outlier_ratios(window, index, R_tried[-1], t_tried[-1],
-                                                     codebook.diameter_m))
-            if ratios_tried[-1].min() <= self.config.more_above_ratio:  # one fits: stop
+            R_icp = np.array([R for R, _ in refined])
+            t_icp = np.array([t for _, t in refined])
+            ratios = self._outlier_ratios(window, index, R_icp, t_icp, codebook.diameter_m)
+            j = int(np.argmin(ratios))
+            if best is None or ratios[j] < best[2]:
+                best = R_icp[j], t_icp[j], float(ratios[j])
+            if ratios[j] <= self.config.more_above_ratio:  # one fits: stop
                 break
-        R_icp, t_icp = np.concatenate(R_tried), np.concatenate(t_tried)
-        ratios = np.concatenate(ratios_tried)
-        j = int(np.argmin(ratios))
-        if ratios[j] <= best.outlier_ratio:
-            return R_icp[j], t_icp[j], float(ratios[j])
-        return best.R_obj2cam, best.t_obj2cam_m, best.outlier_ratio
+        return best if best is not None and best[2] <= incumbent[2] else incumbent
 
     def _icp(self, window: _Window, codebook: Codebook, R: np.ndarray, t: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:
@@ -655,17 +682,19 @@ class PoseEstimator:
                                   self._model_surface(codebook), codebook.diameter_m, R, t,
                                   self.config.icp_iterations, self.config.icp_points)
 
-    def _ppf_pose(self, window: _Window, codebook: Codebook) -> tuple[np.ndarray, np.ndarray]:
-        """The point-pair-feature pose of the window's target points (the object's pairs
-        hashed on first use; the ``renderer_objects`` most recently used objects' are kept)."""
+    def _ppf_poses(self, window: _Window, codebook: Codebook
+                   ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The ``icp_ppf_poses`` point-pair-feature poses of the window's target points, most
+        votes first (the object's pairs hashed on first use; the ``renderer_objects`` most
+        recently used objects' are kept)."""
         model = self._ppf_models.pop(codebook.object_id, None)
         if model is None:
             model = build_ppf_model(*self._model_surface(codebook), codebook.diameter_m)
         self._ppf_models[codebook.object_id] = model  # the most recent last
         while len(self._ppf_models) > self.config.renderer_objects:
             self._ppf_models.pop(next(iter(self._ppf_models)))
-        R, t, _ = ppf_pose_of_points(model, window.points_m)
-        return R, t
+        return [(R, t) for R, t, _ in ppf_poses_of_points(model, window.points_m,
+                                                          self.config.icp_ppf_poses)]
 
     def _model_surface(self, codebook: Codebook) -> tuple[np.ndarray, np.ndarray]:
         """Surface samples and face normals (object frame) of a codebook's mesh, cached."""

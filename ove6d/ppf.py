@@ -98,6 +98,15 @@ def ppf_pose(model: PpfModel, scene_points: np.ndarray, scene_normals: np.ndarra
     Raises:
         ValueError: scene points and normals of different or wrong shapes, fewer than 3.
     """
+    return ppf_poses(model, scene_points, scene_normals, 1)[0]
+
+
+def ppf_poses(model: PpfModel, scene_points: np.ndarray, scene_normals: np.ndarray,
+              count: int) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """The poses of the ``count`` clusters with most votes (fewer when there are fewer), most
+    first, as :func:`ppf_pose` gives the first."""
+    if count < 1:
+        raise ValueError(f"count must be >= 1, got {count}")
     config, diameter = model.config, model.diameter_m
     scene_points, scene_normals = _check_oriented(scene_points, scene_normals, "scene")
     points, normals = _grid_sample(scene_points, scene_normals, config.distance_step * diameter)
@@ -111,7 +120,7 @@ def ppf_pose(model: PpfModel, scene_points: np.ndarray, scene_normals: np.ndarra
     hi = np.searchsorted(model.keys, keys, side="right")
     counts = hi - lo
     if counts.sum() == 0:
-        return np.eye(3), scene_points.mean(axis=0), 0
+        return [(np.eye(3), scene_points.mean(axis=0), 0)]
     pair = np.repeat(np.arange(len(keys)), counts)
     match = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + lo[pair]
     bins = config.angle_bins * 2  # θ over the full turn
@@ -129,17 +138,16 @@ def ppf_pose(model: PpfModel, scene_points: np.ndarray, scene_normals: np.ndarra
         R, t = _pair_pose(model.points[m], model.normals[m], points[references[r]],
                           normals[references[r]], (b + 0.5) * 2 * np.pi / bins)
         poses.append((int(peak[r]), R, t))
-    R, t, total = _best_cluster(poses, np.deg2rad(config.cluster_deg),
-                                config.cluster_factor * diameter)
-    return R, t, total
+    clusters = _clusters(poses, np.deg2rad(config.cluster_deg), config.cluster_factor * diameter)
+    return [(R, t, int(votes)) for votes, R, t in clusters[:count]]
 
 
-def ppf_pose_of_points(model: PpfModel, points_m: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray, int]:
-    """:func:`ppf_pose` of camera-frame points (N, 3) whose normals are estimated from their
+def ppf_poses_of_points(model: PpfModel, points_m: np.ndarray, count: int = 1
+                        ) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """:func:`ppf_poses` of camera-frame points (N, 3) whose normals are estimated from their
     neighbours within ``NORMAL_RADIUS ×`` the diameter, turned towards the camera (Open3D)."""
     normals = camera_facing_normals(points_m, NORMAL_RADIUS * model.diameter_m)
-    return ppf_pose(model, points_m, normals)
+    return ppf_poses(model, points_m, normals, count)
 
 
 def _check_oriented(points: np.ndarray, normals: np.ndarray, name: str
@@ -217,11 +225,12 @@ def _pair_pose(model_point: np.ndarray, model_normal: np.ndarray, scene_point: n
     return R, scene_point - R @ model_point
 
 
-def _best_cluster(poses: list[tuple[int, np.ndarray, np.ndarray]], max_angle_rad: float,
-                  max_shift_m: float) -> tuple[np.ndarray, np.ndarray, int]:
-    """Greedy clustering, most votes first; the pose of the cluster with most votes in all."""
+def _clusters(poses: list[tuple[int, np.ndarray, np.ndarray]], max_angle_rad: float,
+              max_shift_m: float) -> list[list]:
+    """Greedy clustering, most votes first: ``[votes in all, R, t of its strongest pose]`` of
+    each cluster, most votes first."""
     poses = sorted(poses, key=lambda p: -p[0])
-    clusters: list[list] = []  # [votes, R, t] of each cluster's first (strongest) pose
+    clusters: list[list] = []
     for votes, R, t in poses:
         for cluster in clusters:
             cos = (np.trace(cluster[1].T @ R) - 1) / 2
@@ -231,5 +240,4 @@ def _best_cluster(poses: list[tuple[int, np.ndarray, np.ndarray]], max_angle_rad
                 break
         else:
             clusters.append([votes, R, t])
-    votes, R, t = max(clusters, key=lambda c: c[0])
-    return R, t, int(votes)
+    return sorted(clusters, key=lambda c: -c[0])

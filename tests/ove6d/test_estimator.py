@@ -305,8 +305,8 @@ def test_more_hypotheses_are_tried_only_when_none_of_the_p_fits(scene):
 
 def test_icp_starts_from_several_hypotheses_only_when_none_fits(scene):
     """When the best hypothesis fits, ICP refines it alone; when none fits, ICP from each of
-    the best ``icp_starts`` can only make the depth agree more, and finds right poses the
-    selected hypothesis alone misses."""
+    the best ``icp_starts`` makes the depth agree at least as well as from the selected one
+    alone, or stops at a pose that fits, and finds right poses the selected one misses."""
     network, objects, codebooks, _ = scene
     one = EstimatorConfig(icp="after", icp_starts=1)
     many = EstimatorConfig(icp="after", icp_starts=20)
@@ -321,7 +321,8 @@ def test_icp_starts_from_several_hypotheses_only_when_none_fits(scene):
                 np.testing.assert_allclose(second.t_obj2cam_m, first.t_obj2cam_m, atol=1e-6)
             else:
                 unfit += 1
-                assert second.score >= first.score - 1e-6
+                fitting_score = 1.0 - many.more_above_ratio  # a round that fits stops
+                assert second.score >= min(first.score, fitting_score) - 1e-6
             for name, result in (("one", first), ("many", second)):
                 right[name] += bool(_add(result.R_obj2cam, result.t_obj2cam_m, obj, R, t)
                                     < 0.1 * obj.diameter_m)
@@ -423,22 +424,26 @@ def test_a_point_pair_feature_pose_starts_icp_first_only_where_no_hypothesis_fit
                                                                                   monkeypatch):
     network, objects, codebooks, renderer = scene
     calls = []
-    original = PoseEstimator._ppf_pose
+    original = PoseEstimator._ppf_poses
 
     def counted(self, window, codebook):
         calls.append(codebook.object_id)
         return original(self, window, codebook)
 
-    monkeypatch.setattr(PoseEstimator, "_ppf_pose", counted)
+    monkeypatch.setattr(PoseEstimator, "_ppf_poses", counted)
     queries = list(_half_hidden(objects, seed=6, count=4))
+    with PoseEstimator(network, codebooks, EstimatorConfig(top_p_more=0)) as p_alone:
+        unfit = sum(p_alone.estimate_one(depth, CAMERA, obj.name, mask).hypotheses[0]
+                    .outlier_ratio > EstimatorConfig().more_above_ratio
+                    for obj, depth, mask, _, _ in queries)  # where none of the P fits
+    assert unfit >= 1
     recall = {}
     for ppf in (False, True):
         config = EstimatorConfig(icp="after", icp_ppf_start=ppf)
-        right, unfit = 0, 0
+        right = 0
         with PoseEstimator(network, codebooks, config) as estimator:
             for obj, depth, mask, R, t in queries:
                 found = estimator.estimate_one(depth, CAMERA, obj.name, mask)
-                unfit += found.hypotheses[0].outlier_ratio > config.more_above_ratio
                 right += _add(found.R_obj2cam, found.t_obj2cam_m, obj, R, t) < 0.1 * obj.diameter_m
         recall[ppf] = right / len(queries)
         assert len(calls) == (unfit if ppf else 0)

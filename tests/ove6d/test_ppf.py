@@ -7,7 +7,7 @@ from ove6d.camera import Camera
 from ove6d.mesh import surface_samples
 from ove6d.metrics import add_or_adds_error, rotation_error
 from ove6d.objects.library import make_object
-from ove6d.ppf import PpfConfig, build_ppf_model, ppf_pose, ppf_pose_of_points
+from ove6d.ppf import PpfConfig, build_ppf_model, ppf_pose, ppf_poses_of_points
 from ove6d.registration import refine_object_pose
 from ove6d.render import MeshRenderer
 from ove6d.transforms import random_rotations
@@ -39,7 +39,7 @@ def test_rendered_views_are_recovered_with_icp_after():
                 t = np.array([0.02, -0.01, 0.7])
                 frame = renderer.render(CAMERA, R[None], t[None], [0])
                 observed = CAMERA.backproject(frame.depth_m, frame.mask(0))
-                R_ppf, t_ppf, _ = ppf_pose_of_points(model, observed)
+                R_ppf, t_ppf, _ = ppf_poses_of_points(model, observed)[0]
                 R_icp, t_icp = refine_object_pose(observed, surface, obj.diameter_m, R_ppf,
                                                   t_ppf, 30, 600)
                 error = add_or_adds_error(R_icp, t_icp, R, t, obj.mesh.vertices, obj.symmetry)

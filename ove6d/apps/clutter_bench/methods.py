@@ -17,7 +17,7 @@ from ove6d.apps.clutter_bench.config import PEERS, BenchConfig
 from ove6d.apps.clutter_bench.frames import Frame
 from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.mesh import ObjectModel, surface_samples
-from ove6d.ppf import PpfModel, build_ppf_model, ppf_pose_of_points
+from ove6d.ppf import PpfModel, build_ppf_model, ppf_poses_of_points
 from ove6d.preprocess import initial_location
 from ove6d.registration import fpfh_ransac_pose, refine_object_pose
 
@@ -55,7 +55,7 @@ class Peers:
         if method == "fpfh+ransac+icp":
             R, t = fpfh_ransac_pose(observed, *surface, voxel_m=0.05 * obj.diameter_m)
         elif method == "ppf+icp":
-            R, t, _ = ppf_pose_of_points(self.ppf_model(name), observed)
+            R, t, _ = ppf_poses_of_points(self.ppf_model(name), observed)[0]
         elif method == "centroid+icp":
             R, t = np.eye(3), t_init
         else:
