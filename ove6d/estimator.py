@@ -7,11 +7,13 @@ refinement by rendering each hypothesis at ``[R_p | t_init]`` (``t_p = 2·t_init
 selection by the depth outlier ratio at ``0.1·diameter`` → optional point-to-plane ICP
 (Open3D), on every hypothesis before selection or on the winner after it. When none of the P
 fits (best outlier ratio above ``more_above_ratio``: typically a heavily occluded target whose
-crop misleads verification), the next hypotheses of the verification ranking, up to
-``top_p_more``, are refined and scored too, and ICP after selection starts from the best
-``icp_starts`` (a small visible patch fits several rotations; ICP tells them apart),
-``icp_per_round`` at a time until one fits, the first of them the pose point-pair features
-(:mod:`ove6d.ppf`) find for the target's points (``icp_ppf_start``).
+crop misleads verification), ICP after selection starts from several poses,
+``icp_per_round`` at a time until one fits (a small visible patch fits several rotations; ICP
+tells them apart): the ``icp_ppf_poses`` poses point-pair features (:mod:`ove6d.ppf`) find
+for the target's points (``icp_ppf_start``), then the P. Where that search ends above
+``accept_ratio`` (no fit), or without the PPF start, the next hypotheses of the
+verification ranking, up to ``top_p_more``, are refined and scored too and ICP starts from
+the best ``icp_starts`` of them; without ICP those extra hypotheses are the only search.
 
 Convention: poses are object-to-camera, OpenCV camera axes (x right, y down, z forward),
 metres. Depth is z-depth in metres; 0, NaN and inf mean "no reading". The outlier ratio is
@@ -71,9 +73,9 @@ class EstimatorConfig:
     """Cascade settings; the defaults are the paper's (K=50, P=5, no ICP) but for the location
     refinement, occlusion-aware by default (``location="paper"`` is the paper's: measured in
     docs/benchmarks.md, it loses 2 points of ADD(-S) on dense clutter and on light), and, with
-    ``icp="after"``, a point-pair-feature pose as the first ICP start when no hypothesis fits
-    (``icp_ppf_start``; docs/benchmarks.md, "Point-pair features"). The codebook's size N is
-    the codebook's own (:meth:`CodebookDatabase.ensure`)."""
+    ``icp="after"``, point-pair-feature poses as the first ICP starts when no hypothesis fits
+    (``icp_ppf_start``; docs/benchmarks.md, "Point-pair features" and "Speed"). The codebook's
+    size N is the codebook's own (:meth:`CodebookDatabase.ensure`)."""
 
     topk: int = field(default=50, metadata={"help": "retrieved viewpoints K"})
     top_p: int = field(default=5, metadata={"help": "verified hypotheses P kept for selection"})
@@ -89,18 +91,18 @@ class EstimatorConfig:
     icp: IcpMode = field(default="off", metadata={"help": "ICP before or after selection"})
     icp_iterations: int = field(default=30, metadata={"help": "ICP iterations per scale"})
     icp_points: int = field(default=600, metadata={"help": "observed points used by ICP"})
-    icp_starts: int = field(default=50, metadata={
+    icp_starts: int = field(default=10, metadata={
         "help": "icp=after: hypotheses ICP starts from when none fits (best outlier ratio "
-                "above more_above_ratio); the one agreeing best after ICP wins (1: the "
-                "selected one only)"})
+                "above more_above_ratio), beside the PPF poses; the one agreeing best after "
+                "ICP wins (1: the selected one only)"})
     icp_per_round: int = field(default=5, metadata={
         "help": "icp=after from several starts: ICP from this many at a time, best first, "
                 "stopping after the round where one fits (outlier ratio at most "
                 "more_above_ratio); 0: all icp_starts at once"})
     icp_ppf_start: bool = field(default=True, metadata={
         "help": "icp=after, when no hypothesis fits: ICP first from the point-pair-feature "
-                "pose of the target's points (ove6d.ppf), then from the hypotheses"})
-    icp_ppf_poses: int = field(default=1, metadata={
+                "poses of the target's points (ove6d.ppf), then from the hypotheses"})
+    icp_ppf_poses: int = field(default=3, metadata={
         "help": "icp_ppf_start: the point-pair-feature poses (clusters of most votes) ICP "
                 "starts from"})
     retrieval: RetrievalMode = field(default="learned", metadata={
@@ -118,11 +120,10 @@ class EstimatorConfig:
         "help": "verified hypotheses tried in all when none of the P fits (P..this; <= P: off)"})
     more_above_ratio: float = field(default=0.1, metadata={
         "help": "the P 'fit' when the best outlier ratio is at most this"})
-    accept_ratio: float = field(default=0.05, metadata={
-        "help": "icp=after with the PPF start, when none of the P fits: ICP from the PPF pose "
+    accept_ratio: float = field(default=0.1, metadata={
+        "help": "icp=after with the PPF start, when none of the P fits: ICP from the PPF poses "
                 "and the P ends the search at this outlier ratio or lower; above it the next "
-                "hypotheses (top_p_more) are made and tried too (a wrong pose may fit at "
-                "more_above_ratio)"})
+                "hypotheses (top_p_more) are made and ICP tried from them too (1: never)"})
     min_score: float = field(default=MIN_SCORE, metadata={
         "help": "poses scoring less (1 - outlier ratio) are 'low_confidence', not 'ok'"})
     renderer_objects: int = field(default=64, metadata={

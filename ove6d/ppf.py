@@ -144,10 +144,13 @@ def ppf_poses(model: PpfModel, scene_points: np.ndarray, scene_normals: np.ndarr
 
 def ppf_poses_of_points(model: PpfModel, points_m: np.ndarray, count: int = 1
                         ) -> list[tuple[np.ndarray, np.ndarray, int]]:
-    """:func:`ppf_poses` of camera-frame points (N, 3) whose normals are estimated from their
-    neighbours within ``NORMAL_RADIUS ×`` the diameter, turned towards the camera (Open3D)."""
-    normals = camera_facing_normals(points_m, NORMAL_RADIUS * model.diameter_m)
-    return ppf_poses(model, points_m, normals, count)
+    """:func:`ppf_poses` of camera-frame points (N, 3): sampled as the model was, each sample's
+    normal from its neighbours among all the points within ``NORMAL_RADIUS ×`` the diameter,
+    turned towards the camera."""
+    points = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+    sampled = _grid_sample(points, points, model.config.distance_step * model.diameter_m)[0]
+    normals = camera_facing_normals(points, NORMAL_RADIUS * model.diameter_m, sampled)
+    return ppf_poses(model, sampled, normals, count)
 
 
 def _check_oriented(points: np.ndarray, normals: np.ndarray, name: str

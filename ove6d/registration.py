@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from types import ModuleType
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 
 def import_open3d() -> ModuleType:
@@ -100,14 +101,33 @@ def _cloud(o3d: ModuleType, points: np.ndarray, normals: np.ndarray | None = Non
     return cloud
 
 
-def camera_facing_normals(points_m: np.ndarray, radius_m: float) -> np.ndarray:
-    """(N, 3) unit normals of camera-frame points (N, 3) from their neighbours within
-    ``radius_m`` (at most 30; Open3D), each turned towards the camera at the origin."""
-    o3d = import_open3d()
-    cloud = _cloud(o3d, points_m)
-    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius_m, max_nn=30))
-    cloud.orient_normals_towards_camera_location(np.zeros(3))
-    return np.asarray(cloud.normals)
+def camera_facing_normals(points_m: np.ndarray, radius_m: float,
+                          at_m: np.ndarray | None = None, max_neighbours: int = 30
+                          ) -> np.ndarray:
+    """(M, 3) unit normals at camera-frame points ``at_m`` (M, 3; default: ``points_m``
+    itself) from their ``max_neighbours`` nearest of ``points_m`` (N, 3) within ``radius_m``
+    (the least-variance direction of those neighbours), each turned towards the camera at the
+    origin; a point with fewer than 3 neighbours faces the camera. Normals of a few sampled
+    points need no normals of the whole cloud."""
+    points = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+    at = points if at_m is None else np.asarray(at_m, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0 or len(at) == 0:
+        return -at / np.maximum(np.linalg.norm(at, axis=1, keepdims=True), 1e-12)
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)  # built fast, used once
+    distance, index = tree.query(at, k=min(max_neighbours, len(points)),
+                                 distance_upper_bound=radius_m)
+    distance, index = distance.reshape(len(at), -1), index.reshape(len(at), -1)
+    found = np.isfinite(distance)
+    neighbours = points[np.where(found, index, 0)] * found[..., None]
+    count = found.sum(axis=1)
+    mean = neighbours.sum(axis=1) / np.maximum(count, 1)[:, None]
+    spread = (neighbours - mean[:, None]) * found[..., None]
+    normals = np.linalg.eigh(np.einsum("mki,mkj->mij", spread, spread))[1][:, :, 0]
+    normals = np.where((count >= 3)[:, None], normals, -at)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    away = np.einsum("ij,ij->i", normals, at) > 0  # facing away from the origin
+    normals[away] *= -1.0
+    return normals
 
 
 def fpfh_ransac_pose(observed_points: np.ndarray, model_points: np.ndarray,

@@ -342,8 +342,8 @@ def test_icp_from_many_starts_in_rounds_stops_once_one_fits(scene, monkeypatch):
         return original(self, *args)
 
     monkeypatch.setattr(PoseEstimator, "_icp", counted)
-    rounds = EstimatorConfig(icp="after", icp_starts=20, icp_per_round=3)
-    at_once = EstimatorConfig(icp="after", icp_starts=20, icp_per_round=0)
+    rounds = EstimatorConfig(icp="after", icp_starts=20, icp_per_round=3, icp_ppf_start=False)
+    at_once = EstimatorConfig(icp="after", icp_starts=20, icp_per_round=0, icp_ppf_start=False)
     stopped = 0
     with PoseEstimator(network, codebooks, rounds) as a, PoseEstimator(network, codebooks,
                                                                        at_once) as b:
@@ -449,6 +449,41 @@ def test_a_point_pair_feature_pose_starts_icp_first_only_where_no_hypothesis_fit
         assert len(calls) == (unfit if ppf else 0)
         calls.clear()
     assert recall[True] >= recall[False]
+
+
+def test_the_next_hypotheses_are_made_only_where_the_ppf_search_ends_above_accept_ratio(
+        scene, monkeypatch):
+    """With the PPF start the extra hypotheses (``top_p_more``) come after ICP from the PPF
+    poses and the P, only where that search ends above ``accept_ratio``; without the PPF
+    start they come wherever none of the P fits, as before."""
+    network, objects, codebooks, _ = scene
+    made = []
+    original = PoseEstimator._with_more
+
+    def counted(self, *args):
+        made.append(1)
+        return original(self, *args)
+
+    monkeypatch.setattr(PoseEstimator, "_with_more", counted)
+    queries = list(_half_hidden(objects, seed=6, count=4))
+    with PoseEstimator(network, codebooks, EstimatorConfig(top_p_more=0)) as p_alone:
+        unfit = sum(p_alone.estimate_one(depth, CAMERA, obj.name, mask).hypotheses[0]
+                    .outlier_ratio > EstimatorConfig().more_above_ratio
+                    for obj, depth, mask, _, _ in queries)
+    counts = {}
+    for name, config in (("never", EstimatorConfig(icp="after", accept_ratio=1.0)),
+                         ("always", EstimatorConfig(icp="after", accept_ratio=0.0)),
+                         ("default", EstimatorConfig(icp="after")),
+                         ("no ppf", EstimatorConfig(icp="after", icp_ppf_start=False))):
+        made.clear()
+        with PoseEstimator(network, codebooks, config) as estimator:
+            for obj, depth, mask, _, _ in queries:
+                found = estimator.estimate_one(depth, CAMERA, obj.name, mask)
+                if name == "never":  # the answer is one of the P, or an ICP result
+                    assert len(found.hypotheses) == config.top_p
+        counts[name] = len(made)
+    assert counts["never"] == 0 and counts["always"] == unfit == counts["no ppf"] >= 1
+    assert counts["default"] <= unfit
 
 
 def test_point_pair_tables_are_kept_for_renderer_objects_objects_at_most(scene):

@@ -1,7 +1,7 @@
 import numpy as np
 import trimesh
 
-from ove6d.registration import import_open3d, refine_pose_icp
+from ove6d.registration import camera_facing_normals, import_open3d, refine_pose_icp
 from ove6d.transforms import axis_angle_matrix
 
 
@@ -35,3 +35,22 @@ def test_icp_returns_the_input_when_there_is_too_little_to_register():
     R, t = np.eye(3), np.array([0.0, 0.0, 0.5])
     R_out, t_out = refine_pose_icp(np.zeros((3, 3)), points, normals, R, t, (0.02,))
     assert R_out is R and t_out is t
+
+
+def test_camera_facing_normals_of_a_sphere_are_radial_and_face_the_camera():
+    centre = np.array([0.02, -0.01, 0.7])
+    directions = np.random.default_rng(0).normal(size=(4000, 3))
+    points = centre + 0.05 * directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    points = points[np.einsum("ij,ij->i", points - centre, points) < 0]  # the camera's side
+    normals = camera_facing_normals(points, 0.01)
+    radial = (points - centre) / 0.05
+    assert np.einsum("ij,ij->i", normals, radial).min() > 0.99  # outward = towards the camera
+    some = points[::50]  # normals at a few points from the neighbours among all
+    np.testing.assert_allclose(camera_facing_normals(points, 0.01, some), normals[::50],
+                               atol=1e-9)
+
+
+def test_camera_facing_normals_without_neighbours_face_the_camera():
+    points = np.array([[0.0, 0.0, 1.0], [0.5, 0.0, 1.0], [0.0, 0.5, 1.0]])
+    normals = camera_facing_normals(points, 0.01)  # each point alone within 1 cm
+    np.testing.assert_allclose(normals, -points / np.linalg.norm(points, axis=1, keepdims=True))
