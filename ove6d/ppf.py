@@ -105,11 +105,36 @@ def ppf_poses(model: PpfModel, scene_points: np.ndarray, scene_normals: np.ndarr
               count: int) -> list[tuple[np.ndarray, np.ndarray, int]]:
     """The poses of the ``count`` clusters with most votes (fewer when there are fewer), most
     first, as :func:`ppf_pose` gives the first."""
+    scene_points, scene_normals = _check_oriented(scene_points, scene_normals, "scene")
+    points, normals = _grid_sample(scene_points, scene_normals,
+                                   model.config.distance_step * model.diameter_m)
+    return _vote(model, points, normals, count, scene_points.mean(axis=0))
+
+
+def ppf_poses_of_points(model: PpfModel, points_m: np.ndarray, count: int = 1
+                        ) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """:func:`ppf_poses` of camera-frame points (N, 3): sampled as the model was, each sample's
+    normal from its neighbours among all the points within ``NORMAL_RADIUS ×`` the diameter,
+    turned towards the camera.
+
+    Raises:
+        ValueError: points not (N, 3), fewer than 3.
+    """
+    points = np.asarray(points_m, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) < 3:
+        raise ValueError(f"scene points must be (N, 3) with N >= 3, got {points.shape}")
+    sampled = _grid_sample(points, points, model.config.distance_step * model.diameter_m)[0]
+    normals = camera_facing_normals(points, NORMAL_RADIUS * model.diameter_m, sampled)
+    return _vote(model, sampled, normals, count, points.mean(axis=0))
+
+
+def _vote(model: PpfModel, points: np.ndarray, normals: np.ndarray, count: int,
+          centroid: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """:func:`ppf_poses` of sampled scene points (any number) and their unit normals; the
+    identity at ``centroid`` with 0 votes when no pair matched."""
     if count < 1:
         raise ValueError(f"count must be >= 1, got {count}")
     config, diameter = model.config, model.diameter_m
-    scene_points, scene_normals = _check_oriented(scene_points, scene_normals, "scene")
-    points, normals = _grid_sample(scene_points, scene_normals, config.distance_step * diameter)
     references = np.arange(0, len(points), config.reference_step)
     near = np.linalg.norm(points[references, None] - points[None], axis=2) <= diameter
     near[np.arange(len(references)), references] = False  # a point is no pair of its own
@@ -120,7 +145,7 @@ def ppf_poses(model: PpfModel, scene_points: np.ndarray, scene_normals: np.ndarr
     hi = np.searchsorted(model.keys, keys, side="right")
     counts = hi - lo
     if counts.sum() == 0:
-        return [(np.eye(3), scene_points.mean(axis=0), 0)]
+        return [(np.eye(3), np.array(centroid, dtype=np.float64), 0)]
     pair = np.repeat(np.arange(len(keys)), counts)
     match = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + lo[pair]
     bins = config.angle_bins * 2  # θ over the full turn
@@ -141,16 +166,6 @@ def ppf_poses(model: PpfModel, scene_points: np.ndarray, scene_normals: np.ndarr
     clusters = _clusters(poses, np.deg2rad(config.cluster_deg), config.cluster_factor * diameter)
     return [(R, t, int(votes)) for votes, R, t in clusters[:count]]
 
-
-def ppf_poses_of_points(model: PpfModel, points_m: np.ndarray, count: int = 1
-                        ) -> list[tuple[np.ndarray, np.ndarray, int]]:
-    """:func:`ppf_poses` of camera-frame points (N, 3): sampled as the model was, each sample's
-    normal from its neighbours among all the points within ``NORMAL_RADIUS ×`` the diameter,
-    turned towards the camera."""
-    points = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
-    sampled = _grid_sample(points, points, model.config.distance_step * model.diameter_m)[0]
-    normals = camera_facing_normals(points, NORMAL_RADIUS * model.diameter_m, sampled)
-    return ppf_poses(model, sampled, normals, count)
 
 
 def _check_oriented(points: np.ndarray, normals: np.ndarray, name: str

@@ -68,5 +68,10 @@ def test_bad_inputs_raise_clear_errors():
         ppf_pose(model, points[:2], points[:2])
     with pytest.raises(ValueError, match="count"):
         ppf_poses(model, points, points, 0)
+    with pytest.raises(ValueError, match="N >= 3"):
+        ppf_poses_of_points(model, points[:2])
+    clump = np.array([0.0, 0.0, 0.7]) + 1e-4 * points[:10]
+    (R, t, votes), = ppf_poses_of_points(model, clump)  # 10 points, 1 sample: no pair
+    assert votes == 0 and np.allclose(t, clump.mean(axis=0)) and np.allclose(R, np.eye(3))
     with pytest.raises(ValueError, match="angle_bins"):
         PpfConfig(angle_bins=2)
