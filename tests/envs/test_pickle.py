@@ -4,6 +4,7 @@ bit-exactly, a pickled one within MuJoCo's restored-state tolerance (``PhysicsSn
 
 import copy
 import dataclasses
+import io
 import pickle
 
 import gymnasium as gym
@@ -23,11 +24,30 @@ SMALL = {"objects": OBJECTS,
          "scene_config": SceneConfig(objects_min=2, objects_max=3, settle_max_steps=400)}
 
 
+_UNPICKLED_PACKAGES = {"envs", "ove6d", "agents", "gymnasium", "numpy", "mujoco", "torch",
+                       "trimesh", "collections", "copyreg", "functools", "_codecs"}
+_UNPICKLED_BUILTINS = {"set", "frozenset", "slice", "range", "complex", "bytearray", "object",
+                       "getattr"}  # bound methods (e.g. a bit generator's) pickle through it
+
+
+class _OwnClassesUnpickler(pickle.Unpickler):
+    """Rebuilds only classes of the packages an env is made of: no ``eval``, ``exec``, ``os``
+    or ``subprocess`` a crafted stream could name (``getattr`` stays, for bound methods, so this
+    narrows what the bytes could do rather than sandboxing them; they are this test's own)."""
+
+    def find_class(self, module: str, name: str):
+        package = module.split(".")[0]
+        if package in _UNPICKLED_PACKAGES or (module == "builtins"
+                                              and name in _UNPICKLED_BUILTINS):
+            return super().find_class(module, name)
+        raise pickle.UnpicklingError(f"{module}.{name} is not allowed here")
+
+
 def _pickled_copy(env: gym.Env) -> gym.Env:
-    """``env`` through pickle and back, in memory: the bytes are this test's own, never a file
-    or anything untrusted (pickle support is what is tested here; the project's files load
-    with safetensors, JSON and ``allow_pickle=False``)."""
-    return pickle.loads(pickle.dumps(env))  # noqa: S301 - a round trip of our own bytes
+    """``env`` through pickle and back, in memory (pickle support is what is tested here; the
+    project's files load with safetensors, JSON and ``allow_pickle=False``), read back by an
+    unpickler that rebuilds only the classes an env is made of."""
+    return _OwnClassesUnpickler(io.BytesIO(pickle.dumps(env))).load()
 
 
 def _untimed(data):
