@@ -80,7 +80,8 @@ def build_ppf_model(points: np.ndarray, normals: np.ndarray, diameter_m: float,
     points, normals = _check_oriented(points, normals, "model")
     if not diameter_m > 0:
         raise ValueError(f"diameter_m must be > 0, got {diameter_m}")
-    points, normals = _grid_sample(points, normals, config.distance_step * diameter_m)
+    keep = _grid_sample(points, config.distance_step * diameter_m)
+    points, normals = points[keep], normals[keep]
     n = len(points)
     first, second = np.nonzero(~np.eye(n, dtype=bool))
     keys, alpha = _pair_features(points, normals, first, second, diameter_m, config)
@@ -106,9 +107,9 @@ def ppf_poses(model: PpfModel, scene_points: np.ndarray, scene_normals: np.ndarr
     """The poses of the ``count`` clusters with most votes (fewer when there are fewer), most
     first, as :func:`ppf_pose` gives the first."""
     scene_points, scene_normals = _check_oriented(scene_points, scene_normals, "scene")
-    points, normals = _grid_sample(scene_points, scene_normals,
-                                   model.config.distance_step * model.diameter_m)
-    return _vote(model, points, normals, count, scene_points.mean(axis=0))
+    keep = _grid_sample(scene_points, model.config.distance_step * model.diameter_m)
+    return _vote(model, scene_points[keep], scene_normals[keep], count,
+                 scene_points.mean(axis=0))
 
 
 def ppf_poses_of_points(model: PpfModel, points_m: np.ndarray, count: int = 1
@@ -123,7 +124,7 @@ def ppf_poses_of_points(model: PpfModel, points_m: np.ndarray, count: int = 1
     points = np.asarray(points_m, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) < 3:
         raise ValueError(f"scene points must be (N, 3) with N >= 3, got {points.shape}")
-    sampled = _grid_sample(points, points, model.config.distance_step * model.diameter_m)[0]
+    sampled = points[_grid_sample(points, model.config.distance_step * model.diameter_m)]
     normals = camera_facing_normals(points, NORMAL_RADIUS * model.diameter_m, sampled)
     return _vote(model, sampled, normals, count, points.mean(axis=0))
 
@@ -167,7 +168,6 @@ def _vote(model: PpfModel, points: np.ndarray, normals: np.ndarray, count: int,
     return [(R, t, int(votes)) for votes, R, t in clusters[:count]]
 
 
-
 def _check_oriented(points: np.ndarray, normals: np.ndarray, name: str
                     ) -> tuple[np.ndarray, np.ndarray]:
     points = np.asarray(points, dtype=np.float64)
@@ -181,13 +181,12 @@ def _check_oriented(points: np.ndarray, normals: np.ndarray, name: str
     return points, normals / np.maximum(length, 1e-12)
 
 
-def _grid_sample(points: np.ndarray, normals: np.ndarray, step_m: float
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """One point (the first) per cell of a ``step_m`` grid, in the input's order."""
+def _grid_sample(points: np.ndarray, step_m: float) -> np.ndarray:
+    """Indices of one point (the first) per cell of a ``step_m`` grid, in the input's order."""
     cells = np.floor(points / step_m).astype(np.int64)
     _, keep = np.unique(cells, axis=0, return_index=True)
     keep.sort()
-    return points[keep], normals[keep]
+    return keep
 
 
 def _pair_features(points: np.ndarray, normals: np.ndarray, first: np.ndarray,
