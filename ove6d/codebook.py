@@ -30,6 +30,7 @@ import re
 import shutil
 import time
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -175,22 +176,36 @@ def build_codebook(network: OVE6DNet, obj: ObjectModel, views: int = 4000,
     device = module_device(network)
     R = viewpoint_rotations(fibonacci_sphere(views))
     mesh = simplified(obj.mesh, RENDER_MAX_FACES)
-    renderer = ViewRenderer([mesh], [obj.diameter_m], network.config.input_size, crop_margin)
+    distance_m = distance_factor * obj.diameter_m
     histograms, rotations, terms, images, embeddings = [], [], [], [], []
-    try:
-        for s in tqdm(range(0, views, batch_size), desc=f"codebook {obj.name}", unit="batch",
-                      disable=not progress, leave=False):
-            c, r = renderer.render_crops(0, R[s : s + batch_size], distance_factor * obj.diameter_m)
-            e, f = encode(network, c, keep_features=True)
-            with torch.no_grad():
-                t = to_numpy(network.inplane_view_terms(torch.from_numpy(f).to(device)))
-            histograms.append(histogram_descriptor(c))
-            rotations.append(r)
-            terms.append(t.astype(np.float16))
-            images.append(quantize_crops(c))
-            embeddings.append(e)
-    finally:
-        renderer.close()
+    # Views are rendered and preprocessed on a thread of their own (it holds the GL context)
+    # while the network encodes the batch before: the two overlap on the cores.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="codebook-views") as views_thread:
+        renderer = views_thread.submit(ViewRenderer, [mesh], [obj.diameter_m],
+                                       network.config.input_size, crop_margin).result()
+
+        def render(s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+            crops, R_virtual = renderer.render_crops(0, R[s : s + batch_size], distance_m)
+            return crops, R_virtual, histogram_descriptor(crops), quantize_crops(crops)
+
+        try:
+            starts = range(0, views, batch_size)
+            pending = views_thread.submit(render, 0)
+            for s in tqdm(starts, desc=f"codebook {obj.name}", unit="batch",
+                          disable=not progress, leave=False):
+                c, r, h, q = pending.result()
+                if s + batch_size < views:
+                    pending = views_thread.submit(render, s + batch_size)
+                e, f = encode(network, c, keep_features=True)
+                with torch.no_grad():
+                    t = to_numpy(network.inplane_view_terms(torch.from_numpy(f).to(device)))
+                histograms.append(h)
+                rotations.append(r)
+                terms.append(t.astype(np.float16))
+                images.append(q)
+                embeddings.append(e)
+        finally:
+            views_thread.submit(renderer.close).result()
     meta = {"format": FORMAT_VERSION, "object_id": obj.name, "diameter_m": obj.diameter_m,
             "symmetry": obj.symmetry.to_json(), "mesh_hash": obj.mesh_hash,
             "weights_id": getattr(network, "weights_id", "untrained"), "views": views,

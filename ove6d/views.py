@@ -17,7 +17,7 @@ import numpy as np
 import trimesh
 
 from ove6d.camera import Camera
-from ove6d.preprocess import preprocess
+from ove6d.preprocess import preprocess_batch
 from ove6d.render import MeshRenderer
 from ove6d.training.augment import AugmentConfig, augment_depth
 
@@ -51,15 +51,17 @@ class ViewRenderer:
         camera = self.canvas_camera(diameter, distance_m)
         t = np.array([0.0, 0.0, distance_m]) - R @ self.centres[index]  # box centre on the axis
         depths = self.renderer.render_depth_batch(camera, R, t, index=index)
+        shape = (diameter, self.size, self.crop_margin)
+        views = None
+        if rng is not None and augment is not None:
+            augmented = np.stack([augment_depth(depth, diameter, rng, augment) for depth in depths])
+            views = preprocess_batch(augmented, None, camera, *shape)
+        if views is None or None in views:  # no augmentation, or it hid everything of a view
+            plain = preprocess_batch(depths, None, camera, *shape)
+            views = plain if views is None else [a or p for a, p in zip(views, plain)]
         crops = np.zeros((len(R), self.size, self.size), np.float32)
         R_virtual = np.array(R, dtype=np.float64, copy=True)
-        for b, depth in enumerate(depths):
-            crop = None
-            if rng is not None and augment is not None:
-                crop = preprocess(augment_depth(depth, diameter, rng, augment), None, camera,
-                                  diameter, self.size, self.crop_margin)
-            if crop is None:  # no augmentation, or it hid everything
-                crop = preprocess(depth, None, camera, diameter, self.size, self.crop_margin)
+        for b, crop in enumerate(views):
             if crop is not None:
                 crops[b] = crop.image
                 R_virtual[b] = crop.R_ray.T @ R[b]

@@ -3,7 +3,7 @@ import trimesh
 
 from ove6d.camera import Camera
 from ove6d.objects.library import make_object
-from ove6d.preprocess import preprocess, ray_rotation
+from ove6d.preprocess import _median, preprocess, preprocess_batch, ray_rotation
 from ove6d.render import MeshRenderer
 from ove6d.transforms import random_rotations
 
@@ -54,3 +54,36 @@ def test_empty_mask_gives_none():
     assert preprocess(np.zeros((64, 64)), np.zeros((64, 64), bool), camera, 0.1, 32) is None
     depth = np.full((64, 64), np.nan)
     assert preprocess(depth, np.ones((64, 64), bool), camera, 0.1, 32) is None
+
+
+def test_a_batch_gives_each_view_the_crop_it_gets_alone(rng):
+    """One object's views through one camera: the batch's crops are the crops one by one, bit
+    for bit (a codebook's views and a query must see identical preprocessing), an empty view
+    included."""
+    obj = make_object("mug", 2)
+    camera = Camera(96, 96, 150.0, 150.0, 47.5, 47.5)
+    R = random_rotations(rng, 6)
+    t = np.array([[0.01 * i, -0.005 * i, 0.5 + 0.02 * i] for i in range(6)])
+    with MeshRenderer([obj.mesh], 96, 96) as renderer:
+        depths = np.stack([renderer.render(camera, R[i : i + 1], t[i : i + 1]).depth_m
+                           for i in range(6)])
+    masks = depths > 0
+    masks[2] = False  # nothing of view 2
+    masks[4, :48] = False  # half of view 4
+    batch = preprocess_batch(depths, masks, camera, obj.diameter_m, 64)
+    assert batch[2] is None
+    for depth, mask, crop in zip(depths, masks, batch):
+        alone = preprocess(depth, mask, camera, obj.diameter_m, 64)
+        if alone is None:
+            assert crop is None
+            continue
+        np.testing.assert_array_equal(crop.image, alone.image)
+        np.testing.assert_array_equal(crop.mask, alone.mask)
+        np.testing.assert_array_equal(crop.R_ray, alone.R_ray)
+        assert crop.median_depth_m == alone.median_depth_m
+
+
+def test_the_median_is_numpys(rng):
+    for n in (1, 2, 7, 10, 1001):
+        values = rng.normal(size=n).astype(np.float32)
+        assert _median(values) == float(np.median(values))
