@@ -18,7 +18,7 @@ segmentation passes never draw, :func:`measurement_renderer`). A renderer is not
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,7 +70,7 @@ class MeshRenderer:
         self._geom_ids = np.array([self.model.geom(f"mesh{i}").id for i in range(len(meshes))])
         self._geom_to_label = np.zeros(self.model.ngeom + 1, dtype=np.int32)
         self._geom_to_label[self._geom_ids] = np.arange(1, len(meshes) + 1)
-        self._renderer: _SizedRenderer | None = None  # one GL context for every image size
+        self._renderer: SizedRenderer | None = None  # one GL context for every image size
         self._option = mujoco.MjvOption()
         self._option.geomgroup[_HIDDEN_GROUP] = 0
 
@@ -104,7 +104,9 @@ class MeshRenderer:
                            index: int = 0) -> np.ndarray:
         """Depth images (B, H, W) float32 of mesh ``index`` alone at B poses.
 
-        The codebook and training workhorse: one GL context, one depth pass per pose.
+        The codebook and training workhorse: one GL context, one depth pass per pose, the
+        per-frame set-up (context, render flags, which mesh is drawn) and the conversion to
+        metres done once for the batch (the same images as one :meth:`render` at a time).
 
         Args:
             R_obj2cam: (B, 3, 3) rotations.
@@ -112,12 +114,13 @@ class MeshRenderer:
         """
         R, t = _check_poses(R_obj2cam, t_obj2cam_m)
         renderer = self._prepare(camera)
-        out = np.empty((len(R), camera.height, camera.width), dtype=np.float32)
+        self._show([index])
         quats = quat_wxyz_from_matrix(R)
-        for b in range(len(R)):
-            self._place([index], t[b : b + 1], quats[b : b + 1])
-            out[b] = self._depth(renderer, camera)
-        return out
+
+        def place(b: int) -> None:
+            self._move([index], t[b : b + 1], quats[b : b + 1])
+
+        return renderer.depth_images(self.data, self._option, 0, camera, place, len(R))
 
     def render_depth_each(self, cameras: Sequence[Camera], R_obj2cam: np.ndarray,
                           t_obj2cam_m: np.ndarray, indices: Sequence[int]) -> list[np.ndarray]:
@@ -155,17 +158,24 @@ class MeshRenderer:
         self.close()
 
     def _place(self, indices: list[int], t: np.ndarray, quat_wxyz: np.ndarray) -> None:
+        self._show(indices)
+        self._move(indices, t, quat_wxyz)
+
+    def _show(self, indices: list[int]) -> None:
+        """Draw meshes ``indices`` only."""
         for i in indices:
             if not 0 <= i < self.num_meshes:
                 raise ValueError(f"mesh index {i} out of range for {self.num_meshes} meshes")
         self.model.geom_group[self._geom_ids] = _HIDDEN_GROUP
         self.model.geom_group[self._geom_ids[indices]] = 0
+
+    def _move(self, indices: list[int], t: np.ndarray, quat_wxyz: np.ndarray) -> None:
         self.data.mocap_pos[indices] = t
         self.data.mocap_quat[indices] = quat_wxyz
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)
 
-    def _prepare(self, camera: Camera) -> mujoco.Renderer:
+    def _prepare(self, camera: Camera) -> SizedRenderer:
         if camera.width > self.max_width or camera.height > self.max_height:
             raise ValueError(
                 f"camera image {camera.width}x{camera.height} exceeds this renderer's buffer "
@@ -173,16 +183,15 @@ class MeshRenderer:
                 "max_height=...) large enough")
         configure_camera(self.model, 0, camera)
         if self._renderer is None:
-            self._renderer = measurement_renderer(self.model, camera.height, camera.width,
-                                                  _SizedRenderer)
+            self._renderer = measurement_renderer(self.model, camera.height, camera.width)
         self._renderer.resize(camera.height, camera.width)
         return self._renderer
 
-    def _depth(self, renderer: mujoco.Renderer, camera: Camera) -> np.ndarray:
+    def _depth(self, renderer: SizedRenderer, camera: Camera) -> np.ndarray:
         return render_depth(renderer, self.data, camera, 0, self._option)
 
 
-class _SizedRenderer(mujoco.Renderer):
+class SizedRenderer(mujoco.Renderer):
     """A ``mujoco.Renderer`` whose image size can change (any size up to the model's offscreen
     buffer): MuJoCo draws into and reads from the buffer's lower-left ``width`` × ``height``
     rectangle, so one GL context serves every size. It sets the three attributes
@@ -197,10 +206,39 @@ class _SizedRenderer(mujoco.Renderer):
         self._width, self._height = int(width), int(height)
         self._rect = mujoco.MjrRect(0, 0, self._width, self._height)
 
+    def depth_images(self, data: mujoco.MjData, option: mujoco.MjvOption, camera_id: int,
+                     camera: Camera, place: Callable[[int], None], count: int) -> np.ndarray:
+        """``count`` z-depth images (count, H, W) float32 in metres from MuJoCo camera
+        ``camera_id`` (configured with :func:`configure_camera` for ``camera``), 0 where
+        nothing was hit; ``place(b)`` poses ``data`` for image ``b``. What
+        :func:`render_depth` makes of each frame (the same conversion, the same pixels), with
+        the context made current, the render flags set and the MuJoCo camera built once."""
+        if self._mjr_context is None:
+            raise RuntimeError("depth_images cannot be called after close")
+        if self._gl_context:
+            self._gl_context.make_current()
+        view = mujoco.MjvCamera()
+        view.type, view.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, camera_id
+        flags = self._scene.flags.copy()
+        raw = np.empty((count, self._height, self._width), np.float32)
+        try:
+            for b in range(count):
+                place(b)
+                mujoco.mjv_updateScene(self._model, data, option, None, view,
+                                       mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+                self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+                self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+                mujoco.mjr_render(self._rect, self._scene, self._mjr_context)
+                mujoco.mjr_readPixels(None, raw[b], self._rect, self._mjr_context)
+        finally:
+            self._scene.flags[:] = flags
+        depth = _metric_depth(raw[:, ::-1] if self._gl_context else raw, camera)
+        depth[depth >= camera.zfar_m * (1 - 1e-4)] = 0.0  # the far plane is "no surface"
+        return depth
 
-def measurement_renderer(model: mujoco.MjModel, height: int, width: int,
-                         kind: type[mujoco.Renderer] = mujoco.Renderer) -> mujoco.Renderer:
-    """A ``mujoco.Renderer`` (or subclass ``kind``) for depth and segmentation passes: its
+
+def measurement_renderer(model: mujoco.MjModel, height: int, width: int) -> SizedRenderer:
+    """A ``mujoco.Renderer`` (:class:`SizedRenderer`) for depth and segmentation passes: its
     offscreen buffer has no multisampling and its context no shadow map. Those passes read the
     very same pixels either way (tested; they draw no lighting), Mesa's llvmpipe draws a
     single-sample buffer about a third faster, and the shadow map (``shadowsize`` 4096: a
@@ -210,7 +248,7 @@ def measurement_renderer(model: mujoco.MjModel, height: int, width: int,
     samples, shadow = quality.offsamples, quality.shadowsize
     quality.offsamples = quality.shadowsize = 0  # read when the GL context is made
     try:
-        return kind(model, height, width)
+        return SizedRenderer(model, height, width)
     finally:
         quality.offsamples, quality.shadowsize = samples, shadow
 
@@ -226,16 +264,23 @@ def configure_camera(model: mujoco.MjModel, camera_id: int, camera: Camera) -> N
     model.vis.map.zfar = camera.zfar_m
 
 
-def render_depth(renderer: mujoco.Renderer, data: mujoco.MjData, camera: Camera, camera_id: int,
+def render_depth(renderer: SizedRenderer, data: mujoco.MjData, camera: Camera, camera_id: int,
                  option: mujoco.MjvOption) -> np.ndarray:
     """z-depth (H, W) float32 in metres from MuJoCo camera ``camera_id`` (configured with
     :func:`configure_camera`), 0 where nothing was hit (the far plane)."""
-    renderer.enable_depth_rendering()
-    renderer.update_scene(data, camera=camera_id, scene_option=option)
-    depth = renderer.render().astype(np.float32, copy=True)
-    renderer.disable_depth_rendering()
-    depth[depth >= camera.zfar_m * (1 - 1e-4)] = 0.0  # the far plane is "no surface"
-    return depth
+    return renderer.depth_images(data, option, camera_id, camera, lambda b: None, 1)[0]
+
+
+def _metric_depth(window_depth: np.ndarray, camera: Camera) -> np.ndarray:
+    """Metres (float32) from MuJoCo's reversed-Z window depth: the conversion
+    ``mujoco.Renderer`` applies (its float32 projection terms, float64 arithmetic), so that
+    batched and single renders agree to the bit."""
+    zfar, znear = np.float32(camera.zfar_m), np.float32(camera.znear_m)
+    c_coef = -(zfar + znear) / (zfar - znear)
+    d_coef = -(np.float32(2) * zfar * znear) / (zfar - znear)
+    c_coef = np.float32(-0.5) * c_coef - np.float32(0.5)
+    d_coef = np.float32(-0.5) * d_coef
+    return (d_coef / (window_depth.astype(np.float64) + c_coef)).astype(np.float32)
 
 
 def _check_poses(R: np.ndarray, t: np.ndarray, count: int | None = None

@@ -5,7 +5,13 @@ import trimesh
 
 from ove6d.camera import Camera, crop_image
 from ove6d.objects.library import make_object
-from ove6d.render import MeshRenderer, configure_camera, measurement_renderer, render_depth
+from ove6d.render import (
+    MeshRenderer,
+    SizedRenderer,
+    configure_camera,
+    measurement_renderer,
+    render_depth,
+)
 from ove6d.transforms import random_rotations
 
 CAMERAS = [
@@ -120,7 +126,7 @@ def test_depth_and_segmentation_need_no_multisampling(mug, rng):
         single = measurement_renderer(model, 120, 160)
         assert model.vis.quality.offsamples == 4  # the model is left as it was
         assert model.vis.quality.shadowsize == 4096
-        multi = mujoco.Renderer(model, 120, 160)
+        multi = SizedRenderer(model, 120, 160)  # the model's 4 samples and shadow map
         option = mujoco.MjvOption()
         depths = [render_depth(r, data, camera, 0, option) for r in (single, multi)]
         labels = []
