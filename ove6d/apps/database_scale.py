@@ -121,6 +121,8 @@ def query_times(db: CodebookDatabase, ids: list[str], small: int, scenes: int, s
                 estimator.close()
     return {name: {"objects": len(objects) if name == "small" else len(ids),
                    "targets": len(ms[name]), "ms_median": float(np.median(ms[name])),
+                   "ms_mean": float(np.mean(ms[name])),
+                   "ms_p90": float(np.percentile(ms[name], 90)),
                    "add_recall": float(np.mean(hits[name]))} for name in runs}
 
 
@@ -138,7 +140,7 @@ def _linked_database(db: CodebookDatabase, ids: list[str], root: Path) -> Codebo
 
 def format_report(report: dict) -> str:
     disk, opened, q = report["disk"], report["opening"], report["queries"]
-    ratio = q["large"]["ms_median"] / q["small"]["ms_median"]
+    ratios = {k: q["large"][f"ms_{k}"] / q["small"][f"ms_{k}"] for k in ("median", "mean", "p90")}
     return "\n".join([
         f"- disk: {disk['total_gb']:.2f} GB for {disk['objects']} objects "
         f"({disk['mb_per_object']:.1f} MB each, at most {disk['mb_per_object_max']:.1f} MB)",
@@ -147,11 +149,13 @@ def format_report(report: dict) -> str:
         f"{opened['base_mb']:.0f} MB -> {opened['opened_mb']:.0f} MB; renderer of "
         f"{opened['rendered']} objects {opened['renderer_s']:.1f} s -> "
         f"{opened['prepared_mb']:.0f} MB",
-        "", "| database | objects | targets | ms per object (median) | ADD(-S) |",
+        "", "| database | objects | targets | ms per object: median / mean / p90 | ADD(-S) |",
         "| --- | ---: | ---: | ---: | ---: |",
-        *(f"| {name} | {r['objects']} | {r['targets']} | {r['ms_median']:.1f} | "
-          f"{100 * r['add_recall']:.1f} % |" for name, r in q.items()),
-        "", f"time per query, large / small: {ratio:.3f}", ""])
+        *(f"| {name} | {r['objects']} | {r['targets']} | {r['ms_median']:.1f} / "
+          f"{r['ms_mean']:.1f} / {r['ms_p90']:.1f} | {100 * r['add_recall']:.1f} % |"
+          for name, r in q.items()),
+        "", "time per query, large / small: " + ", ".join(
+            f"{k} {v:.3f}" for k, v in ratios.items()), ""])
 
 
 def main(argv: list[str] | None = None) -> int:
