@@ -52,13 +52,13 @@ class ViewRenderer:
         t = np.array([0.0, 0.0, distance_m]) - R @ self.centres[index]  # box centre on the axis
         depths = self.renderer.render_depth_batch(camera, R, t, index=index)
         settings = (diameter, self.size, self.crop_margin)
-        views = None
+        views = [None] * len(R)
         if rng is not None and augment is not None:
             augmented = np.stack([augment_depth(depth, diameter, rng, augment) for depth in depths])
             views = preprocess_batch(augmented, None, camera, *settings)
-        if views is None or any(v is None for v in views):  # augmentation hid a whole view
-            plain = preprocess_batch(depths, None, camera, *settings)
-            views = plain if views is None else [a or p for a, p in zip(views, plain)]
+        plain = [b for b, view in enumerate(views) if view is None]  # not augmented, or all hidden
+        for b, view in zip(plain, preprocess_batch(depths[plain], None, camera, *settings)):
+            views[b] = view
         crops = np.zeros((len(R), self.size, self.size), np.float32)
         R_virtual = np.array(R, dtype=np.float64, copy=True)
         for b, crop in enumerate(views):
