@@ -32,6 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from envs.scene import ClutterScene, SceneConfig
+from ove6d.apps.clutter_bench.scoring import time_summary
 from ove6d.apps.reports import write_results
 from ove6d.camera import Camera
 from ove6d.codebook_db import CodebookDatabase
@@ -120,9 +121,7 @@ def query_times(db: CodebookDatabase, ids: list[str], small: int, scenes: int, s
             for estimator in runs.values():
                 estimator.close()
     return {name: {"objects": len(objects) if name == "small" else len(ids),
-                   "targets": len(ms[name]), "ms_median": float(np.median(ms[name])),
-                   "ms_mean": float(np.mean(ms[name])),
-                   "ms_p90": float(np.percentile(ms[name], 90)),
+                   "targets": len(ms[name]), **time_summary(np.array(ms[name])),
                    "add_recall": float(np.mean(hits[name]))} for name in runs}
 
 
