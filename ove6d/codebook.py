@@ -30,8 +30,9 @@ import re
 import shutil
 import time
 import zlib
+from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -50,10 +51,14 @@ from ove6d.views import ViewRenderer
 FORMAT_VERSION = 4
 ARRAYS = ("embeddings", "rotations", "inplane_terms", "image_offsets", "images", "histograms",
           "mesh_vertices", "mesh_faces")
-CHECKED_ON_OPENING = ("embeddings", "rotations", "image_offsets", "mesh_vertices", "mesh_faces")
-"""Arrays whose checksums and finiteness every opening checks (~1.5 MB: what every query
-reads, and the mesh); the in-plane terms and crops (a few rows per query) and the histograms
-(the non-learned retrieval's) only a full check does."""
+CHECKED_ON_QUERY = ("embeddings", "rotations")
+"""Arrays every query reads whole (~1.3 MB for N = 4000): their checksums and finiteness are
+checked when a codebook opens, or, for one opened with ``defer_checks``, on its first query
+(:func:`verify_deferred`), which reads them anyway."""
+CHECKED_ON_OPENING = ("image_offsets", "mesh_vertices", "mesh_faces")
+"""Arrays whose checksums and finiteness every opening checks: those opening itself reads (the
+crops' offsets, the mesh). The in-plane terms and crops (a few rows per query) and the
+histograms (the non-learned retrieval's) only a full check does."""
 DTYPES = {"image_offsets": "<i8", "images": "|u1", "mesh_vertices": "<f8", "mesh_faces": "<i8"}
 """Arrays whose dtype the format fixes (addresses, compressed bytes, the mesh)."""
 EXTRA_ROWS = {"image_offsets": 1}
@@ -145,6 +150,8 @@ class Codebook:
         inplane_terms: (N, C/8, S/16, S/16) float16 (see ``OVE6DNet.inplane_view_terms``).
         crops: the N quantised (S, S) crops. histograms: (N, 40) float32.
         model: the object (mesh in metres, symmetry).
+        unchecked: the folder it was opened from while the checksums of
+            :data:`CHECKED_ON_QUERY` are still to be checked (``defer_checks``), else None.
     """
 
     meta: dict
@@ -154,6 +161,7 @@ class Codebook:
     crops: CropStore
     histograms: np.ndarray
     model: ObjectModel
+    unchecked: Path | None = None
 
     @property
     def object_id(self) -> str:
@@ -249,16 +257,19 @@ def save_codebook(codebook: Codebook, folder: str | Path) -> Path:
 
 
 def load_codebook(folder: str | Path, weights_id: str | None = None,
-                  full_check: bool = False) -> Codebook:
+                  full_check: bool = False, defer_checks: bool = False) -> Codebook:
     """Open a saved codebook, in-plane terms and crops memory-mapped, after
-    :func:`check_codebook` (``full_check``: also the checksums of the memory-mapped arrays).
+    :func:`check_codebook` (``full_check``: also the checksums of the memory-mapped arrays;
+    ``defer_checks``: the checksums of :data:`CHECKED_ON_QUERY` left to
+    :func:`verify_deferred`, for a caller that opens many codebooks and queries few).
 
     Raises:
         FileNotFoundError: no codebook there. ValueError: a corrupt, partial or foreign codebook
             (the file and the problem named), or one made by other weights than ``weights_id``.
     """
     folder = Path(folder)
-    meta, arrays, symmetry = _checked(folder, full_check)
+    defer_checks = defer_checks and not full_check
+    meta, arrays, symmetry = _checked(folder, full_check, () if defer_checks else CHECKED_ON_QUERY)
     if weights_id is not None and meta["weights_id"] != weights_id:
         raise ValueError(
             f"{folder}: codebook of {meta['object_id']!r} was made with weights "
@@ -271,7 +282,24 @@ def load_codebook(folder: str | Path, weights_id: str | None = None,
     crops = CropStore(arrays["images"], np.array(arrays["image_offsets"]), meta["input_size"],
                       str(folder / "images.npy"))
     return Codebook(meta, arrays["embeddings"], arrays["rotations"], arrays["inplane_terms"],
-                    crops, arrays["histograms"], model)
+                    crops, arrays["histograms"], model, folder if defer_checks else None)
+
+
+def verify_deferred(codebook: Codebook) -> Codebook:
+    """``codebook`` with the checks ``defer_checks`` left out done: the checksums and
+    finiteness of :data:`CHECKED_ON_QUERY`, from their memory-mapped pages (a query reads them
+    anyway). A codebook without deferred checks comes back as it is.
+
+    Raises:
+        ValueError: an array changed or damaged since it was written, naming its file.
+    """
+    if codebook.unchecked is None:
+        return codebook
+    for name in CHECKED_ON_QUERY:
+        array = _stored_array(codebook, name)
+        _check_bytes(codebook.unchecked / f"{name}.npy", array, [array.data],
+                     codebook.meta["arrays"][name]["crc32"])
+    return replace(codebook, unchecked=None)
 
 
 def _stored_array(codebook: Codebook, name: str) -> np.ndarray:
@@ -292,7 +320,8 @@ def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, 
 
     Always: ``meta.json`` (format, fields and their types, a finite positive diameter), every
     array's shape and dtype against ``meta.json`` and the number of views, the CRC-32 and
-    finiteness of :data:`CHECKED_ON_OPENING`, the crop offsets' consistency, the mesh's faces
+    finiteness of :data:`CHECKED_ON_OPENING` and :data:`CHECKED_ON_QUERY`, the crop offsets'
+    consistency, the mesh's faces
     (they index its vertices). ``full_check``: also the CRC-32 of the in-plane terms, crops and
     histograms, and their finiteness (every byte: a few ms for N = 4000).
     Checksums are computed from file reads, so checking maps no page of an array.
@@ -301,12 +330,14 @@ def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, 
         FileNotFoundError: a file is missing (a partial codebook, or one deleted while being
             read). ValueError: the first problem found, naming the file.
     """
-    meta, arrays, _ = _checked(Path(folder), full_check)
+    meta, arrays, _ = _checked(Path(folder), full_check, CHECKED_ON_QUERY)
     return meta, arrays
 
 
-def _checked(folder: Path, full_check: bool) -> tuple[dict, dict, Symmetry]:
-    """:func:`check_codebook`, with the symmetry ``meta.json`` describes."""
+def _checked(folder: Path, full_check: bool, checked_too: tuple[str, ...]
+             ) -> tuple[dict, dict, Symmetry]:
+    """:func:`check_codebook` (checksums of :data:`CHECKED_ON_OPENING`, ``checked_too`` and,
+    with ``full_check``, every array), with the symmetry ``meta.json`` describes."""
     meta_path = folder / "meta.json"
     if not meta_path.is_file():
         raise FileNotFoundError(f"no codebook in {folder} (meta.json missing)")
@@ -335,7 +366,7 @@ def _checked(folder: Path, full_check: bool) -> tuple[dict, dict, Symmetry]:
         if array.ndim == 0 or len(array) != rows:
             raise ValueError(f"{path}: shape {list(array.shape)} does not fit meta.json's "
                              f"{meta['views']} views (or a mesh's (n, 3))")
-        if name in CHECKED_ON_OPENING or full_check:
+        if full_check or name in CHECKED_ON_OPENING or name in checked_too:
             _check_file(path, array, offset, expected["crc32"])
         if name == "image_offsets" and (array[0] != 0 or (np.diff(array) <= 0).any()):
             raise ValueError(f"{path}: crop offsets do not start at 0 and increase")
@@ -379,19 +410,30 @@ def _map_npy(path: Path) -> tuple[np.ndarray, int]:
 
 
 def _check_file(path: Path, array: np.ndarray, offset: int, crc32: str) -> None:
-    """The CRC-32 (and, for floats, finiteness) of a memory-mapped array's bytes, read from
-    its file (data at ``offset``) in :data:`CHUNK_BYTES` pieces (the map is not touched)."""
-    crc, left, finite = 0, array.nbytes, True
+    """:func:`_check_bytes` of a memory-mapped array's bytes read from its file (data at
+    ``offset``) in :data:`CHUNK_BYTES` pieces (the map is not touched)."""
+    def chunks():
+        left = array.nbytes
+        with open(path, "rb") as f:
+            f.seek(offset)
+            while left:
+                chunk = f.read(min(CHUNK_BYTES, left))
+                if not chunk:
+                    raise ValueError(f"{path}: truncated")
+                left -= len(chunk)
+                yield chunk
+    _check_bytes(path, array, chunks(), crc32)
+
+
+def _check_bytes(path: Path, array: np.ndarray, chunks: Iterable, crc32: str) -> None:
+    """The CRC-32 (and, for floats, finiteness) of ``array``'s bytes given in ``chunks``
+    (buffers) against ``crc32``; ValueError naming ``path``."""
+    crc, finite = 0, True
     dtype = array.dtype if array.dtype.kind == "f" else None
-    with open(path, "rb") as f:
-        f.seek(offset)
-        while left:
-            chunk = f.read(min(CHUNK_BYTES, left))
-            if not chunk:
-                raise ValueError(f"{path}: truncated")
-            crc, left = zlib.crc32(chunk, crc), left - len(chunk)
-            if dtype is not None:
-                finite = finite and bool(np.isfinite(np.frombuffer(chunk, dtype)).all())
+    for chunk in chunks:
+        crc = zlib.crc32(chunk, crc)
+        if dtype is not None:
+            finite = finite and bool(np.isfinite(np.frombuffer(chunk, dtype)).all())
     if f"{crc & 0xFFFFFFFF:08x}" != crc32:
         raise ValueError(f"{path}: checksum mismatch (the file was changed or damaged)")
     if not finite:

@@ -100,7 +100,7 @@ class CodebookDatabase:
         return {i: entry for i in self.ids() if isinstance(entry := self._entry(i), str)}
 
     def open(self, object_id: str, weights_id: str | None = None,
-             full_check: bool = False) -> Codebook:
+             full_check: bool = False, defer_checks: bool = False) -> Codebook:
         """The live codebook of ``object_id`` (see :func:`~ove6d.codebook.load_codebook`)."""
         self._check_root()
         for _ in range(OPEN_RETRIES):
@@ -110,7 +110,7 @@ class CodebookDatabase:
                 raise ValueError(f"unknown object id {object_id!r} in {self.root}; the database "
                                  f"has {known}")
             try:
-                return load_codebook(folder, weights_id, full_check)
+                return load_codebook(folder, weights_id, full_check, defer_checks)
             except FileNotFoundError:  # a writer deleted this version after we resolved it
                 if self.version(object_id) == folder:  # not a writer's replacement: gone
                     raise

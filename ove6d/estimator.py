@@ -36,7 +36,7 @@ import numpy as np
 import torch
 
 from ove6d.camera import Camera, crop_image
-from ove6d.codebook import Codebook, dequantize_crops
+from ove6d.codebook import Codebook, dequantize_crops, verify_deferred
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.config import check_fields, check_range
 from ove6d.descriptors import histogram_descriptor
@@ -292,7 +292,7 @@ class PoseEstimator:
         """
         depth = _check_depth(depth_m, camera)
         masks = [_check_mask(mask, camera, object_id) for object_id, mask in targets]
-        codebooks = [self.codebook(object_id) for object_id, _ in targets]
+        codebooks = [self._queried(object_id) for object_id, _ in targets]
         results: list[PoseEstimate | None] = [None] * len(targets)
         crops: list[tuple[int, Crop, float]] = []
         for i, (codebook, mask) in enumerate(zip(codebooks, masks)):
@@ -349,7 +349,7 @@ class PoseEstimator:
         similarity = np.full(len(targets), -1.0, dtype=np.float32)
         crops = []
         for i, (object_id, mask) in enumerate(targets):
-            codebook = self.codebook(object_id)
+            codebook = self._queried(object_id)
             _, _, crop = self._preprocess(depth, _check_mask(mask, camera, object_id), camera,
                                           codebook)
             if crop is not None:
@@ -408,13 +408,22 @@ class PoseEstimator:
         return tuple(self._renderer_ids) if self._renderer is not None else ()
 
     def codebook(self, object_id: str) -> Codebook:
-        """The codebook of ``object_id`` (opened from the database on first use)."""
+        """The codebook of ``object_id`` (opened from the database on first use; the checksums
+        of what every query reads are checked on its first query, see
+        :func:`~ove6d.codebook.verify_deferred`)."""
         if object_id not in self._codebooks:
             if self._database is None:
                 raise ValueError(f"unknown object id {object_id!r}; known: {sorted(self._codebooks)}")
             self._codebooks[object_id] = self._check_codebook(
-                self._database.open(object_id, self.weights_id))
+                self._database.open(object_id, self.weights_id, defer_checks=True))
         return self._codebooks[object_id]
+
+    def _queried(self, object_id: str) -> Codebook:
+        """:meth:`codebook`, its deferred checks done (once)."""
+        codebook = self.codebook(object_id)
+        if codebook.unchecked is not None:
+            codebook = self._codebooks[object_id] = verify_deferred(codebook)
+        return codebook
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -12,6 +12,7 @@ from ove6d.codebook import (
     load_codebook,
     quantize_crops,
     save_codebook,
+    verify_deferred,
 )
 from ove6d.network import build_network
 from ove6d.objects.library import make_object
@@ -149,6 +150,38 @@ def test_every_array_is_checked_against_its_checksum(tmp_path, network):
     np.save(folder / "embeddings.npy", embeddings)
     with pytest.raises(ValueError, match="embeddings.npy: checksum mismatch"):
         load_codebook(folder)
+
+
+def test_deferred_checks_open_a_changed_codebook_and_refuse_it_on_verification(tmp_path,
+                                                                              network):
+    folder = save_codebook(build_codebook(network, make_object("box", 3), views=10),
+                           tmp_path / "box")
+    assert verify_deferred(load_codebook(folder)).unchecked is None  # nothing was deferred
+    deferred = load_codebook(folder, defer_checks=True)
+    assert deferred.unchecked == folder
+    verified = verify_deferred(deferred)
+    assert verified.unchecked is None and np.array_equal(verified.embeddings, deferred.embeddings)
+    rotations = np.load(folder / "rotations.npy", mmap_mode="r+")
+    rotations[4, 1, 2] += 1e-6  # a flipped value in a memory-mapped array
+    rotations.flush()
+    del rotations
+    deferred = load_codebook(folder, defer_checks=True)  # opening reads no rotation
+    with pytest.raises(ValueError, match="rotations.npy: checksum mismatch"):
+        verify_deferred(deferred)
+    with pytest.raises(ValueError, match="rotations.npy: checksum mismatch"):
+        load_codebook(folder)
+    with pytest.raises(ValueError, match="rotations.npy: checksum mismatch"):
+        load_codebook(folder, full_check=True, defer_checks=True)  # a full check defers nothing
+
+
+def test_deferred_checks_refuse_non_finite_embeddings(tmp_path, network):
+    codebook = build_codebook(network, make_object("box", 3), views=10)
+    embeddings = codebook.embeddings.copy()
+    embeddings[2] = np.inf
+    folder = save_codebook(dataclasses.replace(codebook, embeddings=embeddings),
+                           tmp_path / "box")
+    with pytest.raises(ValueError, match="embeddings.npy: holds NaN or inf"):
+        verify_deferred(load_codebook(folder, defer_checks=True))
 
 
 def test_non_finite_arrays_are_refused_even_with_a_matching_checksum(tmp_path, network):

@@ -252,6 +252,27 @@ def test_codebooks_of_other_weights_are_refused(scene, tmp_path):
         PoseEstimator(network, {objects[0].name: db.open(objects[0].name)})
 
 
+@pytest.mark.parametrize("query", ["estimate_one", "retrieval_similarity"])
+def test_a_changed_database_codebook_opens_and_is_refused_on_its_first_query(scene, tmp_path,
+                                                                             query):
+    network, objects, _, renderer = scene
+    obj = objects[0]
+    db = CodebookDatabase(tmp_path / "db")
+    db.add(network, obj, views=20)
+    path = db.version(obj.name) / "embeddings.npy"
+    embeddings = np.load(path)
+    embeddings[3] = -embeddings[3]
+    np.save(path, embeddings)
+    _, depth, mask, _, _ = next(_queries(objects, renderer, seed=3))
+    calls = {"estimate_one": lambda e: e.estimate_one(depth, CAMERA, obj.name, mask),
+             "retrieval_similarity": lambda e: e.retrieval_similarity(depth, CAMERA,
+                                                                      [(obj.name, mask)])}
+    with PoseEstimator(network, db) as estimator:
+        estimator.prepare([obj.name])  # opening (and its renderer) defers the check
+        with pytest.raises(ValueError, match="embeddings.npy: checksum mismatch"):
+            calls[query](estimator)
+
+
 def _half_hidden(objects, seed, count=3):
     """Renders (obj, depth, mask, R, t) of each object about half hidden behind a board
     10 cm in front of it."""
