@@ -165,13 +165,29 @@ def crop_image(image: np.ndarray, center_uv: tuple[float, float], size_px: tuple
 
     Use nearest-neighbour interpolation for depth and masks (no mixed depths at edges).
     """
+    src = image.astype(np.uint8) if image.dtype == bool else image
+    out = cv2.warpAffine(src, _crop_affine(center_uv, size_px, out_size), (out_size, out_size),
+                         flags=interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return out.astype(bool) if image.dtype == bool else out
+
+
+def uncrop_image(crop: np.ndarray, center_uv: tuple[float, float], size_px: tuple[float, float],
+                 shape: tuple[int, int]) -> np.ndarray:
+    """A crop of :func:`crop_image`'s (``out_size × out_size``) back at the pixels of an image of
+    ``shape`` (H, W), nearest neighbour; 0 outside the crop. The inverse of :func:`crop_image`
+    up to resampling (a render with :meth:`Camera.crop`'s camera, read at full resolution)."""
+    return cv2.warpAffine(crop, _crop_affine(center_uv, size_px, crop.shape[0]),
+                          (shape[1], shape[0]), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def _crop_affine(center_uv: tuple[float, float], size_px: tuple[float, float], out_size: int
+                 ) -> np.ndarray:
+    """(2, 3) image → crop pixel map of :func:`crop_image` (and :meth:`Camera.crop`)."""
     sx, sy = out_size / size_px[0], out_size / size_px[1]
     centre = (out_size - 1) / 2
-    A = np.array([[sx, 0.0, centre - center_uv[0] * sx], [0.0, sy, centre - center_uv[1] * sy]])
-    src = image.astype(np.uint8) if image.dtype == bool else image
-    out = cv2.warpAffine(src, A, (out_size, out_size), flags=interpolation,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    return out.astype(bool) if image.dtype == bool else out
+    return np.array([[sx, 0.0, centre - center_uv[0] * sx],
+                     [0.0, sy, centre - center_uv[1] * sy]])
 
 
 def mujoco_camera_intrinsics(camera: Camera) -> dict[str, tuple[float, float]]:

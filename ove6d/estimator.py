@@ -35,7 +35,7 @@ from typing import Literal, get_args
 import numpy as np
 import torch
 
-from ove6d.camera import Camera, crop_image
+from ove6d.camera import Camera, crop_image, uncrop_image
 from ove6d.codebook import Codebook, dequantize_crops, verify_deferred
 from ove6d.codebook_db import CodebookDatabase
 from ove6d.config import check_fields, check_range
@@ -388,6 +388,39 @@ class PoseEstimator:
                 window, self._renderer_ids.index(codebook.object_id), estimate.R_obj2cam[None],
                 estimate.t_obj2cam_m[None], codebook.diameter_m, inlier_factor)[0]
         return agreement
+
+    def explained(self, depth_m: np.ndarray, camera: Camera,
+                  estimates: Sequence[PoseEstimate], inlier_factor: float) -> list[np.ndarray]:
+        """(H, W) bool per estimate: the pixels its posed object covers where the depth reading
+        lies within ``inlier_factor ×`` the diameter of the render, whatever mask they are in
+        (all False without a pose). The render is the hypotheses' (``render_size`` px around
+        the pose), read back at the image's pixels by nearest neighbour: what a mask that
+        missed part of its object leaves out.
+
+        Raises:
+            ValueError: as :meth:`estimate`; ``inlier_factor`` not in (0, 1].
+        """
+        if not 0 < inlier_factor <= 1:
+            raise ValueError(f"inlier_factor must be in (0, 1], got {inlier_factor}")
+        depth = _check_depth(depth_m, camera)
+        posed = {e.object_id for e in estimates if e.has_pose}
+        if posed:
+            self._ensure_renderer(posed)
+        found = [np.zeros(depth.shape, dtype=bool) for _ in estimates]
+        size = self.config.render_size
+        for estimate, pixels in zip(estimates, found):
+            if not estimate.has_pose:
+                continue
+            codebook = self.codebook(estimate.object_id)
+            window, center_uv, size_px = camera.object_crop(
+                estimate.t_obj2cam_m, codebook.diameter_m, size, self.config.render_margin)
+            render = self._renderer.render_depth_batch(
+                window, estimate.R_obj2cam[None], estimate.t_obj2cam_m[None],
+                self._renderer_ids.index(codebook.object_id))[0]
+            drawn = uncrop_image(render, center_uv, size_px, camera.shape)
+            pixels[...] = ((drawn > 0) & (depth > 0)
+                           & (np.abs(drawn - depth) <= inlier_factor * codebook.diameter_m))
+        return found
 
     def prepare(self, object_ids: Sequence[str]) -> None:
         """Open these codebooks and set up the hypothesis renderer (GL context included) now,

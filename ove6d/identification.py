@@ -28,6 +28,7 @@ poses as :mod:`ove6d.estimator`.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -42,6 +43,12 @@ _DIRECTIONS = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [1, -1, 0], 
                         [1, 0, -1], [0, 1, 1], [0, 1, -1], [1, 1, 1], [1, 1, -1], [1, -1, 1],
                         [-1, 1, 1]], dtype=np.float64)
 _DIRECTIONS /= np.linalg.norm(_DIRECTIONS, axis=1, keepdims=True)
+_GROW_ROUNDS = 3
+"""Rounds of growing the chosen masks, each with a new pose on the grown ones (a pose on a
+partial mask leans toward its part and explains only some of the rest)."""
+_GROW_MIN = 0.05
+"""A chosen mask grows (and its pose is estimated again) by at least this share of its pixels
+or not at all."""
 _TRIMMED_PERCENT = 2.0
 """Per side, the share of a mask's points its extent ignores (flying pixels at edges)."""
 
@@ -62,6 +69,11 @@ class IdentifyConfig:
                 "diameter of the object's pose"})
     refine_trials: bool = field(default=True, metadata={
         "help": "ICP from the selected hypothesis in every trial (sharper evidence)"})
+    grow_share: float = field(default=0.5, metadata={
+        "help": "a chosen mask takes the instances no other object has whose pixels the "
+                "object's pose explains (depth within inlier_factor × d of its render) for at "
+                "least this share, and the unlabelled pixels it explains; the pose is "
+                "estimated again there (a split object's third part; 1: off)"})
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -69,6 +81,7 @@ class IdentifyConfig:
             raise ValueError(f"IdentifyConfig.candidates must be >= 1, got {self.candidates}")
         check_range(self, "extent_slack", 0.0, None, low_open=True)
         check_range(self, "inlier_factor", 0.0, 1.0, low_open=True)
+        check_range(self, "grow_share", 0.0, 1.0, low_open=True)
 
 
 @dataclass(frozen=True)
@@ -77,12 +90,15 @@ class Identified:
 
     Attributes:
         object_id: the object asked for. instances: the labels of the mask chosen (one, or
-            two touching ones joined; empty: none fitted).
+            two touching ones joined, and the instances its pose explained; empty: none
+            fitted).
         estimate: the pose on that mask (status ``no_instance`` when no mask could be the
             object); its ``timings_ms`` add ``identify``, what ranking and the other tries
             cost, to its ``total``. tried: the masks the cascade ran on, as label tuples.
         similarity: the chosen mask's retrieval similarity (-1 without one).
         agreement: the chosen pair's strict agreement the pairing went by (0 without one).
+        unlabelled: (H, W) bool, the pixels of no instance the pose explained, which the mask
+            took too (None: none).
     """
 
     object_id: str
@@ -91,11 +107,12 @@ class Identified:
     tried: tuple[tuple[int, ...], ...] = ()
     similarity: float = -1.0
     agreement: float = 0.0
+    unlabelled: np.ndarray | None = None
 
     def mask(self, labels: np.ndarray) -> np.ndarray:
-        """(H, W) bool: the chosen instances' pixels in ``labels`` (all False without one)."""
-        return np.isin(labels, self.instances) if self.instances else np.zeros(
-            np.shape(labels), dtype=bool)
+        """(H, W) bool: the chosen mask, the instances' pixels in ``labels`` and the unlabelled
+        pixels taken (all False without one)."""
+        return _mask_of(labels, self.instances, self.unlabelled)
 
 
 def mask_extent_m(depth_m: np.ndarray, camera: Camera, mask: np.ndarray) -> float:
@@ -192,13 +209,28 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
             rest = {(o, m): tried for (o, m), tried in tries.items()
                     if o not in chosen and taken.isdisjoint(offered[m])}
             chosen.update(_assign(rest, offered))
-    again = [(o, m) for o, m in chosen.items()
+    final = {o: (offered[m], None) for o, m in chosen.items()}  # instances, unlabelled pixels
+    again = [o for o, m in chosen.items()
              if _differs_with_own_settings(tries[o, m][0], estimator.config, trial["icp"])]
-    if again:
-        final = estimator.estimate(depth, camera, [(object_ids[o], masks[m]) for o, m in again])
-        for (o, m), estimate in zip(again, final):
-            tries[o, m] = estimate, tries[o, m][1]
+    order = sorted(chosen, key=lambda o: -tries[o, chosen[o]][1])  # highest agreement first
+    for _ in range(_GROW_ROUNDS):
+        begin = time.perf_counter()
+        grown = _grown(estimator, depth, camera, labels, final,
+                       {o: tries[o, chosen[o]][0] for o in order}, config)
+        for o in chosen:
+            spent_ms[o] += 1e3 * (time.perf_counter() - begin) / len(chosen)
+        final.update(grown)
+        again = sorted(set(again) | set(grown))
+        if not again:
+            break
+        estimates = estimator.estimate(depth, camera, [
+            (object_ids[o], _mask_of(labels, *final[o])) for o in again])
+        for o, estimate in zip(again, estimates):
+            tries[o, chosen[o]] = estimate, tries[o, chosen[o]][1]
             spent_ms[o] += estimate.timings_ms.get("total", 0.0)
+        if not grown:
+            break
+        again = []
     answers = []
     for o, object_id in enumerate(object_ids):
         tried = tuple(offered[m] for oo, m in tries if oo == o)
@@ -213,9 +245,52 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
         estimate, agreement = tries[o, m]
         spent = estimate.timings_ms.get("total", 0.0)
         timings = {**estimate.timings_ms, "identify": spent_ms[o] - spent, "total": spent_ms[o]}
-        answers.append(Identified(object_id, offered[m], replace(estimate, timings_ms=timings),
-                                  tried, next(s for s, mm in ranked[o] if mm == m), agreement))
+        instances, unlabelled = final[o]
+        answers.append(Identified(object_id, instances, replace(estimate, timings_ms=timings),
+                                  tried, next(s for s, mm in ranked[o] if mm == m), agreement,
+                                  unlabelled))
     return answers
+
+
+def _grown(estimator: PoseEstimator, depth: np.ndarray, camera: Camera, labels: np.ndarray,
+           masks: dict[int, tuple[tuple[int, ...], np.ndarray | None]],
+           estimates: dict[int, PoseEstimate], config: IdentifyConfig
+           ) -> dict[int, tuple[tuple[int, ...], np.ndarray]]:
+    """Object → (instances, unlabelled pixels) of the masks that grow, of ``masks`` (object →
+    its instances and unlabelled pixels): each takes the instances of no mask whose pixels its
+    pose in ``estimates`` explains (:meth:`PoseEstimator.explained`) for at least
+    ``grow_share``, in the order of ``estimates`` (an instance to one object), and the pixels
+    of no instance it explains; a mask that would grow by less than :data:`_GROW_MIN` of its
+    pixels stays as it is."""
+    if config.grow_share >= 1.0 or not estimates:
+        return {}
+    explained = estimator.explained(depth, camera, list(estimates.values()),
+                                    config.inlier_factor)
+    taken = {k for instances, _ in masks.values() for k in instances}
+    sizes = np.bincount(labels.ravel(), minlength=int(labels.max(initial=0)) + 1)
+    grown = {}
+    for o, pixels in zip(estimates, explained):
+        instances, unlabelled = masks[o]
+        counts = np.bincount(labels[pixels], minlength=len(sizes))
+        extra = [int(k) for k in np.flatnonzero(counts[1:] >= config.grow_share * sizes[1:]) + 1
+                 if k not in taken]
+        more = pixels & (labels == 0)
+        if unlabelled is not None:
+            more &= ~unlabelled
+        before = sizes[list(instances)].sum() + (0 if unlabelled is None else unlabelled.sum())
+        if sizes[extra].sum() + more.sum() < _GROW_MIN * before:
+            continue
+        taken.update(extra)
+        grown[o] = (tuple(sorted((*instances, *extra))),
+                    more if unlabelled is None else unlabelled | more)
+    return grown
+
+
+def _mask_of(labels: np.ndarray, instances: tuple[int, ...], unlabelled: np.ndarray | None
+             ) -> np.ndarray:
+    """(H, W) bool: ``instances``' pixels of ``labels`` and the ``unlabelled`` ones."""
+    mask = np.isin(labels, instances)
+    return mask | unlabelled if unlabelled is not None else mask
 
 
 def _differs_with_own_settings(trial: PoseEstimate, own: EstimatorConfig, trial_icp: str
@@ -233,11 +308,25 @@ def _differs_with_own_settings(trial: PoseEstimate, own: EstimatorConfig, trial_
 def _assign(tries: dict[tuple[int, int], tuple[PoseEstimate, float]],
             offered: list[tuple[int, ...]]) -> dict[int, int]:
     """Object → offered mask, the pairs of highest agreement first, one object per instance
-    and one mask per object."""
+    and one mask per object; then two objects exchange their masks wherever both were tried
+    on the other's and the exchange agrees more in sum (two near-identical objects: the best
+    pair first can give each the other's mask)."""
     chosen: dict[int, int] = {}
     taken: set[int] = set()
     for (o, m), (estimate, _) in sorted(tries.items(), key=lambda item: -item[1][1]):
         if o not in chosen and taken.isdisjoint(offered[m]) and estimate.has_pose:
             chosen[o] = m
             taken.update(offered[m])
+
+    def agreement(o: int, m: int) -> float:
+        tried = tries.get((o, m))
+        return tried[1] if tried is not None and tried[0].has_pose else -np.inf
+
+    exchanged = True
+    while exchanged:
+        exchanged = False
+        for a, b in itertools.combinations(sorted(chosen), 2):
+            ma, mb = chosen[a], chosen[b]
+            if agreement(a, mb) + agreement(b, ma) > agreement(a, ma) + agreement(b, mb) + 1e-9:
+                chosen[a], chosen[b], exchanged = mb, ma, True
     return chosen

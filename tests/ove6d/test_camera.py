@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from ove6d.camera import Camera, crop_image, mujoco_camera_intrinsics
+from ove6d.camera import Camera, crop_image, mujoco_camera_intrinsics, uncrop_image
 
 
 def test_from_K_round_trip():
@@ -67,6 +67,19 @@ def test_crop_camera_matches_crop_image_geometry():
     expected = crop.project(point)[0]
     assert abs(cols.mean() - expected[0]) < 1.0
     assert abs(rows.mean() - expected[1]) < 1.0
+
+
+def test_uncrop_image_puts_a_crop_back_where_it_was_cut():
+    rng = np.random.default_rng(0)
+    image = rng.uniform(0.5, 1.0, (480, 640)).astype(np.float32)
+    center, size = (300.5, 200.5), (64.0, 64.0)  # pixel-aligned, no resampling
+    back = uncrop_image(crop_image(image, center, size, 64), center, size, image.shape)
+    np.testing.assert_array_equal(back[169:233, 269:333], image[169:233, 269:333])
+    assert not back[:169].any() and not back[233:].any() and not back[:, 333:].any()
+    coarse = uncrop_image(crop_image(image, center, (128.0, 128.0), 32), center, (128.0, 128.0),
+                          image.shape)  # 4x downsampled: each crop pixel covers 4 x 4 pixels
+    assert (coarse > 0).sum() == 128 * 128
+    assert np.isin(coarse[coarse > 0], image).all()
 
 
 def test_object_crop_normalises_apparent_size():

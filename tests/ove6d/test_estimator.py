@@ -56,6 +56,23 @@ def test_perfect_queries_are_recovered_within_a_tenth_of_the_diameter_with_icp(s
             assert ratios == sorted(ratios)
 
 
+def test_a_pose_explains_its_objects_pixels_and_no_others(scene):
+    network, objects, codebooks, renderer = scene
+    obj, depth, mask, R, t = next(_queries(objects, renderer, seed=5))
+    with PoseEstimator(network, codebooks, EstimatorConfig(icp="after")) as estimator:
+        estimate = estimator.estimate_one(depth, CAMERA, obj.name, mask)
+        assert estimate.ok
+        half = mask & (np.arange(mask.shape[1]) < np.nonzero(mask.any(axis=0))[0].mean())[None]
+        explained, none = estimator.explained(
+            depth, CAMERA, [estimate, PoseEstimate(obj.name, "no_valid_depth")], 0.05)
+        with pytest.raises(ValueError, match="inlier_factor"):
+            estimator.explained(depth, CAMERA, [estimate], 0.0)
+    assert (explained & mask).sum() > 0.9 * mask.sum()  # the whole object, not just a half
+    assert (explained & ~half).sum() > 0.4 * mask.sum()
+    assert not (explained & ~mask).sum() > 0.02 * mask.sum()  # nothing around it
+    assert not none.any()
+
+
 def test_location_refinement_beats_the_initial_location(scene):
     network, objects, codebooks, renderer = scene
     initial, refined = [], []

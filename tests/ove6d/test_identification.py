@@ -134,9 +134,48 @@ def test_an_object_split_in_two_instances_gets_both_when_joining(touching, join)
     split[box & (np.arange(box.shape[1]) > middle)[None]] = 2  # the box's right half
     with PoseEstimator(network, codebooks) as estimator:
         found = identify(estimator, frame.depth_m, CAMERA, split, [objects[1].name],
-                         IdentifyConfig(join_touching=join))[0]
+                         IdentifyConfig(join_touching=join, grow_share=1.0))[0]
     if join:
         assert found.instances == (1, 2) and found.estimate.ok
         np.testing.assert_array_equal(found.mask(split), box)
     else:
         assert len(found.instances) == 1 and found.agreement < 0.8
+
+
+def _stripes(mask, cuts):
+    """``mask`` cut in vertical stripes labelled 1, 2, ... left to right at ``cuts``, fractions
+    of its width."""
+    columns = np.nonzero(mask.any(axis=0))[0]
+    edges = columns.min() + np.asarray(cuts) * (columns.max() + 1 - columns.min())
+    stripe = np.digitize(np.arange(mask.shape[1]), edges) + 1
+    return np.where(mask, stripe[None], 0).astype(np.int32)
+
+
+@pytest.mark.parametrize("grow_share", [0.5, 1.0])
+def test_an_object_split_in_three_takes_the_third_instance_its_pose_explains(touching,
+                                                                             grow_share):
+    network, objects, codebooks, frame = touching
+    box = frame.mask(1)
+    split = np.where(frame.labels == 1, 4, _stripes(box, [0.45, 0.85]))  # the bottle: 4
+    with PoseEstimator(network, codebooks) as estimator:
+        found = identify(estimator, frame.depth_m, CAMERA, split, [objects[1].name],
+                         IdentifyConfig(grow_share=grow_share))[0]
+    if grow_share < 1:
+        assert found.instances == (1, 2, 3) and found.estimate.ok  # not the bottle's 4
+        np.testing.assert_array_equal(found.mask(split), box)
+    else:  # pairs only: a part of the box left out
+        assert len(found.instances) == 2 and found.mask(split).sum() < 0.95 * box.sum()
+
+
+def test_unlabelled_pixels_the_pose_explains_join_the_mask_and_a_neighbour_does_not(touching):
+    network, objects, codebooks, frame = touching
+    box = frame.mask(1)
+    stripes = _stripes(box, [0.85])  # its last 15 % in no instance
+    labels = np.where(frame.labels == 1, 2, np.where(stripes == 2, 0, (stripes > 0).astype(int)))
+    with PoseEstimator(network, codebooks) as estimator:
+        found = identify(estimator, frame.depth_m, CAMERA, labels, [objects[1].name])[0]
+    assert found.instances == (1,) and found.estimate.ok  # the bottle's instance stays out
+    assert found.unlabelled is not None
+    assert found.unlabelled.sum() > 0.5 * (stripes == 2).sum()  # the render's edge is coarse
+    assert not (found.unlabelled & ~box).any()
+    assert (found.mask(labels) & box).sum() > 0.93 * box.sum()

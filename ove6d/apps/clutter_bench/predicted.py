@@ -65,13 +65,14 @@ class PredictedMasks:
         answers: dict[str, list[PoseEstimate]] = {}
         if self.config.identity == "overlap":
             by, chosen = "overlap", [(r,) if r else () for r in right]
+            masks = [np.isin(labels, c) for c in chosen]
         else:
             by = next(m for m in self.config.methods if m not in PEERS)
             found = identify(estimators[by], frame.depth_m, frame.camera, labels, names,
                              self.config.identify)
             chosen = [a.instances for a in found]
+            masks = [a.mask(labels) for a in found]
             answers[by] = [a.estimate for a in found]
-        masks = [np.isin(labels, c) for c in chosen]
         rows = [{"scene": frame.scene_id, "im_id": frame.im_id, "object": t.name,
                  "visible_fraction": t.visible, "identified_by": by, "instances": list(c),
                  "right_instance": r,
