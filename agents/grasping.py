@@ -25,11 +25,13 @@ from envs.gripper import (
     closing_directions,
     footprint_widths,
     pad_band,
+    planar_outline,
 )
 from envs.scene import posed_hull_points
 
 PALM_HALF_SIZE_M = np.array([0.025, 0.08, 0.015])
 FINGER_CLEARANCE_M = 0.004
+SLIDE_STEPS = 5
 
 
 @dataclass(frozen=True)
@@ -56,7 +58,8 @@ def obstacle_points(meshes: Sequence[trimesh.Trimesh], R_obj2table: np.ndarray,
 def plan_top_down_grasp(mesh: trimesh.Trimesh, R_obj2table: np.ndarray,
                         t_obj2table_m: np.ndarray, obstacles: np.ndarray | None = None,
                         opening_m: float = MAX_OPENING_M, depth_m: float = 0.03,
-                        angles: int = 180) -> TopDownGrasp | None:
+                        angles: int = 180, preshape_margin_m: float | None = None,
+                        slide_step_m: float = 0.0) -> TopDownGrasp | None:
     """The best top-down grasp of the posed object, or None when it fits no direction.
 
     Args:
@@ -64,33 +67,85 @@ def plan_top_down_grasp(mesh: trimesh.Trimesh, R_obj2table: np.ndarray,
         opening_m: finger gap while descending; the object must be narrower by a clearance.
         depth_m: how far below the object's top the pad centres go (less for flat objects:
             the pads stay ``envs.gripper.TABLE_CLEARANCE_M`` above the table).
+        preshape_margin_m: when given, the fingers descend opened to the object's width in
+            each direction plus this (at most ``opening_m``), and each direction's sweep is
+            checked at its own gap (:func:`preshaped_opening`): a narrow side is not
+            refused for obstacles only a fully open hand would meet.
+        slide_step_m: when positive, the pads may also close up to :data:`SLIDE_STEPS` such
+            steps either way along the fingers from the footprint's middle (a long object
+            grasped where its neighbours leave room), on the slice of the object they cover;
+            among grasps as clear, the least moved wins.
     """
     z, band = pad_band(posed_hull_points(mesh, R_obj2table, t_obj2table_m), depth_m)
     phi, d, n = closing_directions(angles)
     widths, centres = footprint_widths(band, d, n)  # of what the pads can touch
+    offsets = np.zeros(angles)
+    if slide_step_m:  # the same directions with the pads moved along the object
+        outline = planar_outline(band)
+        slides = [_slid(outline, d, n, k * slide_step_m) for k in range(1, SLIDE_STEPS + 1)
+                  for k in (k, -k)]
+        widths = np.concatenate([widths, *(w for w, _, _ in slides)])
+        centres = np.concatenate([centres, *(c for _, c, _ in slides)])
+        offsets = np.concatenate([offsets, *(o for _, _, o in slides)])
+        phi, d, n = (np.tile(a, (1 + len(slides),) + (1,) * (a.ndim - 1)) for a in (phi, d, n))
     fits = widths <= opening_m - 2 * FINGER_CLEARANCE_M
     if not fits.any():
         return None
-    collisions = np.zeros(angles, dtype=int)
+    openings = (np.full(len(widths), opening_m) if preshape_margin_m is None
+                else preshaped_opening(widths, preshape_margin_m, opening_m))
+    collisions = np.zeros(len(widths), dtype=int)
     if obstacles is not None and len(obstacles):
         collisions = _swept_collisions(np.asarray(obstacles, dtype=np.float64), centres, d, n, z,
-                                       opening_m)
-    order = np.lexsort((widths, collisions, ~fits))
+                                       openings)
+    order = np.lexsort((widths, np.abs(offsets), collisions, ~fits))
     best = int(order[0])
     yaw = float(np.angle(np.exp(1j * (phi[best] - np.pi / 2))))  # wrist y axis along d
     return TopDownGrasp(np.array([*centres[best], z]), yaw, float(widths[best]),
                         int(collisions[best]))
 
 
+def _slid(outline: np.ndarray, d: np.ndarray, n: np.ndarray, offset_m: float
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per closing direction (``d`` across, ``n`` along the fingers, (A, 2) each), the pads
+    moved ``offset_m`` along ``n`` from the middle of the convex ``outline`` (V, 2): the
+    width across the fingers of the outline's slice the pads cover there, the grasp centre
+    and the offset, ``(widths (A,), centres (A, 2), offsets (A,))``. A slice the pads would
+    not fully cover (past the object's end) gets an infinite width."""
+    u, v = outline @ d.T, outline @ n.T  # (V, A)
+    middle = (v.max(axis=0) + v.min(axis=0)) / 2 + offset_m
+    lo, hi = middle - PAD_HALF_SIZE_M[0], middle + PAD_HALF_SIZE_M[0]
+    inside = (v >= lo) & (v <= hi)
+    u_in = [np.where(inside, u, np.inf).min(axis=0), np.where(inside, u, -np.inf).max(axis=0)]
+    u_next, v_next = np.roll(u, -1, axis=0), np.roll(v, -1, axis=0)
+    for line in (lo, hi):  # where the outline's edges cross the slice's two sides
+        crossing = (v - line) * (v_next - line) < 0
+        share = np.divide(line - v, v_next - v, out=np.zeros_like(v), where=crossing)
+        at = u + share * (u_next - u)
+        u_in = [np.minimum(u_in[0], np.where(crossing, at, np.inf).min(axis=0)),
+                np.maximum(u_in[1], np.where(crossing, at, -np.inf).max(axis=0))]
+    covered = (lo >= v.min(axis=0)) & (hi <= v.max(axis=0))  # then the slice is not empty
+    widths, across = np.full(len(d), np.inf), np.zeros(len(d))
+    widths[covered] = u_in[1][covered] - u_in[0][covered]
+    across[covered] = (u_in[1][covered] + u_in[0][covered]) / 2
+    return widths, d * across[:, None] + n * middle[:, None], np.full(len(d), offset_m)
+
+
+def preshaped_opening(width_m: np.ndarray | float, margin_m: float,
+                      opening_m: float = MAX_OPENING_M) -> np.ndarray:
+    """The finger gap a hand pre-opened to an object of ``width_m`` descends with: the width
+    plus ``margin_m``, at most ``opening_m``."""
+    return np.minimum(np.asarray(width_m, dtype=np.float64) + margin_m, opening_m)
+
+
 def _swept_collisions(obstacles: np.ndarray, centres: np.ndarray, d: np.ndarray, n: np.ndarray,
-                      z: float, opening_m: float) -> np.ndarray:
-    """Obstacle points (per direction) inside the open pads' or the palm's path from above
-    the object down to the grasp height."""
+                      z: float, openings_m: np.ndarray) -> np.ndarray:
+    """Obstacle points (per direction) inside the open pads' (gap ``openings_m`` (A,)) or the
+    palm's path from above the object down to the grasp height."""
     rel = obstacles[None, :, :2] - centres[:, None, :]  # (A, P, 2)
     u = np.einsum("apk,ak->ap", rel, d)  # across the fingers
     v = np.einsum("apk,ak->ap", rel, n)
     h = obstacles[None, :, 2]
-    pad_y = opening_m / 2 + PAD_HALF_SIZE_M[1]
+    pad_y = openings_m[:, None] / 2 + PAD_HALF_SIZE_M[1]
     in_pads = ((np.abs(np.abs(u) - pad_y) <= PAD_HALF_SIZE_M[1] + FINGER_CLEARANCE_M)
                & (np.abs(v) <= PAD_HALF_SIZE_M[0] + FINGER_CLEARANCE_M)
                & (h >= z - PAD_HALF_SIZE_M[2]))

@@ -9,7 +9,12 @@ import gymnasium as gym
 import numpy as np
 import trimesh
 
-from agents.grasping import TopDownGrasp, obstacle_points, plan_top_down_grasp
+from agents.grasping import (
+    TopDownGrasp,
+    obstacle_points,
+    plan_top_down_grasp,
+    preshaped_opening,
+)
 from envs.grasp_v0 import grasp_action
 from envs.gripper import FINGER_TRAVEL_M, MAX_OPENING_M, PAD_OFFSET_M
 from envs.pick_v0 import MAX_STEP_M, MAX_YAW_STEP_RAD
@@ -19,14 +24,17 @@ from ove6d.transforms import matrix_from_quat_wxyz
 
 def grasp_from_observation(observation: dict, mesh: trimesh.Trimesh,
                            obstacles: np.ndarray | None = None,
-                           opening_m: float = MAX_OPENING_M) -> TopDownGrasp | None:
+                           opening_m: float = MAX_OPENING_M,
+                           preshape_margin_m: float | None = None,
+                           slide_step_m: float = 0.0) -> TopDownGrasp | None:
     """Plan a top-down grasp for the target at the pose the observation reports; None when it
     fits no direction or the observation flags the pose invalid (``pose_valid`` 0)."""
     if float(np.asarray(observation.get("pose_valid", [1.0]))[0]) < 0.5:
         return None
     pose = np.asarray(observation["target_pose"], dtype=np.float64)
     return plan_top_down_grasp(mesh, matrix_from_quat_wxyz(pose[3:]), pose[:3], obstacles,
-                               opening_m)
+                               opening_m, preshape_margin_m=preshape_margin_m,
+                               slide_step_m=slide_step_m)
 
 
 def ground_truth_obstacles(env: gym.Env, info: dict) -> np.ndarray:
@@ -61,11 +69,14 @@ def episode_inputs(env: gym.Env, info: dict) -> tuple[trimesh.Trimesh, np.ndarra
 class ScriptedGraspPolicy:
     """For ``OVE6D/ClutterGrasp-v0``: one planned grasp (the table centre if none fits)."""
 
+    SLIDE_STEP_M = 0.01
+
     def reset(self, mesh: trimesh.Trimesh, obstacles: np.ndarray | None = None) -> None:
         self.mesh, self.obstacles = mesh, obstacles
 
     def __call__(self, observation: dict) -> np.ndarray:
-        grasp = grasp_from_observation(observation, self.mesh, self.obstacles)
+        grasp = grasp_from_observation(observation, self.mesh, self.obstacles,
+                                       slide_step_m=self.SLIDE_STEP_M)
         if grasp is None:
             return grasp_action(np.array([0.0, 0.0, 0.05]), 0.0)
         return grasp_action(grasp.position_m, grasp.yaw_rad)
@@ -76,13 +87,15 @@ class ScriptedPickPolicy:
     above it, down, close, up.
 
     The grasp is planned once, at the first step of an episode, for fingers pre-opened to the
-    object's width plus ``PRESHAPE_MARGIN_M`` (a narrower path through the clutter)."""
+    object's width plus ``PRESHAPE_MARGIN_M`` in each closing direction (a narrower path
+    through the clutter; the sweep of each direction checked at its own gap)."""
 
     APPROACH_M = 0.12
     SAFE_Z_M = 0.45
     LIFT_M = 0.25
     CLOSE_STEPS = 12
     PRESHAPE_MARGIN_M = 0.03
+    SLIDE_STEP_M = 0.01
     MAX_DESCENT_STEPS = 30  # blocked on the way down (clutter): close where the fingers are
 
     def reset(self, mesh: trimesh.Trimesh, obstacles: np.ndarray | None = None) -> None:
@@ -91,15 +104,14 @@ class ScriptedPickPolicy:
         self.phase, self.closing, self.open_command, self.descent = "over", 0, -1.0, 0
 
     def _plan(self, observation: dict) -> None:
-        wide = grasp_from_observation(observation, self.mesh, self.obstacles)
-        if wide is None:
+        self.grasp = grasp_from_observation(observation, self.mesh, self.obstacles,
+                                            preshape_margin_m=self.PRESHAPE_MARGIN_M,
+                                            slide_step_m=self.SLIDE_STEP_M)
+        if self.grasp is None:
             return
-        opening = min(wide.width_m + self.PRESHAPE_MARGIN_M, MAX_OPENING_M)
-        narrow = grasp_from_observation(observation, self.mesh, self.obstacles, opening)
-        self.grasp = narrow if narrow is not None else wide
-        if narrow is not None:  # finger command giving that gap (0 open ... 1 closed)
-            closing = (MAX_OPENING_M - opening) / 2 / FINGER_TRAVEL_M
-            self.open_command = 2.0 * closing - 1.0
+        opening = float(preshaped_opening(self.grasp.width_m, self.PRESHAPE_MARGIN_M))
+        closing = (MAX_OPENING_M - opening) / 2 / FINGER_TRAVEL_M  # 0 open ... 1 closed
+        self.open_command = 2.0 * closing - 1.0
 
     def __call__(self, observation: dict) -> np.ndarray:
         if self.grasp is None:

@@ -45,3 +45,42 @@ def test_an_obstacle_beside_the_narrow_grasp_turns_the_grasp():
     obstacles = obstacle_points([wall], np.eye(3)[None], np.zeros((1, 3)))
     blocked = plan_top_down_grasp(cube, R, t, obstacles)
     assert blocked.collisions == 0 and abs(blocked.width_m - 0.06) < 2e-3  # across x instead
+
+
+def _walls(*centres_xy, extents=(0.03, 0.03, 0.12)):
+    """Surface points of upright posts standing at ``centres_xy`` (table frame)."""
+    posts = [trimesh.creation.box(extents=extents) for _ in centres_xy]
+    t = np.array([[x, y, extents[2] / 2] for x, y in centres_xy])
+    return obstacle_points(posts, np.repeat(np.eye(3)[None], len(posts), axis=0), t)
+
+
+def test_the_pads_slide_along_a_long_object_to_where_its_neighbours_leave_room():
+    R, t = _upright(xy=(0.0, 0.0))  # BOX: 16 cm along x, 5 cm across y
+    posts = _walls((0.0, 0.06), (0.0, -0.06))  # beside its middle, in the fingers' way
+    central = plan_top_down_grasp(BOX, R, t, posts)
+    assert central.collisions > 0
+    slid = plan_top_down_grasp(BOX, R, t, posts, slide_step_m=0.01)
+    assert slid.collisions == 0 and abs(slid.width_m - 0.05) < 2e-3  # still across y
+    assert 0.02 <= abs(slid.position_m[0]) <= 0.05 + 1e-9  # moved along x, pads on the box
+    assert abs(slid.position_m[1]) < 1e-3
+    free = plan_top_down_grasp(BOX, R, t, slide_step_m=0.01)  # nothing in the way: the middle
+    np.testing.assert_allclose(free.position_m[:2], t[:2], atol=1e-3)
+
+
+def test_a_short_object_is_not_grasped_past_its_ends():
+    cube = trimesh.creation.box(extents=[0.03, 0.05, 0.08])  # pads (2.4 cm) barely fit along x
+    R, t = _upright(xy=(0.0, 0.0))
+    posts = _walls((0.0, 0.075), (0.0, -0.075), (0.075, 0.0), (-0.075, 0.0))
+    grasp = plan_top_down_grasp(cube, R, t, posts, slide_step_m=0.01)
+    assert abs(grasp.position_m[0]) < 1e-3 and abs(grasp.position_m[1]) < 1e-3
+
+
+def test_a_preshaped_hand_checks_each_side_at_its_own_opening():
+    cube = trimesh.creation.box(extents=[0.06, 0.04, 0.08])  # narrow across y
+    R, t = _upright(xy=(0.0, 0.0))
+    posts = _walls((0.0, 0.07), (0.0, -0.07), extents=(0.03, 0.03, 0.08))  # under the palm,
+    # in a fully open pad's path (6 cm out), not in a pre-opened one's (3 cm out)
+    wide_open = plan_top_down_grasp(cube, R, t, posts)
+    assert abs(wide_open.width_m - 0.06) < 2e-3  # turned to the wide side to miss them
+    preshaped = plan_top_down_grasp(cube, R, t, posts, preshape_margin_m=0.02)
+    assert preshaped.collisions == 0 and abs(preshaped.width_m - 0.04) < 2e-3
