@@ -174,24 +174,17 @@ def test_deferred_checks_open_a_changed_codebook_and_refuse_it_on_verification(t
         load_codebook(folder, full_check=True, defer_checks=True)  # a full check defers nothing
 
 
-def test_deferred_checks_refuse_non_finite_embeddings(tmp_path, network):
+@pytest.mark.parametrize("defer_checks", [False, True])
+def test_non_finite_arrays_are_refused_even_with_a_matching_checksum(tmp_path, network,
+                                                                     defer_checks):
     codebook = build_codebook(network, make_object("box", 3), views=10)
     embeddings = codebook.embeddings.copy()
-    embeddings[2] = np.inf
+    embeddings[2] = np.inf if defer_checks else np.nan
     folder = save_codebook(dataclasses.replace(codebook, embeddings=embeddings),
                            tmp_path / "box")
+    # refused at opening, or (deferred) on verification
     with pytest.raises(ValueError, match="embeddings.npy: holds NaN or inf"):
-        verify_deferred(load_codebook(folder, defer_checks=True))
-
-
-def test_non_finite_arrays_are_refused_even_with_a_matching_checksum(tmp_path, network):
-    codebook = build_codebook(network, make_object("box", 3), views=10)
-    embeddings = codebook.embeddings.copy()
-    embeddings[2] = np.nan
-    folder = save_codebook(dataclasses.replace(codebook, embeddings=embeddings),
-                           tmp_path / "box")
-    with pytest.raises(ValueError, match="embeddings.npy: holds NaN"):
-        load_codebook(folder)
+        verify_deferred(load_codebook(folder, defer_checks=defer_checks))
 
 
 @pytest.mark.parametrize("text", ["", "{}", "[1, 2]", '{"format": 3}', "{bad json"])
