@@ -13,8 +13,13 @@ the ``candidates`` most similar ones, with ICP from its selected hypothesis
 (``refine_trials``). Objects and masks are then paired by a strict agreement, the share of
 the mask's depth explained within ``inlier_factor`` × the diameter
 (:meth:`PoseEstimator.agreements`; the estimate's own score allows 0.1 × d, which two cans of
-nearly one size both meet), the best pairs first, each instance to one object; an object whose
-tried masks all went to others tries its next candidates. The trials run in one batch,
+nearly one size both meet), the best pairs first, each instance to one object, then two
+objects exchange their masks where that agrees more in sum; an object whose tried masks all
+went to others tries its next candidates. A chosen mask then grows by what its pose explains
+(:meth:`PoseEstimator.explained`): the instances no other object holds whose pixels the pose
+explains for at least ``grow_share``, and the unlabelled pixels it explains (a split object's
+third part, a missed edge), the pose estimated again on the grown mask, up to
+:data:`_GROW_ROUNDS` rounds. The trials run in one batch,
 without the extra hypotheses and ICP starts the cascade tries when none fits (those are for
 the winner; a wrong object is exactly the case where none fits); a chosen pair runs once
 more with the estimator's own settings where those could answer otherwise (another ICP mode,
