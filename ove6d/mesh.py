@@ -23,6 +23,8 @@ UNIT_SCALE_TO_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
 MIN_DIAMETER_M = 0.005
 MAX_DIAMETER_M = 5.0
+MAX_COORDINATE_M = 1000.0
+"""Vertices farther from the origin (after unit conversion) are refused as they load."""
 DIAMETER_EXACT_MAX = 4096
 MAX_FACES = 5_000_000
 MAX_FILE_BYTES = 1 << 30
@@ -226,9 +228,14 @@ def load_mesh(path: str | Path, units: str = "m", center: bool = True) -> trimes
         raise ValueError(f"{path}: faces index vertices that do not exist (a damaged file)")
     if len(faces) > MAX_FACES:
         raise ValueError(f"{path}: {len(faces)} faces, more than {MAX_FACES}; simplify the mesh")
+    vertices_m = np.asarray(loaded.vertices, dtype=np.float64) * UNIT_SCALE_TO_M[units]
+    farthest_m = float(np.abs(vertices_m).max(initial=0.0))
+    if farthest_m > MAX_COORDINATE_M:  # before trimesh's vertex merging overflows on them
+        raise ValueError(f"{path}: vertex coordinates reach {farthest_m:.4g} m after unit "
+                         f"conversion, more than {MAX_COORDINATE_M:g} m from the origin; check "
+                         f"the units option (m, cm, mm)")
     try:
-        mesh = trimesh.Trimesh(np.asarray(loaded.vertices, dtype=np.float64)
-                               * UNIT_SCALE_TO_M[units], faces, process=True)
+        mesh = trimesh.Trimesh(vertices_m, faces, process=True)
     except Exception as exc:  # trimesh's processing of absurd coordinates (overflows)
         raise ValueError(f"{path}: could not process the mesh ({exc!r})") from exc
     validate_mesh(mesh, str(path))

@@ -1,3 +1,5 @@
+import warnings
+
 import numpy as np
 import pytest
 import trimesh
@@ -92,6 +94,17 @@ def test_absurd_size_points_at_units(tmp_path):
     with pytest.raises(ValueError, match="units"):
         load_mesh(path, units="m")  # 80 m wide: wrong units
     assert load_mesh(path, units="mm").extents.max() == pytest.approx(0.08)
+
+
+def test_coordinates_far_from_the_origin_are_refused_before_processing(tmp_path):
+    path = tmp_path / "far_box.obj"
+    box = trimesh.creation.box(extents=[0.08, 0.05, 0.03])
+    box.apply_translation([1e30, 0.0, 0.0])  # finite, but vertex merging would overflow
+    box.export(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # refused by our check, not after a numpy warning
+        with pytest.raises(ValueError, match="from the origin; check the units"):
+            load_mesh(path, units="mm")
 
 
 def test_bad_arguments(tmp_path):
