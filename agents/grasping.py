@@ -81,13 +81,12 @@ def plan_top_down_grasp(mesh: trimesh.Trimesh, R_obj2table: np.ndarray,
     widths, centres = footprint_widths(band, d, n)  # of what the pads can touch
     offsets = np.zeros(angles)
     if slide_step_m:  # the same directions with the pads moved along the object
-        outline = planar_outline(band)
-        slides = [_slid(outline, d, n, k * slide_step_m) for k in range(1, SLIDE_STEPS + 1)
-                  for k in (k, -k)]
-        widths = np.concatenate([widths, *(w for w, _, _ in slides)])
-        centres = np.concatenate([centres, *(c for _, c, _ in slides)])
-        offsets = np.concatenate([offsets, *(o for _, _, o in slides)])
-        phi, d, n = (np.tile(a, (1 + len(slides),) + (1,) * (a.ndim - 1)) for a in (phi, d, n))
+        steps = [k * slide_step_m for k in range(1, SLIDE_STEPS + 1) for k in (k, -k)]
+        slid_widths, slid_centres = _slid(planar_outline(band), d, n, steps)
+        widths = np.concatenate([widths, *slid_widths])
+        centres = np.concatenate([centres, *slid_centres])
+        offsets = np.concatenate([offsets, np.repeat(steps, angles)])
+        phi, d, n = (np.tile(a, (1 + len(steps),) + (1,) * (a.ndim - 1)) for a in (phi, d, n))
     fits = widths <= opening_m - 2 * FINGER_CLEARANCE_M
     if not fits.any():
         return None
@@ -104,30 +103,35 @@ def plan_top_down_grasp(mesh: trimesh.Trimesh, R_obj2table: np.ndarray,
                         int(collisions[best]))
 
 
-def _slid(outline: np.ndarray, d: np.ndarray, n: np.ndarray, offset_m: float
-          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per closing direction (``d`` across, ``n`` along the fingers, (A, 2) each), the pads
-    moved ``offset_m`` along ``n`` from the middle of the convex ``outline`` (V, 2): the
-    width across the fingers of the outline's slice the pads cover there, the grasp centre
-    and the offset, ``(widths (A,), centres (A, 2), offsets (A,))``. A slice the pads would
+def _slid(outline: np.ndarray, d: np.ndarray, n: np.ndarray, offsets_m: Sequence[float]
+          ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per offset of ``offsets_m`` and closing direction (``d`` across, ``n`` along the
+    fingers, (A, 2) each), the pads moved that far along ``n`` from the middle of the convex
+    ``outline`` (V, 2): the width across the fingers of the outline's slice the pads cover
+    there and the grasp centre, ``(widths [(A,)], centres [(A, 2)])``. A slice the pads would
     not fully cover (past the object's end) gets an infinite width."""
-    u, v = outline @ d.T, outline @ n.T  # (V, A)
-    middle = (v.max(axis=0) + v.min(axis=0)) / 2 + offset_m
-    lo, hi = middle - PAD_HALF_SIZE_M[0], middle + PAD_HALF_SIZE_M[0]
-    inside = (v >= lo) & (v <= hi)
-    u_in = [np.where(inside, u, np.inf).min(axis=0), np.where(inside, u, -np.inf).max(axis=0)]
+    u, v = outline @ d.T, outline @ n.T  # (V, A), the same for every offset
     u_next, v_next = np.roll(u, -1, axis=0), np.roll(v, -1, axis=0)
-    for line in (lo, hi):  # where the outline's edges cross the slice's two sides
-        crossing = (v - line) * (v_next - line) < 0
-        share = np.divide(line - v, v_next - v, out=np.zeros_like(v), where=crossing)
-        at = u + share * (u_next - u)
-        u_in = [np.minimum(u_in[0], np.where(crossing, at, np.inf).min(axis=0)),
-                np.maximum(u_in[1], np.where(crossing, at, -np.inf).max(axis=0))]
-    covered = (lo >= v.min(axis=0)) & (hi <= v.max(axis=0))  # then the slice is not empty
-    widths, across = np.full(len(d), np.inf), np.zeros(len(d))
-    widths[covered] = u_in[1][covered] - u_in[0][covered]
-    across[covered] = (u_in[1][covered] + u_in[0][covered]) / 2
-    return widths, d * across[:, None] + n * middle[:, None], np.full(len(d), offset_m)
+    v_lo, v_hi = v.min(axis=0), v.max(axis=0)
+    widths, centres = [], []
+    for offset_m in offsets_m:
+        middle = (v_hi + v_lo) / 2 + offset_m
+        lo, hi = middle - PAD_HALF_SIZE_M[0], middle + PAD_HALF_SIZE_M[0]
+        inside = (v >= lo) & (v <= hi)
+        u_in = [np.where(inside, u, np.inf).min(axis=0), np.where(inside, u, -np.inf).max(axis=0)]
+        for line in (lo, hi):  # where the outline's edges cross the slice's two sides
+            crossing = (v - line) * (v_next - line) < 0
+            share = np.divide(line - v, v_next - v, out=np.zeros_like(v), where=crossing)
+            at = u + share * (u_next - u)
+            u_in = [np.minimum(u_in[0], np.where(crossing, at, np.inf).min(axis=0)),
+                    np.maximum(u_in[1], np.where(crossing, at, -np.inf).max(axis=0))]
+        covered = (lo >= v_lo) & (hi <= v_hi)  # then the slice is not empty
+        width, across = np.full(len(d), np.inf), np.zeros(len(d))
+        width[covered] = u_in[1][covered] - u_in[0][covered]
+        across[covered] = (u_in[1][covered] + u_in[0][covered]) / 2
+        widths.append(width)
+        centres.append(d * across[:, None] + n * middle[:, None])
+    return widths, centres
 
 
 def preshaped_opening(width_m: np.ndarray | float, margin_m: float,

@@ -269,7 +269,7 @@ def load_codebook(folder: str | Path, weights_id: str | None = None,
     """
     folder = Path(folder)
     defer_checks = defer_checks and not full_check
-    meta, arrays, symmetry = _checked(folder, full_check, () if defer_checks else CHECKED_ON_QUERY)
+    meta, arrays, symmetry = _checked(folder, _checksummed(full_check, defer_checks))
     if weights_id is not None and meta["weights_id"] != weights_id:
         raise ValueError(
             f"{folder}: codebook of {meta['object_id']!r} was made with weights "
@@ -330,14 +330,20 @@ def check_codebook(folder: str | Path, full_check: bool = False) -> tuple[dict, 
         FileNotFoundError: a file is missing (a partial codebook, or one deleted while being
             read). ValueError: the first problem found, naming the file.
     """
-    meta, arrays, _ = _checked(Path(folder), full_check, CHECKED_ON_QUERY)
+    meta, arrays, _ = _checked(Path(folder), _checksummed(full_check, defer_checks=False))
     return meta, arrays
 
 
-def _checked(folder: Path, full_check: bool, checked_too: tuple[str, ...]
-             ) -> tuple[dict, dict, Symmetry]:
-    """:func:`check_codebook` (checksums of :data:`CHECKED_ON_OPENING`, ``checked_too`` and,
-    with ``full_check``, every array), with the symmetry ``meta.json`` describes."""
+def _checksummed(full_check: bool, defer_checks: bool) -> tuple[str, ...]:
+    """The arrays whose checksums and finiteness an opening checks."""
+    if full_check:
+        return ARRAYS
+    return CHECKED_ON_OPENING + (() if defer_checks else CHECKED_ON_QUERY)
+
+
+def _checked(folder: Path, checksummed: tuple[str, ...]) -> tuple[dict, dict, Symmetry]:
+    """:func:`check_codebook` with the checksums of ``checksummed`` (see
+    :func:`_checksummed`), and the symmetry ``meta.json`` describes."""
     meta_path = folder / "meta.json"
     if not meta_path.is_file():
         raise FileNotFoundError(f"no codebook in {folder} (meta.json missing)")
@@ -366,7 +372,7 @@ def _checked(folder: Path, full_check: bool, checked_too: tuple[str, ...]
         if array.ndim == 0 or len(array) != rows:
             raise ValueError(f"{path}: shape {list(array.shape)} does not fit meta.json's "
                              f"{meta['views']} views (or a mesh's (n, 3))")
-        if full_check or name in CHECKED_ON_OPENING or name in checked_too:
+        if name in checksummed:
             _check_file(path, array, offset, expected["crc32"])
         if name == "image_offsets" and (array[0] != 0 or (np.diff(array) <= 0).any()):
             raise ValueError(f"{path}: crop offsets do not start at 0 and increase")

@@ -215,27 +215,29 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
                     if o not in chosen and taken.isdisjoint(offered[m])}
             chosen.update(_assign(rest, offered))
     final = {o: (offered[m], None) for o, m in chosen.items()}  # instances, unlabelled pixels
-    again = [o for o, m in chosen.items()
+    rerun = [o for o, m in chosen.items()
              if _differs_with_own_settings(tries[o, m][0], estimator.config, trial["icp"])]
-    order = sorted(chosen, key=lambda o: -tries[o, chosen[o]][1])  # highest agreement first
+    posed = sorted(chosen, key=lambda o: -tries[o, chosen[o]][1])  # highest agreement first
     for _ in range(_GROW_ROUNDS):
         begin = time.perf_counter()
         grown = _grown(estimator, depth, camera, labels, final,
-                       {o: tries[o, chosen[o]][0] for o in order}, config)
+                       {o: tries[o, chosen[o]][0] for o in posed}, config)
         for o in chosen:
             spent_ms[o] += 1e3 * (time.perf_counter() - begin) / len(chosen)
         final.update(grown)
-        again = sorted(set(again) | set(grown))
-        if not again:
+        rerun = sorted(set(rerun) | set(grown))
+        if not rerun:
             break
         estimates = estimator.estimate(depth, camera, [
-            (object_ids[o], _mask_of(labels, *final[o])) for o in again])
-        for o, estimate in zip(again, estimates):
+            (object_ids[o], _mask_of(labels, *final[o])) for o in rerun])
+        for o, estimate in zip(rerun, estimates):
             tries[o, chosen[o]] = estimate, tries[o, chosen[o]][1]
             spent_ms[o] += estimate.timings_ms.get("total", 0.0)
         if not grown:
             break
-        again = []
+        # Only a new pose explains more: a mask that did not grow cannot grow on its old pose
+        # (the others only take instances away from it).
+        posed, rerun = [o for o in posed if o in rerun], []
     answers = []
     for o, object_id in enumerate(object_ids):
         tried = tuple(offered[m] for oo, m in tries if oo == o)
