@@ -16,7 +16,7 @@ from dataclasses import replace
 import gymnasium as gym
 
 import envs  # noqa: F401  (registers the environments)
-from envs.scene import clutter_config
+from envs.scene import capped_clutter_config
 from envs.wrappers import PoseEstimationConfig, PoseEstimationWrapper
 
 ENV_IDS = ("OVE6D/ClutterGrasp-v0", "OVE6D/ClutterPick-v0")
@@ -47,23 +47,22 @@ def pose_config(poses: str, views: int | None = None, min_score: float | None = 
 
 def make_env(env_id: str, poses: str, views: int | None = None, objects_max: int | None = None,
              clutter: str = "light", progress: bool = False, min_score: float | None = None,
-             every_k_steps: int | None = None, target_only: bool = False,
-             **env_kwargs) -> PoseEstimationWrapper:
+             every_k_steps: int | None = None, on_change: bool = False,
+             target_only: bool = False, **env_kwargs) -> PoseEstimationWrapper:
     """``gym.make(env_id, clutter=clutter, **env_kwargs)`` behind the pose-estimation wrapper
-    for ``poses``, estimating at reset (and every ``every_k_steps`` steps when given), every
+    for ``poses``, estimating at reset (and every ``every_k_steps`` steps when given; with
+    ``on_change`` at most that often, once the gripper touched an object since), every
     visible object or with ``target_only`` the target alone. Scenes hold the preset's object
     counts (light: 6-10); ``objects_max`` caps them (from half of it up)."""
     if env_id not in ENV_IDS:
         raise ValueError(f"env_id must be one of {ENV_IDS}, got {env_id!r}")
-    scene = clutter_config(clutter)
-    if objects_max is not None:
-        if objects_max < 1:
-            raise ValueError(f"objects_max must be >= 1, got {objects_max}")
-        scene = replace(scene, objects_max=objects_max,
-                        objects_min=min(scene.objects_min, max(1, objects_max // 2)))
+    if objects_max is not None and objects_max < 1:
+        raise ValueError(f"objects_max must be >= 1, got {objects_max}")
+    scene = capped_clutter_config(clutter, objects_max or 0)
     config = pose_config(poses, views, min_score)
     if every_k_steps is not None:
-        config = replace(config, when="every_k", every_k_steps=every_k_steps)
+        config = replace(config, when="on_change" if on_change else "every_k",
+                         every_k_steps=every_k_steps)
     if target_only:
         config = replace(config, estimate_all=False)
     return PoseEstimationWrapper(gym.make(env_id, scene_config=scene, **env_kwargs), config,

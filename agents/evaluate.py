@@ -111,6 +111,7 @@ def make_agent_env(agent: Agent, env_id: str, poses: str, progress: bool = False
     goal = agent.learned and env_id != GRASP_ENV  # a per-step pick policy: goal-conditioned
     env: gym.Env = make_env(env_id, poses, progress=progress, target_only=goal,
                             every_k_steps=agent.run["config"]["every_k_steps"] if goal else None,
+                            on_change=goal and agent.run["config"].get("estimate_on_change", False),
                             **settings)
     if agent.learned:
         env = GoalPickWrapper(env) if goal else GraspFrameWrapper(env)

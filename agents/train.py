@@ -12,6 +12,11 @@ bank of ``--scene-bank`` settled scenes. Curriculum stages rerun the command int
 ``--lift-min-m`` and ``--episode-steps`` (see :class:`envs.goal_wrapper.GoalPickConfig`);
 ``config.json`` lists every stage.
 
+Throughput: the learner's gradient steps (``--gradient-steps`` every ``--train-freq`` vector
+steps) run while the env processes step (``--learn-while-stepping``, :class:`LearnWhileStepping`),
+and the pick env estimates again only after the gripper touched an object
+(``--estimate-on-change``); ``--no-…`` of either gives the earlier schedule.
+
 Writes into ``--out-dir``: ``policy.zip``, ``policy.safetensors`` (the policy's weights
 alone: loads without unpickling, which is how ``agents.evaluate`` reads them), ``config.json``
 (the configuration and the policy architecture), SB3's ``progress.csv``, the per-episode
@@ -24,10 +29,12 @@ episodes go to ``resumed-STEP.monitor.csv``, SB3's log to ``resumed-STEP/``).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import time
 from collections import deque
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -40,8 +47,15 @@ from stable_baselines3 import PPO, SAC, HerReplayBuffer
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
+from stable_baselines3.common.vec_env import (
+    DummyVecEnv,
+    SubprocVecEnv,
+    VecEnv,
+    VecEnvWrapper,
+    VecMonitor,
+)
 from tqdm import tqdm
 
 from agents.checkpoints import latest_checkpoint, restore_latest, save_checkpoint
@@ -49,7 +63,14 @@ from agents.common import make_env, pose_config
 from agents.goal_features import GoalFeatures
 from agents.grasp_frame import GraspFrameWrapper, frame_spaces
 from envs.clutter_env import object_pool
-from envs.goal_wrapper import LIFT_GOAL_M, GoalPickConfig, GoalPickWrapper, goal_spaces
+from envs.goal_wrapper import (
+    LIFT_GOAL_M,
+    GoalPickConfig,
+    GoalPickWrapper,
+    goal_reward,
+    goal_spaces,
+)
+from envs.scene import ClutterLevel
 from envs.wrappers import ensure_codebooks
 from ove6d.config import add_config_arguments, check_fields, config_from_args
 
@@ -78,7 +99,10 @@ class TrainConfig:
     objects: Literal["train", "val", "test", "heldout"] = field(default="train", metadata={
         "help": "object split of the scenes"})
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
-    objects_max: int = field(default=10, metadata={"help": "objects per scene at most (6-10)"})
+    clutter: ClutterLevel = field(default="light", metadata={
+        "help": "clutter preset of the scenes (light 6-10 objects, dense, bin)"})
+    objects_max: int = field(default=0, metadata={
+        "help": "objects per scene at most, from half of it up (0: the preset's count)"})
     reward_type: Literal["sparse", "dense"] = field(default="dense", metadata={
         "help": "reward"})
     net_arch: tuple[int, ...] = field(default=(128, 128), metadata={
@@ -89,6 +113,18 @@ class TrainConfig:
     buffer_size: int = field(default=300_000, metadata={"help": "SAC: replay buffer transitions"})
     every_k_steps: int = field(default=10, metadata={
         "help": "pick: estimate the target's pose every k steps (and at reset)"})
+    estimate_on_change: bool = field(default=True, metadata={
+        "help": "pick: estimate again only once the gripper has touched an object since the "
+                "last estimate, at most every k steps (envs.wrappers, when='on_change'); "
+                "--no-estimate-on-change: every k steps"})
+    train_freq: int = field(default=1, metadata={
+        "help": "SAC: vector-env steps (n_envs transitions each) between two trainings"})
+    gradient_steps: int = field(default=1, metadata={
+        "help": "SAC: gradient steps per training"})
+    learn_while_stepping: bool = field(default=True, metadata={
+        "help": "SAC: run each training while the env processes step (a transition then "
+                "enters the buffer after the training that SB3 would run after it); "
+                "--no-learn-while-stepping: train after the step, as SB3 does"})
     scene_bank: int = field(default=1000, metadata={
         "help": "pick: settled scenes to reset from (0: settle at every reset)"})
     start_above_grasp: float = field(default=0.0, metadata={
@@ -109,11 +145,12 @@ class TrainConfig:
     def __post_init__(self) -> None:
         check_fields(self)
         for name in ("steps", "n_envs", "views", "batch_size", "buffer_size", "every_k_steps",
-                     "episode_steps"):
+                     "episode_steps", "train_freq", "gradient_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.scene_bank < 0:
-            raise ValueError(f"scene_bank must be >= 0, got {self.scene_bank}")
+        for name in ("scene_bank", "objects_max"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.her and (self.env != "pick" or self.algo != "sac"):
             raise ValueError(f"her needs env='pick' and algo='sac', got env={self.env!r}, "
                              f"algo={self.algo!r}")
@@ -122,6 +159,12 @@ class TrainConfig:
         if not self.net_arch or min(self.net_arch) < 1:
             raise ValueError(f"net_arch must be positive layer widths, got {self.net_arch}")
         _ = self.goal_config  # builds, so checks, the curriculum
+
+    @property
+    def overlapped(self) -> bool:
+        """Whether the learner trains while the envs step (SAC with ``learn_while_stepping``;
+        PPO learns from whole rollouts)."""
+        return self.learn_while_stepping and self.algo == "sac"
 
     @property
     def goal_config(self) -> GoalPickConfig:
@@ -147,20 +190,26 @@ def _policy_spaces(env: str):
 
 
 def make_policy_env(poses: str, views: int, objects: str = "test", objects_max: int = 10,
-                    reward_type: str = "sparse") -> GraspFrameWrapper:
-    """One grasp-primitive env as a learned policy sees it (pose source ``poses``)."""
-    return GraspFrameWrapper(make_env(GRASP_ENV, poses, views=views, objects_max=objects_max,
-                                      objects=objects, reward_type=reward_type))
+                    reward_type: str = "sparse", clutter: str = "light") -> GraspFrameWrapper:
+    """One grasp-primitive env as a learned policy sees it (pose source ``poses``; scenes of
+    the ``clutter`` preset, ``objects_max`` 0: its own count)."""
+    return GraspFrameWrapper(make_env(GRASP_ENV, poses, views=views, clutter=clutter,
+                                      objects_max=objects_max or None, objects=objects,
+                                      reward_type=reward_type))
 
 
 def make_goal_pick_env(poses: str, views: int, objects: str = "test", objects_max: int = 10,
                        every_k_steps: int = 10, scene_bank: int = 0,
                        goal_config: GoalPickConfig | None = None,
-                       episode_steps: int = 150) -> GoalPickWrapper:
-    """One goal-conditioned per-step pick env (pose source ``poses``, estimated every k steps;
-    episodes as ``goal_config`` says, ``episode_steps`` long)."""
-    return GoalPickWrapper(make_env(PICK_ENV, poses, views=views, objects_max=objects_max,
-                                    objects=objects, every_k_steps=every_k_steps,
+                       episode_steps: int = 150, clutter: str = "light",
+                       on_change: bool = False) -> GoalPickWrapper:
+    """One goal-conditioned per-step pick env (pose source ``poses``, estimated every k steps,
+    or with ``on_change`` at most every k steps once the gripper touched an object; episodes
+    as ``goal_config`` says, ``episode_steps`` long; scenes of the ``clutter`` preset,
+    ``objects_max`` 0: its own count)."""
+    return GoalPickWrapper(make_env(PICK_ENV, poses, views=views, clutter=clutter,
+                                    objects_max=objects_max or None, objects=objects,
+                                    every_k_steps=every_k_steps, on_change=on_change,
                                     target_only=True, scene_bank=scene_bank,
                                     max_episode_steps=episode_steps), goal_config)
 
@@ -171,23 +220,83 @@ def _env_factory(config: TrainConfig):
         if config.env == "pick":
             return make_goal_pick_env(config.poses, config.views, config.objects,
                                       config.objects_max, config.every_k_steps, config.scene_bank,
-                                      config.goal_config, config.episode_steps)
+                                      config.goal_config, config.episode_steps, config.clutter,
+                                      config.estimate_on_change)
         return make_policy_env(config.poses, config.views, config.objects, config.objects_max,
-                               config.reward_type)
+                               config.reward_type, config.clutter)
     return make
 
 
+class LearnWhileStepping(VecEnvWrapper):
+    """A vector env that calls ``during_step()`` (the learner's gradient steps) after sending
+    the actions and before collecting the results, so that the learner updates while the env
+    processes step instead of after them. While they step, their pipes are busy: the methods
+    named in ``pure_methods`` (functions of their arguments alone, such as HER's
+    ``compute_reward``) are answered in this process, and any other ``env_method`` raises."""
+
+    def __init__(self, venv: VecEnv, pure_methods: Mapping[str, Callable] | None = None) -> None:
+        super().__init__(venv)
+        self.during_step: Callable[[], None] | None = None
+        self.pure_methods = dict(pure_methods or {})
+        self._stepping = False
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.venv.step_async(actions)
+        self._stepping = True
+
+    def step_wait(self):
+        if self.during_step is not None:
+            self.during_step()
+        results = self.venv.step_wait()
+        self._stepping = False
+        return results
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list:
+        if not self._stepping:
+            return self.venv.env_method(method_name, *method_args, indices=indices,
+                                        **method_kwargs)
+        if method_name not in self.pure_methods:
+            raise RuntimeError(f"env_method({method_name!r}) while the envs step: only "
+                               f"{sorted(self.pure_methods)} are answered then")
+        method = self.pure_methods[method_name]
+        return [method(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+
+
 def build_vec_env(config: TrainConfig, monitor_path: Path | None = None) -> VecEnv:
-    """``n_envs`` policy envs (codebooks built once, here, before they start)."""
+    """``n_envs`` policy envs (codebooks built once, here, before they start), behind
+    :class:`LearnWhileStepping` when the config is ``overlapped``."""
     if config.poses != "gt":
         ensure_codebooks(object_pool(config.objects, 2), pose_config(config.poses, config.views),
                          progress=True)
     factories = [_env_factory(config) for _ in range(config.n_envs)]
     vec = SubprocVecEnv(factories) if config.n_envs > 1 else DummyVecEnv(factories)
     vec.seed(config.seed)
+    if config.overlapped:
+        vec = LearnWhileStepping(vec, {"compute_reward": goal_reward})
     return VecMonitor(vec, str(monitor_path) if monitor_path else None,
                       info_keywords=("is_success", "start") if config.env == "pick"
                       else ("is_success",))
+
+
+def learn_while_stepping(model: OffPolicyAlgorithm, env: VecEnv, config: TrainConfig) -> None:
+    """Move ``model``'s training into ``env``'s steps (its :class:`LearnWhileStepping`):
+    ``config.gradient_steps`` every ``config.train_freq`` vector steps once learning has
+    started, as SB3 would after the step; ``model`` itself then trains no more."""
+    stepping = env.venv if isinstance(env, VecMonitor) else env
+    if not isinstance(stepping, LearnWhileStepping):
+        raise ValueError("learn_while_stepping needs an env built with learn_while_stepping")
+    steps = itertools.count()
+    model.gradient_steps = 0  # SB3 skips its own training for 0
+
+    def update() -> None:
+        if model.num_timesteps > model.learning_starts and next(steps) % config.train_freq == 0:
+            model.train(gradient_steps=config.gradient_steps, batch_size=model.batch_size)
+            model.policy.set_training_mode(False)  # collecting, as SB3 leaves it between steps
+
+    stepping.during_step = update
 
 
 def build_model(config: TrainConfig, env: VecEnv) -> BaseAlgorithm:
@@ -201,11 +310,12 @@ def build_model(config: TrainConfig, env: VecEnv) -> BaseAlgorithm:
             "n_sampled_goal": 4, "goal_selection_strategy": "future"}} if config.her else {}
         return SAC("MultiInputPolicy", env, batch_size=config.batch_size,
                    buffer_size=config.buffer_size, learning_starts=config.learning_starts,
-                   train_freq=1, gradient_steps=1, gamma=0.98, **her, **common)
+                   train_freq=config.train_freq, gradient_steps=config.gradient_steps,
+                   gamma=0.98, **her, **common)
     if config.algo == "sac":
         return SAC("MlpPolicy", env, batch_size=config.batch_size,
-                   learning_starts=config.learning_starts, train_freq=1, gradient_steps=1,
-                   gamma=0.9, **common)
+                   learning_starts=config.learning_starts, train_freq=config.train_freq,
+                   gradient_steps=config.gradient_steps, gamma=0.9, **common)
     return PPO("MlpPolicy", env, n_steps=max(config.batch_size // config.n_envs, 8),
                batch_size=config.batch_size, n_epochs=10, gamma=0.9, **common)
 
@@ -311,6 +421,8 @@ def train(config: TrainConfig) -> dict:
     resumed = "" if latest is None else f"resumed-{latest.name}"
     env = build_vec_env(config, out / (f"{resumed}.monitor.csv" if resumed else "monitor.csv"))
     model = build_model(config, env)
+    if config.overlapped:
+        learn_while_stepping(model, env, config)
     done = restore_latest(model, out)
     formats = ["csv"] + (["tensorboard"] if config.tensorboard else [])
     model.set_logger(configure(str(out / resumed), formats))

@@ -126,6 +126,7 @@ class ClutterEnv(gym.Env):
         self.observation_space = self._observation_space()
         self.target = 0
         self._target_geoms: set[int] = set()
+        self._is_object_geom = np.zeros(self.scene.model.ngeom, dtype=bool)
         self._reset_info: dict = {}
         self._needs_reset = True  # until a reset has succeeded
 
@@ -147,6 +148,9 @@ class ClutterEnv(gym.Env):
                                f"scenes; lower target_min_visible or check the object pool")
         self.target = int(candidates[self.np_random.integers(len(candidates))])
         self._target_geoms = self.scene.object_geoms(self.target)
+        self._is_object_geom[:] = False
+        for k in range(len(self.scene.active)):
+            self._is_object_geom[list(self.scene.object_geoms(k))] = True
         self._reset_info = {"settle_steps": settle_steps, "visible_fraction": visible_fraction}
         self._start_episode()
         self._needs_reset = False
@@ -190,6 +194,13 @@ class ClutterEnv(gym.Env):
     @property
     def target_object(self) -> TabletopObject:
         return self.scene.objects[self.target]
+
+    def gripper_touches_objects(self) -> bool:
+        """Whether the gripper touches any scene object now (the table does not count): the
+        contact a wrist force/torque sensor or tactile fingers report, never which object or
+        how it moved. A perception wrapper reads it to know when the scene may have changed
+        (:class:`envs.wrappers.PoseEstimationWrapper`'s ``when="on_change"``)."""
+        return self.gripper.in_contact(self._is_object_geom)
 
     def _start_episode(self) -> None:
         """Per-mode set-up once the scene and target are drawn. The default does nothing."""

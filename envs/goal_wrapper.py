@@ -104,6 +104,13 @@ def goal_spaces() -> tuple[spaces.Dict, spaces.Box]:
     return observation, spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
 
 
+def goal_reward(achieved_goal: np.ndarray, desired_goal: np.ndarray, info=None) -> np.ndarray:
+    """0 within :data:`GOAL_TOLERANCE_M`, else -1; goals (..., 3), batched (HER). A function of
+    the goals alone (``info`` is unused), so a learner may compute it in its own process."""
+    distance = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
+    return -(distance > GOAL_TOLERANCE_M).astype(np.float32)
+
+
 class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Goal-conditioned ``ClutterPick-v0`` (see the module docstring).
 
@@ -165,9 +172,8 @@ class GoalPickWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray,
                        info) -> np.ndarray:
-        """0 within :data:`GOAL_TOLERANCE_M`, else -1; goals (..., 3), batched (HER)."""
-        distance = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
-        return -(distance > GOAL_TOLERANCE_M).astype(np.float32)
+        """:func:`goal_reward` (HER's relabelling calls it)."""
+        return goal_reward(achieved_goal, desired_goal, info)
 
     # ------------------------------------------------------------------ internals
     @staticmethod

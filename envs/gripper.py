@@ -35,6 +35,8 @@ class Gripper:
         self.pads = (model.geom("pad_left").id, model.geom("pad_right").id)
         self.geoms = set(np.flatnonzero(np.isin(model.geom_bodyid, [
             self._wrist, model.body("finger_left").id, model.body("finger_right").id])).tolist())
+        self._is_gripper_geom = np.zeros(model.ngeom, dtype=bool)
+        self._is_gripper_geom[list(self.geoms)] = True
 
     def __getstate__(self) -> dict:
         """Without ``data``: the scene that owns this gripper pickles the physics and attaches
@@ -104,13 +106,17 @@ class Gripper:
 
     def touching(self, geoms: set[int]) -> tuple[bool, bool]:
         """Whether the left and the right pad are in contact with any of ``geoms``."""
-        left = right = False
-        for c in self.data.contact[: self.data.ncon]:
-            pair = {int(c.geom1), int(c.geom2)}
-            if pair & geoms:
-                left |= self.pads[0] in pair
-                right |= self.pads[1] in pair
-        return left, right
+        pairs = self.data.contact.geom[: self.data.ncon]
+        touched = np.isin(pairs, list(geoms)).any(axis=1)  # (ncon,) pairs with one of ``geoms``
+        return tuple(bool(np.any(touched & (pairs == pad).any(axis=1))) for pad in self.pads)
+
+    def in_contact(self, is_other_geom: np.ndarray) -> bool:
+        """Whether any gripper geom touches a geom flagged in ``is_other_geom`` ((ngeom,) bool):
+        what a wrist force/torque sensor or tactile fingers report, not which object."""
+        pairs = self.data.contact.geom[: self.data.ncon]
+        mine = self._is_gripper_geom
+        return bool(np.any((mine[pairs[:, 0]] & is_other_geom[pairs[:, 1]])
+                           | (mine[pairs[:, 1]] & is_other_geom[pairs[:, 0]])))
 
     def state(self, held: set[int]) -> np.ndarray:
         """(8,) float32: wrist position, cos and sin of yaw, opening, pad contacts with

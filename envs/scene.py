@@ -129,6 +129,23 @@ def clutter_config(name: str, objects_min: int = 0, objects_max: int = 0,
     return replace(preset, objects_min=low, objects_max=high)
 
 
+def capped_clutter_config(name: str, objects_max: int = 0) -> SceneConfig:
+    """The named preset with at most ``objects_max`` objects a scene, from half of that up
+    (never more than the preset's least; 0 keeps the preset's counts): what training scenes
+    capped by ``--objects-max`` hold.
+
+    Raises:
+        ValueError: an unknown name, or ``objects_max`` < 0.
+    """
+    if objects_max < 0:
+        raise ValueError(f"objects_max must be >= 0, got {objects_max}")
+    if not objects_max:
+        return clutter_config(name)
+    least = clutter_config(name).objects_min
+    return clutter_config(name, objects_min=min(least, max(1, objects_max // 2)),
+                          objects_max=objects_max)
+
+
 @dataclass(frozen=True)
 class SceneFrame:
     """One rendered view of the scene; object ``k`` is the ``k``-th object in the scene.

@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from envs.scene import ClutterScene, SettledScene
+from envs.scene import ClutterScene, SettledScene, capped_clutter_config
 from ove6d.cache import cache_dir
 
 BANK_FORMAT = 3
@@ -207,14 +207,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env", default="OVE6D/ClutterPick-v0")
     parser.add_argument("--clutter", default="light", help="clutter preset (light, dense, bin)")
     parser.add_argument("--objects", default="train", help="object split (train, val, test, heldout)")
+    parser.add_argument("--objects-max", type=int, default=0, help=(
+        "objects a scene at most, from half of it up, as agents.train's --objects-max "
+        "(0: the preset's)"))
     parser.add_argument("--size", type=int, default=1000, help="scenes in the bank")
     parser.add_argument("--seed", type=int, default=0, help="the bank's seed")
     args = parser.parse_args(argv)
     if args.size < 1:
         parser.error(f"--size must be >= 1, got {args.size}")
     try:
-        env = gym.make(args.env, clutter=args.clutter, objects=args.objects,
-                       scene_bank=args.size, scene_bank_seed=args.seed)
+        env = gym.make(args.env, scene_config=capped_clutter_config(args.clutter, args.objects_max),
+                       objects=args.objects, scene_bank=args.size, scene_bank_seed=args.seed)
     except (TypeError, ValueError) as exc:
         parser.error(str(exc))
     bank = env.unwrapped.bank

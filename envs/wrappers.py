@@ -54,7 +54,7 @@ from ove6d.visualize import ESTIMATE_COLOR, TRUE_COLOR, draw_outline, silhouette
 
 PoseSource = Literal["estimate", "ground_truth"]
 MaskSource = Literal[MaskLevel, "predicted"]
-When = Literal["reset", "every_k", "on_demand"]
+When = Literal["reset", "every_k", "on_change", "on_demand"]
 INVALID_POSE = np.array([0, 0, 0, 1, 0, 0, 0], dtype=np.float32)
 MAX_POSE_AGE_STEPS = 1e6
 """Observation bound of ``pose_age_steps`` (episodes are far shorter)."""
@@ -75,8 +75,12 @@ class PoseEstimationConfig:
         "help": "with masks=predicted: segmenter weights, shipped name or file"})
     depth_noise: DepthNoiseLevel = field(default="none", metadata={"help": "depth noise level"})
     when: When = field(default="reset", metadata={
-        "help": "estimate at reset only, every k steps, or on demand (request_estimate())"})
-    every_k_steps: int = field(default=10, metadata={"help": "period when when=every_k"})
+        "help": "estimate at reset only; every k steps; on change: at most every k steps, "
+                "and only after the gripper touched an object since the last estimate (what "
+                "a wrist force/torque sensor tells; nothing else moves the objects once they "
+                "have settled); or on demand (request_estimate())"})
+    every_k_steps: int = field(default=10, metadata={
+        "help": "period when when=every_k, shortest period when when=on_change"})
     views: int = field(default=4000, metadata={"help": "codebook viewpoints N"})
     weights: str = field(default=DEFAULT_WEIGHTS, metadata={"help": "shipped name or file"})
     db_dir: str = field(default="", metadata={
@@ -123,6 +127,8 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._build_perception(progress)
         self._rng = np.random.default_rng()
         self._requested = False
+        self._touched = False  # the gripper touched an object since the last estimate
+        self._errors: tuple[bytes, dict] = (b"", {})  # the pose errors' key and values
         self._pose = INVALID_POSE.copy()
         self._age = 0
         self._estimate_info: dict = {}
@@ -141,8 +147,12 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action):
         observation, reward, terminated, truncated, info = self.env.step(action)
         self._age += 1
-        due = (self.config.when == "every_k" and self._age >= self.config.every_k_steps) or (
-            self.config.when == "on_demand" and self._requested)
+        when, period = self.config.when, self.config.every_k_steps
+        if when == "on_change":
+            self._touched |= self.env.unwrapped.gripper_touches_objects()
+        due = ((when == "every_k" and self._age >= period)
+               or (when == "on_change" and self._touched and self._age >= period)
+               or (when == "on_demand" and self._requested))
         if due and not (terminated or truncated):
             self._perceive()
         return self._observation(observation), reward, terminated, truncated, self._info(info)
@@ -221,7 +231,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         k = base.target
         ids = list(range(len(base.scene.active))) if self.config.estimate_all else [k]
         self.frame = replace(frame, depth_m=depth)
-        self._requested, self._age = False, 0
+        self._requested, self._touched, self._age = False, False, 0
         if self._segmenter is not None:
             self._perceive_predicted(ids)
             return
@@ -280,6 +290,23 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 "pose_valid": np.array([float(self._valid())], dtype=np.float32),
                 "pose_age_steps": np.array([float(self._age)], dtype=np.float32)}
 
+    def _pose_errors(self, R_gt: np.ndarray, t_gt: np.ndarray) -> dict:
+        """ADD(-S), its correctness, translation and rotation errors of the observation's pose
+        against the target's true pose; computed again only when either changed (a target at
+        rest keeps its pose bit for bit, and ADD-S costs ~1.5 ms a step)."""
+        obj = self.env.unwrapped.target_object
+        key = (obj.name.encode() + self._pose.tobytes() + np.asarray(R_gt).tobytes()
+               + np.asarray(t_gt).tobytes())
+        if key != self._errors[0]:
+            R = matrix_from_quat_wxyz(self._pose[3:].astype(np.float64))
+            t = self._pose[:3].astype(np.float64)
+            add = add_or_adds_error(R, t, R_gt, t_gt, obj.mesh.vertices, obj.symmetry)
+            self._errors = (key, {
+                "add_m": add, "add_correct": bool(add <= 0.1 * obj.diameter_m),
+                "translation_error_m": translation_error(t, t_gt),
+                "rotation_error_deg": float(np.rad2deg(rotation_error(R, R_gt, obj.symmetry)))})
+        return dict(self._errors[1])
+
     def _info(self, info: dict) -> dict:
         """The estimate's status, score and time, and its errors against the current truth."""
         hide = {"all"} if self._age == 0 else {"all", "time_ms"}  # time: where it was spent
@@ -287,16 +314,8 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     "valid": self._valid(), "age_steps": self._age,
                     "config": json.loads(self._config_json)}
         if estimate["valid"]:
-            base = self.env.unwrapped
-            obj, k = base.target_object, base.target
-            R_gt, t_gt = info["R_obj2table"][k], info["t_obj2table_m"][k]
-            R = matrix_from_quat_wxyz(self._pose[3:].astype(np.float64))
-            t = self._pose[:3].astype(np.float64)
-            add = add_or_adds_error(R, t, R_gt, t_gt, obj.mesh.vertices, obj.symmetry)
-            estimate.update(add_m=add, add_correct=bool(add <= 0.1 * obj.diameter_m),
-                            translation_error_m=translation_error(t, t_gt),
-                            rotation_error_deg=float(np.rad2deg(rotation_error(R, R_gt,
-                                                                               obj.symmetry))))
+            k = self.env.unwrapped.target
+            estimate.update(self._pose_errors(info["R_obj2table"][k], info["t_obj2table_m"][k]))
         info = {**info, "pose_estimate": estimate}
         if "all" in self._estimate_info:
             info["all_pose_estimates"] = self._estimate_info["all"]

@@ -7,7 +7,16 @@ import torch
 from stable_baselines3 import PPO, SAC
 
 from agents.curves import plot_curves, read_monitor, rolling_mean
-from agents.train import TrainConfig, load_policy, train
+from agents.train import (
+    TrainConfig,
+    build_model,
+    build_vec_env,
+    learn_while_stepping,
+    load_policy,
+    make_policy_env,
+    train,
+)
+from envs.scene import clutter_config
 
 
 def _config(tmp_path, **overrides):
@@ -45,6 +54,32 @@ def test_ppo_in_two_subprocess_envs(tmp_path):
     assert summary["steps"] >= 8
     model = PPO.load(tmp_path / "run" / "policy.zip")
     assert model.n_envs == 2
+
+
+@pytest.mark.parametrize("overlapped", [False, True])
+def test_learning_while_stepping_trains_as_often_as_sb3_does_after_the_step(tmp_path,
+                                                                           overlapped):
+    config = _config(tmp_path, steps=10, train_freq=2, gradient_steps=3,
+                     learn_while_stepping=overlapped)
+    env = build_vec_env(config)
+    model = build_model(config, env)
+    if overlapped:
+        learn_while_stepping(model, env, config)
+    model.learn(total_timesteps=10)
+    assert model._n_updates == 4 * 3  # after steps 4, 6, 8 and 10 (learning starts after 2)
+    env.close()
+    with pytest.raises(ValueError, match="learn_while_stepping needs"):
+        learn_while_stepping(model, build_vec_env(_config(tmp_path, learn_while_stepping=False)),
+                             config)
+
+
+def test_clutter_preset_reaches_the_training_scenes():
+    scene = make_policy_env("gt", views=100, clutter="dense", objects_max=0).unwrapped.scene
+    assert scene.config == clutter_config("dense")
+    with pytest.raises(ValueError, match="clutter must be one of"):
+        TrainConfig(clutter="pile")
+    with pytest.raises(ValueError, match="train_freq must be >= 1"):
+        TrainConfig(train_freq=0)
 
 
 def test_bad_configs_and_folders_raise(tmp_path):

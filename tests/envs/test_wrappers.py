@@ -115,6 +115,31 @@ def test_pose_ages_between_estimates_and_on_demand_re_estimates(db_dir):
     env.close()
 
 
+def test_on_change_estimates_again_only_after_the_gripper_touched_an_object(db_dir):
+    env = _wrapped(db_dir, "OVE6D/ClutterPick-v0", pose_source="ground_truth", when="on_change",
+                   every_k_steps=2)
+    env.reset(seed=0)
+    base = env.unwrapped
+    still = np.zeros(5, np.float32)
+    ages = [env.step(still)[0]["pose_age_steps"][0] for _ in range(4)]
+    assert ages == [1.0, 2.0, 3.0, 4.0]  # the gripper above the pile touches nothing
+    top = base.scene.hull_points(base.target)[:, 2].max()
+    x, y = base.scene.object_poses()[1][base.target][:2]
+    base.gripper.place(np.array([x, y, top + 0.13]), 0.0)  # the pads 3.5 cm above the target
+    down, close = np.array([0, 0, -0.5, 0, -1], np.float32), np.array([0, 0, 0, 0, 1], np.float32)
+    ages = [env.step(down)[0]["pose_age_steps"][0] for _ in range(7)]
+    assert ages == [5.0 + i for i in range(7)]  # the open fingers pass beside it: no touch
+    touched = []
+    for _ in range(6):
+        age = env.step(close)[0]["pose_age_steps"][0]
+        touched.append(base.gripper_touches_objects())
+        if age == 0.0:
+            break
+    assert age == 0.0 and any(touched)  # estimated again once the fingers closed on it
+    assert len(touched) <= touched.index(True) + 2  # within every_k_steps of the first touch
+    env.close()
+
+
 def test_estimate_all_reports_every_object(db_dir):
     env = _wrapped(db_dir, estimate_all=True, icp="off")
     _, info = env.reset(seed=0)
