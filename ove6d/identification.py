@@ -15,11 +15,14 @@ the mask's depth explained within ``inlier_factor`` × the diameter
 (:meth:`PoseEstimator.agreements`; the estimate's own score allows 0.1 × d, which two cans of
 nearly one size both meet), the best pairs first, each instance to one object, then two
 objects exchange their masks where that agrees more in sum; an object whose tried masks all
-went to others tries its next candidates. A chosen mask then grows by what its pose explains
-(:meth:`PoseEstimator.explained`): the instances no other object holds whose pixels the pose
-explains for at least ``grow_share``, and the unlabelled pixels it explains (a split object's
-third part, a missed edge), the pose estimated again on the grown mask, up to
-:data:`_GROW_ROUNDS` rounds. The trials run in one batch,
+went to others tries its next candidates. An object whose mask still agrees less than
+``contest_below``, or that has none, then runs on its next ``candidates`` most similar masks,
+those other objects took included, and every pair is assigned again (in dense clutter the
+instance a weak object lacks is most often one a wrong object took). A chosen mask then
+grows by what its pose explains (:meth:`PoseEstimator.explained`): the instances no other
+object holds whose pixels the pose explains for at least ``grow_share``, and the unlabelled
+pixels it explains (a split object's third part, a missed edge), the pose estimated again on
+the grown mask, up to :data:`_GROW_ROUNDS` rounds. The trials run in one batch,
 without the extra hypotheses and ICP starts the cascade tries when none fits (those are for
 the winner; a wrong object is exactly the case where none fits); a chosen pair runs once
 more with the estimator's own settings where those could answer otherwise (another ICP mode,
@@ -74,6 +77,10 @@ class IdentifyConfig:
                 "diameter of the object's pose"})
     refine_trials: bool = field(default=True, metadata={
         "help": "ICP from the selected hypothesis in every trial (sharper evidence)"})
+    contest_below: float = field(default=0.8, metadata={
+        "help": "an object whose chosen mask agrees less than this, or that has none, runs on "
+                "its next most similar masks too, those other objects took included, and every "
+                "pair is assigned again (0: off)"})
     grow_share: float = field(default=0.5, metadata={
         "help": "a chosen mask takes the instances no other object has whose pixels the "
                 "object's pose explains (depth within inlier_factor × d of its render) for at "
@@ -87,6 +94,7 @@ class IdentifyConfig:
         check_range(self, "extent_slack", 0.0, None, low_open=True)
         check_range(self, "inlier_factor", 0.0, 1.0, low_open=True)
         check_range(self, "grow_share", 0.0, 1.0, low_open=True)
+        check_range(self, "contest_below", 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -214,6 +222,13 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
             rest = {(o, m): tried for (o, m), tried in tries.items()
                     if o not in chosen and taken.isdisjoint(offered[m])}
             chosen.update(_assign(rest, offered))
+        weak = [o for o in range(len(object_ids))
+                if o not in chosen or tries[o, chosen[o]][1] < config.contest_below]
+        contest = [(o, m) for o in weak for m in
+                   [m for _, m in ranked[o] if (o, m) not in tries][: config.candidates]]
+        if contest:  # the instance a weak object lacks is often one another object took
+            attempt(contest)
+            chosen = _assign(tries, offered)
     final = {o: (offered[m], None) for o, m in chosen.items()}  # instances, unlabelled pixels
     rerun = [o for o, m in chosen.items()
              if _differs_with_own_settings(tries[o, m][0], estimator.config, trial["icp"])]
