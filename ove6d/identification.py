@@ -17,8 +17,9 @@ nearly one size both meet), the best pairs first, each instance to one object, t
 objects exchange their masks where that agrees more in sum; an object whose tried masks all
 went to others tries its next candidates. An object whose mask still agrees less than
 ``contest_below``, or that has none, then runs on its next ``candidates`` most similar masks,
-those other objects took included, and every pair is assigned again (in dense clutter the
-instance a weak object lacks is most often one a wrong object took). A chosen mask then
+those other objects took included, and every pair is assigned again, ``contest_rounds``
+times (in dense clutter the instance a weak object lacks is most often one a wrong object
+took). A chosen mask then
 grows by what its pose explains (:meth:`PoseEstimator.explained`): the instances no other
 object holds whose pixels the pose explains for at least ``grow_share``, and the unlabelled
 pixels it explains (a split object's third part, a missed edge), the pose estimated again on
@@ -81,6 +82,8 @@ class IdentifyConfig:
         "help": "an object whose chosen mask agrees less than this, or that has none, runs on "
                 "its next most similar masks too, those other objects took included, and every "
                 "pair is assigned again (0: off)"})
+    contest_rounds: int = field(default=2, metadata={
+        "help": "rounds of that contest, each on the next most similar masks"})
     grow_share: float = field(default=0.5, metadata={
         "help": "a chosen mask takes the instances no other object has whose pixels the "
                 "object's pose explains (depth within inlier_factor × d of its render) for at "
@@ -95,6 +98,9 @@ class IdentifyConfig:
         check_range(self, "inlier_factor", 0.0, 1.0, low_open=True)
         check_range(self, "grow_share", 0.0, 1.0, low_open=True)
         check_range(self, "contest_below", 0.0, 1.0)
+        if self.contest_rounds < 0:
+            raise ValueError(f"IdentifyConfig.contest_rounds must be >= 0, got "
+                             f"{self.contest_rounds}")
 
 
 @dataclass(frozen=True)
@@ -222,12 +228,14 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
             rest = {(o, m): tried for (o, m), tried in tries.items()
                     if o not in chosen and taken.isdisjoint(offered[m])}
             chosen.update(_assign(rest, offered))
-        weak = [o for o in range(len(object_ids))
-                if o not in chosen or tries[o, chosen[o]][1] < config.contest_below]
-        contest = [(o, m) for o in weak for m in
-                   [m for _, m in ranked[o] if (o, m) not in tries][: config.candidates]]
-        if contest:  # the instance a weak object lacks is often one another object took
-            attempt(contest)
+        for _ in range(config.contest_rounds):
+            weak = [o for o in range(len(object_ids))
+                    if o not in chosen or tries[o, chosen[o]][1] < config.contest_below]
+            contest = [(o, m) for o in weak for m in
+                       [m for _, m in ranked[o] if (o, m) not in tries][: config.candidates]]
+            if not contest:
+                break
+            attempt(contest)  # the instance a weak object lacks is often one another took
             chosen = _assign(tries, offered)
     final = {o: (offered[m], None) for o, m in chosen.items()}  # instances, unlabelled pixels
     rerun = [o for o, m in chosen.items()

@@ -51,19 +51,28 @@ def test_each_object_gets_its_own_instance_whatever_the_label_order(touching):
                for f in found)
 
 
-@pytest.mark.parametrize("contest_below", [0.0, 1.0])
+@pytest.mark.parametrize(("contest_below", "rounds"), [(0.0, 2), (1.0, 0), (1.0, 2)])
 def test_weak_objects_run_on_masks_others_took_and_every_pair_is_assigned_again(touching,
-                                                                              contest_below):
+                                                                              contest_below,
+                                                                              rounds):
     network, objects, codebooks, frame = touching
-    config = IdentifyConfig(candidates=1, join_touching=False, contest_below=contest_below)
+    config = IdentifyConfig(candidates=1, join_touching=False, contest_below=contest_below,
+                            contest_rounds=rounds)
     with PoseEstimator(network, codebooks) as estimator:
         found = identify(estimator, frame.depth_m, CAMERA, frame.labels,
                          [o.name for o in objects], config)
     assert [f.instances for f in found] == [(1,), (2,)]
-    if contest_below == 1.0:  # every agreement is below 1: each also ran on the other's mask
+    if contest_below and rounds:  # every agreement is below 1: each ran on the other's too
         assert all(sorted(f.tried) == [(1,), (2,)] for f in found)
     else:  # each ran on its most similar mask only, and that was its own
         assert [f.tried for f in found] == [((1,),), ((2,),)]
+
+
+def test_contest_settings_out_of_range_are_refused():
+    with pytest.raises(ValueError, match="contest_rounds"):
+        IdentifyConfig(contest_rounds=-1)
+    with pytest.raises(ValueError, match="contest_below"):
+        IdentifyConfig(contest_below=1.5)
 
 
 def test_the_answer_is_the_estimators_own_estimate_on_the_chosen_instance(touching):
