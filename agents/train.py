@@ -433,6 +433,8 @@ def train(config: TrainConfig) -> dict:
         model.learn(total_timesteps=config.steps - done, callback=callback,
                     reset_num_timesteps=done == 0)
     seconds = time.perf_counter() - start
+    if config.overlapped:
+        model.gradient_steps = config.gradient_steps  # policy.zip as SB3 would train it on
     model.save(out / "policy.zip")
     save_file({k: v.contiguous() for k, v in model.policy.state_dict().items()},
               str(out / "policy.safetensors"))

@@ -36,6 +36,7 @@ def test_sac_run_writes_a_policy_that_loads_without_pickle(tmp_path):
     assert json.loads((run / "config.json").read_text())["config"]["algo"] == "sac"
     assert len((run / "monitor.csv").read_text().splitlines()) == 2 + 6  # header lines + eps
     policy, model = load_policy(run), SAC.load(run / "policy.zip")
+    assert model.gradient_steps == 1  # as configured, though it trained while stepping
     observations = np.random.default_rng(0).normal(size=(5, 14)).astype(np.float32)
     np.testing.assert_allclose(policy.predict(observations, deterministic=True)[0],
                                model.predict(observations, deterministic=True)[0], atol=1e-6)
