@@ -55,6 +55,7 @@ from stable_baselines3.common.vec_env import (
     VecEnv,
     VecEnvWrapper,
     VecMonitor,
+    unwrap_vec_wrapper,
 )
 from tqdm import tqdm
 
@@ -285,8 +286,8 @@ def learn_while_stepping(model: OffPolicyAlgorithm, env: VecEnv, config: TrainCo
     """Move ``model``'s training into ``env``'s steps (its :class:`LearnWhileStepping`):
     ``config.gradient_steps`` every ``config.train_freq`` vector steps once learning has
     started, as SB3 would after the step; ``model`` itself then trains no more."""
-    stepping = env.venv if isinstance(env, VecMonitor) else env
-    if not isinstance(stepping, LearnWhileStepping):
+    stepping = unwrap_vec_wrapper(env, LearnWhileStepping)
+    if stepping is None:
         raise ValueError("learn_while_stepping needs an env built with learn_while_stepping")
     steps = itertools.count()
     model.gradient_steps = 0  # SB3 skips its own training for 0

@@ -139,10 +139,10 @@ def capped_clutter_config(name: str, objects_max: int = 0) -> SceneConfig:
     """
     if objects_max < 0:
         raise ValueError(f"objects_max must be >= 0, got {objects_max}")
+    preset = clutter_config(name)
     if not objects_max:
-        return clutter_config(name)
-    least = clutter_config(name).objects_min
-    return clutter_config(name, objects_min=min(least, max(1, objects_max // 2)),
+        return preset
+    return clutter_config(name, objects_min=min(preset.objects_min, max(1, objects_max // 2)),
                           objects_max=objects_max)
 
 
