@@ -128,6 +128,12 @@ def format_summary(results: dict) -> str:
                             lambda c: f"{100 * c['add_recall']:.0f} / {100 * c['ar']:.0f}")
         lines += _bin_table(results, methods, "Time per object (ms median / mean / p90 / max) per "
                             "visible-fraction bin:", _times)
+        staged = [m for m in methods if results["methods"][m].get("stage_ms_mean")]
+        if staged:
+            lines += ["", "Mean ms per object by stage (where the mean goes): " + "; ".join(
+                f"{m} " + ", ".join(f"{k} {v:.1f}" for k, v in
+                                    results["methods"][m]["stage_ms_mean"].items() if k != "total")
+                for m in staged)]
     return "\n".join(lines) + "\n"
 
 

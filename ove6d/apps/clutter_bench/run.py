@@ -74,8 +74,7 @@ def run_bench(config: BenchConfig) -> dict:
                "targets": len(rows) // len(config.methods),
                "seconds": time.perf_counter() - start,
                "methods": {m: {**aggregate([r for r in rows if r["method"] == m]),
-                               "stage_ms_median": _stage_medians(
-                                   [t for s in scored for t in s.stages[m]])}
+                               **_stage_summaries([t for s in scored for t in s.stages[m]])}
                            for m in config.methods}}
     if config.predicted_masks:
         segment_ms = np.array([t for s in scored for t in s.segment_ms])
@@ -121,6 +120,8 @@ def _score_part(work: tuple[BenchConfig, range]) -> _Scored:
     source = _source(config)
     network = shared_network(config.weights, config.device)
     estimators = make_estimators(config, network, CodebookDatabase(config.db_dir))
+    for estimator in estimators.values():  # one-time set-up (Open3D, renderer) not timed
+        estimator.prepare([o.name for o in source.pool])
     peers = Peers(source.pool, config.estimator)
     by_name = {o.name: o for o in source.pool}
     index = {o.name: i for i, o in enumerate(source.pool)}
@@ -184,6 +185,10 @@ def _source(config: BenchConfig) -> _Source:
                    dataset, images)
 
 
-def _stage_medians(timings: list[dict]) -> dict[str, float]:
-    return {k: float(np.median([t.get(k, 0.0) for t in timings]))
-            for k in sorted({k for t in timings for k in t})}
+def _stage_summaries(timings: list[dict]) -> dict[str, dict[str, float]]:
+    """``stage_ms_median`` and ``stage_ms_mean``: per stage over the targets (0 where a
+    target's cascade did not reach the stage), so the means show where the mean time goes."""
+    stages = sorted({k for t in timings for k in t})
+    ms = {k: np.array([t.get(k, 0.0) for t in timings]) for k in stages}
+    return {"stage_ms_median": {k: float(np.median(v)) for k, v in ms.items()},
+            "stage_ms_mean": {k: float(v.mean()) for k, v in ms.items()}}

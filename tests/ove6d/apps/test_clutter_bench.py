@@ -34,6 +34,10 @@ def test_quick_bench_on_two_scenes_writes_every_output(tmp_path):
                 assert all(0.0 <= p <= 1.0 for p in parts)
                 assert summary["ar"] == pytest.approx(sum(parts) / 3)
     assert "inplane" in results["methods"]["ove6d"]["stage_ms_median"]
+    means = results["methods"]["ove6d+icp"]["stage_ms_mean"]  # where the mean time goes
+    staged = sum(v for k, v in means.items() if k != "total")
+    assert 0.9 * means["total"] <= staged <= means["total"] * (1 + 1e-9)
+    assert means["total"] == pytest.approx(ours["ms_mean"])
     for summary in [ours, *results["methods"]["ove6d+icp"]["bins"].values()]:
         if summary["targets"]:
             assert 0 < summary["ms_median"] <= summary["ms_p90"] <= summary["ms_max"]
