@@ -58,10 +58,14 @@ def alignment_scores(query: np.ndarray, views: np.ndarray, theta_rad: np.ndarray
     else:
         index = rotation_indices(size, theta_rad.reshape(-1), on).reshape(k, -1, len(on))
         rotated = np.take_along_axis(flat[:, None, :], index, axis=2)
-    both = rotated > 0
-    inlier = (both & (np.abs(query.reshape(-1)[on] - rotated) <= tolerance)).sum(axis=2)
-    view_area = (views > 0).reshape(k, -1).sum(axis=1)[:, None]
-    union = np.maximum(len(on) + view_area - both.sum(axis=2), 1)
+    # |q − v| <= tolerance as v in [lo, hi], with lo above 0 so that background (0) is out:
+    # two comparisons of the gathered values, no temporaries of their differences
+    q = query.reshape(-1)[on]
+    lo = np.maximum(q - tolerance, np.finfo(np.float32).tiny).astype(rotated.dtype)
+    hi = (q + tolerance).astype(rotated.dtype)
+    inlier = np.count_nonzero((rotated >= lo) & (rotated <= hi), axis=2)
+    view_area = np.count_nonzero(views.reshape(k, -1) > 0, axis=1)[:, None]
+    union = np.maximum(len(on) + view_area - np.count_nonzero(rotated > 0, axis=2), 1)
     return inlier / union
 
 
