@@ -118,8 +118,8 @@ class EstimatorConfig:
         "help": "corrections of the occlusion-aware location refinement"})
     top_p_more: int = field(default=15, metadata={
         "help": "verified hypotheses tried in all when none of the P fits (P..this; <= P: off; "
-                "50, all K, was the default before: +0.4 point of dense ADD(-S), 1.6x the p90 "
-                "time, docs/benchmarks.md 'Speed')"})
+                "50, all K, the default before: +0.4 point of dense ADD(-S) for twice the "
+                "renders, docs/benchmarks.md 'Speed')"})
     more_above_ratio: float = field(default=0.1, metadata={
         "help": "the P 'fit' when the best outlier ratio is at most this"})
     accept_ratio: float = field(default=0.1, metadata={
