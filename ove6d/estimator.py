@@ -425,9 +425,10 @@ class PoseEstimator:
         return found
 
     def prepare(self, object_ids: Sequence[str]) -> None:
-        """Open these codebooks and set up the hypothesis renderer (GL context included) now,
-        so that the first :meth:`estimate` call is as fast as the next ones (the renderer
-        takes the first ``renderer_objects`` of them)."""
+        """Open these codebooks and set up the hypothesis renderer (GL context included), Open3D
+        and the point-pair tables of ICP's first starts now, so that the first :meth:`estimate`
+        call is as fast as the next ones (the renderer and the tables take the first
+        ``renderer_objects`` of them)."""
         object_ids = list(dict.fromkeys(object_ids))
         for object_id in object_ids:
             codebook = self.codebook(object_id)
@@ -435,6 +436,9 @@ class PoseEstimator:
                 self._model_surface(codebook)
         if self.config.icp != "off":
             import_open3d()
+        if self.config.icp == "after" and self.config.icp_ppf_start:
+            for object_id in object_ids[: self.config.renderer_objects]:
+                self._ppf_model(self.codebook(object_id))
         self._ensure_renderer(set(object_ids[: self.config.renderer_objects]))
 
     @property
@@ -730,7 +734,13 @@ class PoseEstimator:
     def _ppf_poses(self, window: _Window, codebook: Codebook
                    ) -> list[tuple[np.ndarray, np.ndarray]]:
         """The ``icp_ppf_poses`` point-pair-feature poses of the window's target points, most
-        votes first (the object's pairs hashed on first use; the ``renderer_objects`` most
+        votes first."""
+        return [(R, t) for R, t, _ in ppf_poses_of_points(self._ppf_model(codebook),
+                                                          window.points_m,
+                                                          self.config.icp_ppf_poses)]
+
+    def _ppf_model(self, codebook: Codebook) -> PpfModel:
+        """The object's hashed point pairs (made on first use; the ``renderer_objects`` most
         recently used objects' are kept)."""
         model = self._ppf_models.pop(codebook.object_id, None)
         if model is None:
@@ -738,8 +748,7 @@ class PoseEstimator:
         self._ppf_models[codebook.object_id] = model  # the most recent last
         while len(self._ppf_models) > self.config.renderer_objects:
             self._ppf_models.pop(next(iter(self._ppf_models)))
-        return [(R, t) for R, t, _ in ppf_poses_of_points(model, window.points_m,
-                                                          self.config.icp_ppf_poses)]
+        return model
 
     def _model_surface(self, codebook: Codebook) -> tuple[np.ndarray, np.ndarray]:
         """Surface samples and face normals (object frame) of a codebook's mesh, cached."""

@@ -19,26 +19,26 @@ from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.mesh import ObjectModel, surface_samples
 from ove6d.ppf import PpfModel, build_ppf_model, ppf_poses_of_points
 from ove6d.preprocess import initial_location
-from ove6d.registration import fpfh_ransac_pose, refine_object_pose
+from ove6d.registration import fpfh_ransac_pose, import_open3d, refine_object_pose
 
 MIN_PEER_POINTS = 30
 
 
 class Peers:
-    """The peer methods over one object pool (surface samples computed once per object)."""
+    """The peer methods of ``methods`` over one object pool, their one-time set-up (surface
+    samples, Open3D, each object's point-pair table) done here, so no target's time has it."""
 
-    def __init__(self, pool: list[ObjectModel], icp: EstimatorConfig) -> None:
+    def __init__(self, pool: list[ObjectModel], icp: EstimatorConfig,
+                 methods: tuple[str, ...]) -> None:
+        run = set(methods) & set(PEERS)
         self.objects = {o.name: o for o in pool}
-        self.surfaces = {o.name: surface_samples(o.mesh) for o in pool}
+        self.surfaces = {o.name: surface_samples(o.mesh) for o in pool} if run else {}
         self.icp = icp
-        self._ppf_models: dict[str, PpfModel] = {}
-
-    def ppf_model(self, name: str) -> PpfModel:
-        """The object's hashed point pairs, built on first use."""
-        if name not in self._ppf_models:
-            self._ppf_models[name] = build_ppf_model(*self.surfaces[name],
-                                                     self.objects[name].diameter_m)
-        return self._ppf_models[name]
+        self.ppf_models: dict[str, PpfModel] = {
+            o.name: build_ppf_model(*self.surfaces[o.name], o.diameter_m)
+            for o in pool} if "ppf+icp" in run else {}
+        if run:
+            import_open3d()
 
     def estimate(self, method: str, frame: Frame) -> list[PoseEstimate]:
         """``method``'s estimate of every target of ``frame``."""
@@ -55,7 +55,7 @@ class Peers:
         if method == "fpfh+ransac+icp":
             R, t = fpfh_ransac_pose(observed, *surface, voxel_m=0.05 * obj.diameter_m)
         elif method == "ppf+icp":
-            R, t, _ = ppf_poses_of_points(self.ppf_model(name), observed)[0]
+            R, t, _ = ppf_poses_of_points(self.ppf_models[name], observed)[0]
         elif method == "centroid+icp":
             R, t = np.eye(3), t_init
         else:

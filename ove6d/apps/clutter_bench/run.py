@@ -122,7 +122,7 @@ def _score_part(work: tuple[BenchConfig, range]) -> _Scored:
     estimators = make_estimators(config, network, CodebookDatabase(config.db_dir))
     for estimator in estimators.values():  # one-time set-up (Open3D, renderer) not timed
         estimator.prepare([o.name for o in source.pool])
-    peers = Peers(source.pool, config.estimator)
+    peers = Peers(source.pool, config.estimator, config.methods)
     by_name = {o.name: o for o in source.pool}
     index = {o.name: i for i, o in enumerate(source.pool)}
     scored = _Scored([], {m: [] for m in config.methods}, {m: [] for m in config.methods}, [])
