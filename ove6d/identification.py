@@ -19,7 +19,11 @@ went to others tries its next candidates. An object whose mask still agrees less
 ``contest_below``, or that has none, then runs on its next ``candidates`` most similar masks,
 those other objects took included, and every pair is assigned again, ``contest_rounds``
 times (in dense clutter the instance a weak object lacks is most often one a wrong object
-took). A chosen mask then
+took). Then the poses split what the segmenter merged: a connected part of a chosen mask that
+its pose leaves unexplained, at least ``split_min`` of the mask, is offered to the
+``candidates`` most similar weak objects, and leaves the mask for the one that agrees with it
+more than with its own mask (and above one half); its answer is that part of the instance
+(:attr:`Identified.removed` holds what the mask leaves out). A chosen mask then
 grows by what its pose explains (:meth:`PoseEstimator.explained`): the instances no other
 object holds whose pixels the pose explains for at least ``grow_share``, and the unlabelled
 pixels it explains (a split object's third part, a missed edge), the pose estimated again on
@@ -42,6 +46,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 
 from ove6d.camera import Camera
@@ -58,6 +63,10 @@ partial mask leans toward its part and explains only some of the rest)."""
 _GROW_MIN = 0.05
 """A chosen mask grows (and its pose is estimated again) by at least this share of its pixels
 or not at all."""
+_SPLIT_MARGIN_PX = 2
+"""A chosen mask's unexplained part is what lies farther than this from the pixels its pose
+explains (and is this thick at least): the render's edge and the sensor's noise leave
+slivers."""
 _TRIMMED_PERCENT = 2.0
 """Per side, the share of a mask's points its extent ignores (flying pixels at edges)."""
 
@@ -89,6 +98,11 @@ class IdentifyConfig:
                 "object's pose explains (depth within inlier_factor × d of its render) for at "
                 "least this share, and the unlabelled pixels it explains; the pose is "
                 "estimated again there (a split object's third part; 1: off)"})
+    split_min: float = field(default=0.1, metadata={
+        "help": "a connected part of a chosen mask that its pose leaves unexplained, at least "
+                "this share of the mask, is offered to the objects without a mask or below "
+                "contest_below, and leaves the mask for the one it fits (two objects the "
+                "segmenter merged; 1: off)"})
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -97,6 +111,7 @@ class IdentifyConfig:
         check_range(self, "extent_slack", 0.0, None, low_open=True)
         check_range(self, "inlier_factor", 0.0, 1.0, low_open=True)
         check_range(self, "grow_share", 0.0, 1.0, low_open=True)
+        check_range(self, "split_min", 0.0, 1.0, low_open=True)
         check_range(self, "contest_below", 0.0, 1.0)
         if self.contest_rounds < 0:
             raise ValueError(f"IdentifyConfig.contest_rounds must be >= 0, got "
@@ -118,6 +133,8 @@ class Identified:
         agreement: the chosen pair's strict agreement the pairing went by (0 without one).
         unlabelled: (H, W) bool, the pixels of no instance the pose explained, which the mask
             took too (None: none).
+        removed: (H, W) bool, the pixels of its instances the mask leaves to another object
+            (a merged instance split by the poses, see :func:`identify`; None: none).
     """
 
     object_id: str
@@ -127,11 +144,13 @@ class Identified:
     similarity: float = -1.0
     agreement: float = 0.0
     unlabelled: np.ndarray | None = None
+    removed: np.ndarray | None = None
 
     def mask(self, labels: np.ndarray) -> np.ndarray:
         """(H, W) bool: the chosen mask, the instances' pixels in ``labels`` and the unlabelled
-        pixels taken (all False without one)."""
-        return _mask_of(labels, self.instances, self.unlabelled)
+        pixels taken, less the removed ones (all False without one)."""
+        mask = _mask_of(labels, self.instances, self.unlabelled)
+        return mask & ~self.removed if self.removed is not None else mask
 
 
 def mask_extent_m(depth_m: np.ndarray, camera: Camera, mask: np.ndarray) -> float:
@@ -179,7 +198,7 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
             :meth:`PoseEstimator.estimate`).
     """
     config = config or IdentifyConfig()
-    labels = np.asarray(labels)
+    labels = given = np.asarray(labels)
     depth = np.nan_to_num(np.asarray(depth_m, dtype=np.float32), nan=0.0, posinf=0.0)
     if labels.shape != depth.shape:
         raise ValueError(f"labels {labels.shape} and depth {depth.shape} differ in shape")
@@ -237,9 +256,35 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
                 break
             attempt(contest)  # the instance a weak object lacks is often one another took
             chosen = _assign(tries, offered)
+        parents: dict[int, int] = {}  # a split-off part's label → the instance it came from
+        weak = [o for o in range(len(object_ids))
+                if o not in chosen or tries[o, chosen[o]][1] < config.contest_below]
+        parts = _unexplained_parts(estimator, depth, camera, labels, chosen, tries, offered,
+                                   weak, config)
+        if parts:
+            labels = labels.astype(np.int64)  # a copy, with room for the parts' labels
+            base = len(offered)
+            for j, (_, _, part) in enumerate(parts):
+                offered.append((int(labels.max()) + 1 + j,))
+                masks.append(part)
+            trials = [(o, base + j) for j, (owner, _, _) in enumerate(parts) for o in weak
+                      if o != owner]
+            split_similarity = estimator.retrieval_similarity(
+                depth, camera, [(object_ids[o], masks[m]) for o, m in trials])
+            by_part: dict[int, list[tuple[float, int]]] = {}
+            for (o, m), s in zip(trials, split_similarity):
+                if s > -1.0:
+                    by_part.setdefault(m, []).append((float(s), o))
+            attempt([(o, m) for m, objects in by_part.items()  # the most similar weak objects
+                     for _, o in sorted(objects, reverse=True)[: config.candidates]])
+            for (o, m), s in zip(trials, split_similarity):
+                ranked[o].append((float(s), m))
+            chosen = _split_off(tries, chosen, parts, base, weak, labels, offered, parents)
+            masks = [np.isin(labels, instances) for instances in offered]
     final = {o: (offered[m], None) for o, m in chosen.items()}  # instances, unlabelled pixels
     rerun = [o for o, m in chosen.items()
-             if _differs_with_own_settings(tries[o, m][0], estimator.config, trial["icp"])]
+             if _differs_with_own_settings(tries[o, m][0], estimator.config, trial["icp"])
+             or any(parent in offered[m] for parent in parents.values())]
     posed = sorted(chosen, key=lambda o: -tries[o, chosen[o]][1])  # highest agreement first
     for _ in range(_GROW_ROUNDS):
         begin = time.perf_counter()
@@ -263,7 +308,7 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
         posed, rerun = [o for o in posed if o in rerun], []
     answers = []
     for o, object_id in enumerate(object_ids):
-        tried = tuple(offered[m] for oo, m in tries if oo == o)
+        tried = tuple(tuple(parents.get(k, k) for k in offered[m]) for oo, m in tries if oo == o)
         if o not in chosen:
             answers.append(Identified(object_id, (), PoseEstimate(
                 object_id, "no_instance", timings_ms={"identify": spent_ms[o],
@@ -276,10 +321,71 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
         spent = estimate.timings_ms.get("total", 0.0)
         timings = {**estimate.timings_ms, "identify": spent_ms[o] - spent, "total": spent_ms[o]}
         instances, unlabelled = final[o]
-        answers.append(Identified(object_id, instances, replace(estimate, timings_ms=timings),
+        original = tuple(sorted({parents.get(k, k) for k in instances}))
+        removed = np.isin(given, original) & ~np.isin(labels, instances) if parents else None
+        answers.append(Identified(object_id, original, replace(estimate, timings_ms=timings),
                                   tried, next(s for s, mm in ranked[o] if mm == m), agreement,
-                                  unlabelled))
+                                  unlabelled, removed if removed is not None and removed.any()
+                                  else None))
     return answers
+
+
+def _unexplained_parts(estimator: PoseEstimator, depth: np.ndarray, camera: Camera,
+                       labels: np.ndarray, chosen: dict[int, int],
+                       tries: dict[tuple[int, int], tuple[PoseEstimate, float]],
+                       offered: list[tuple[int, ...]], weak: list[int], config: IdentifyConfig
+                       ) -> list[tuple[int, int, np.ndarray]]:
+    """(owner, instance, (H, W) bool part) for each connected part of a chosen mask's instance that
+    its pose leaves unexplained (depth farther than ``outlier_factor`` × d from the render, or
+    outside it, by more than :data:`_SPLIT_MARGIN_PX`) and that holds at least ``split_min``
+    of the mask: where two objects the segmenter merged into one instance lie (none without
+    weak objects, or with ``split_min`` 1)."""
+    owners = list(chosen)
+    if not weak or not owners or config.split_min >= 1.0:
+        return []
+    explained = estimator.explained(depth, camera, [tries[o, chosen[o]][0] for o in owners],
+                                    estimator.config.outlier_factor)
+    kernel = np.ones((2 * _SPLIT_MARGIN_PX + 1,) * 2, dtype=np.uint8)
+    parts = []
+    for o, pixels in zip(owners, explained):
+        mask = np.isin(labels, offered[chosen[o]])
+        smallest = max(config.split_min * mask.sum(), 1)
+        covered = cv2.dilate(pixels.astype(np.uint8), kernel) > 0
+        for k in offered[chosen[o]]:
+            rest = cv2.morphologyEx(((labels == k) & ~covered).astype(np.uint8), cv2.MORPH_OPEN,
+                                    kernel)
+            count, pieces, stats, _ = cv2.connectedComponentsWithStats(rest, connectivity=4)
+            parts += [(o, k, pieces == j) for j in range(1, count)
+                      if stats[j, cv2.CC_STAT_AREA] >= smallest]
+    return parts
+
+
+def _split_off(tries: dict[tuple[int, int], tuple[PoseEstimate, float]], chosen: dict[int, int],
+               parts: list[tuple[int, int, np.ndarray]], base: int, weak: list[int],
+               labels: np.ndarray, offered: list[tuple[int, ...]], parents: dict[int, int]
+               ) -> dict[int, int]:
+    """The weak objects' best trials on the split-off parts (``offered[base:]``), best first,
+    a part to one object, where it agrees more than the object's chosen mask (or it has
+    none) and at least half its pixels: the part then gets its own label in ``labels`` (in
+    place; ``parents`` records where it came from) and leaves its instance. Returns the new
+    choice of masks."""
+    chosen = dict(chosen)
+    fits = sorted(((tries[o, m][1], o, m) for o in weak for m in range(base, len(offered))
+                   if (o, m) in tries and tries[o, m][0].has_pose
+                   and parts[m - base][0] != o), reverse=True)
+    placed: set[int] = set()
+    for agreement, o, m in fits:
+        current = tries[o, chosen[o]][1] if o in chosen else 0.0
+        if m in placed or agreement <= max(current, 0.5) or (
+                o in chosen and chosen[o] >= base):
+            continue
+        _, parent, part = parts[m - base]
+        label = offered[m][0]
+        labels[part] = label
+        parents[label] = parent
+        chosen[o] = m
+        placed.add(m)
+    return chosen
 
 
 def _grown(estimator: PoseEstimator, depth: np.ndarray, camera: Camera, labels: np.ndarray,

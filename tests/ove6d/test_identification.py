@@ -7,6 +7,7 @@ from ove6d.camera import Camera
 from ove6d.codebook import build_codebook
 from ove6d.estimator import EstimatorConfig, PoseEstimator
 from ove6d.identification import IdentifyConfig, identify, mask_extent_m, touching_pairs
+from ove6d.metrics import add_or_adds_error
 from ove6d.objects.library import make_object
 from ove6d.pretrained import load_pretrained
 from ove6d.render import MeshRenderer
@@ -203,3 +204,37 @@ def test_unlabelled_pixels_the_pose_explains_join_the_mask_and_a_neighbour_does_
     assert found.unlabelled.sum() > 0.5 * (stripes == 2).sum()  # the render's edge is coarse
     assert not (found.unlabelled & ~box).any()
     assert (found.mask(labels) & box).sum() > 0.93 * box.sum()
+
+
+@pytest.mark.parametrize("split_min", [0.1, 1.0])
+def test_two_objects_merged_in_one_instance_are_split_by_the_first_ones_pose(touching,
+                                                                             split_min):
+    network, objects, codebooks, frame = touching
+    merged = (frame.labels > 0).astype(np.int32)  # the segmenter merged bottle and box
+    wide = mask_extent_m(frame.depth_m, CAMERA, merged > 0) / min(o.diameter_m for o in objects)
+    config = IdentifyConfig(extent_slack=1.1 * wide, split_min=split_min)
+    with PoseEstimator(network, codebooks) as estimator:
+        found = identify(estimator, frame.depth_m, CAMERA, merged, [o.name for o in objects],
+                         config)
+        on_true = [estimator.estimate_one(frame.depth_m, CAMERA, o.name, frame.mask(k))
+                   for k, o in enumerate(objects)]
+    if split_min == 1.0:  # off: the merged instance goes to one object, the other has none
+        assert sorted(f.instances for f in found) == [(), (1,)]
+        return
+    assert [f.instances for f in found] == [(1,), (1,)]  # each a part of instance 1
+    masks = [f.mask(merged) for f in found]
+    assert not (masks[0] & masks[1]).any()
+    for f, mask, own, obj, k in zip(found, masks, on_true, objects, range(2)):
+        true = frame.mask(k)
+        assert (mask & true).sum() / (mask | true).sum() > 0.9
+        assert f.estimate.has_pose  # where its own true mask puts it
+        assert add_or_adds_error(f.estimate.R_obj2cam, f.estimate.t_obj2cam_m, own.R_obj2cam,
+                                 own.t_obj2cam_m, obj.mesh.vertices, obj.symmetry
+                                 ) < 0.1 * obj.diameter_m
+    np.testing.assert_array_equal(masks[0] | masks[1], merged > 0)  # shared, nothing lost
+    assert all(f.removed is not None for f in found)
+
+
+def test_a_split_share_out_of_range_is_refused():
+    with pytest.raises(ValueError, match="split_min"):
+        IdentifyConfig(split_min=0.0)

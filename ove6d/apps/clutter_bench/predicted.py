@@ -10,7 +10,9 @@ method estimates on the instances it chose and is charged its identification tim
 one without an instance gets an empty mask (no pose). The right instance for a target is the
 one overlapping its true visible mask most (none when nothing overlaps it); a target's mask is
 right when it holds its right instance and every instance in it overlaps that target's true
-mask more than any other's (identification may join two touching instances).
+mask more than any other's (identification may join two touching instances, and split off
+the part of an instance another object's pose does not explain: a split instance counts its
+part in the mask).
 """
 
 from __future__ import annotations
@@ -34,14 +36,16 @@ def best_overlap(labels: np.ndarray, mask: np.ndarray) -> int:
     return int(counts.argmax()) if counts.max() > 0 else 0
 
 
-def instance_owners(labels: np.ndarray, true_masks: list[np.ndarray]) -> dict[int, int]:
-    """Instance label → the index of the true mask it overlaps most (-1: none)."""
-    if not true_masks:
-        return {}
-    overlap = np.array([np.bincount(labels[m].ravel(), minlength=int(labels.max(initial=0)) + 1)
-                        for m in true_masks]).reshape(len(true_masks), -1)
-    return {k: int(overlap[:, k].argmax()) if overlap[:, k].max() > 0 else -1
-            for k in range(1, overlap.shape[1])}
+def holds_only(labels: np.ndarray, mask: np.ndarray, true_masks: list[np.ndarray], i: int
+               ) -> bool:
+    """Whether every instance's share of ``mask`` (its pixels of each label of ``labels``; an
+    instance split by identification counts its part only) overlaps true mask ``i`` more than
+    any other of ``true_masks``."""
+    pieces = np.bincount(labels[mask].ravel(), minlength=int(labels.max(initial=0)) + 1)
+    overlap = np.array([np.bincount(labels[mask & m].ravel(), minlength=len(pieces))
+                        for m in true_masks])
+    return all(overlap[:, k].argmax() == i and overlap[i, k] > 0
+               for k in np.flatnonzero(pieces[1:]) + 1)
 
 
 class PredictedMasks:
@@ -60,8 +64,8 @@ class PredictedMasks:
         labels = self.segmenter.segment(frame.depth_m, frame.camera).labels
         self.segment_ms.append(1e3 * (time.perf_counter() - start))
         right = [best_overlap(labels, t.mask) for t in frame.targets]
-        owners = instance_owners(labels, [t.mask for t in frame.targets])
         names = [t.name for t in frame.targets]
+        trues = [t.mask for t in frame.targets]
         answers: dict[str, list[PoseEstimate]] = {}
         if self.config.identity == "overlap":
             by, chosen = "overlap", [(r,) if r else () for r in right]
@@ -76,8 +80,8 @@ class PredictedMasks:
         rows = [{"scene": frame.scene_id, "im_id": frame.im_id, "object": t.name,
                  "visible_fraction": t.visible, "identified_by": by, "instances": list(c),
                  "right_instance": r,
-                 "correct": bool(r and r in c and all(owners[k] == i for k in c))}
-                for i, (t, c, r) in enumerate(zip(frame.targets, chosen, right))]
+                 "correct": bool(r and r in c and holds_only(labels, m, trues, i))}
+                for i, (t, c, r, m) in enumerate(zip(frame.targets, chosen, right, masks))]
         targets = [replace(t, mask=m) for t, m in zip(frame.targets, masks)]
         return replace(frame, targets=targets), answers, rows
 

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from ove6d.apps.clutter_bench.config import METHODS, BenchConfig
+from ove6d.apps.clutter_bench.predicted import holds_only
 from ove6d.apps.clutter_bench.report import format_summary
 from ove6d.apps.clutter_bench.run import run_bench
 from ove6d.apps.clutter_bench.scoring import time_summary
@@ -138,3 +139,19 @@ def test_two_runs_of_one_bench_write_the_same_targets_but_the_times(tmp_path):
                      for run in ("first", "second"))
     assert len(first) >= 8
     assert first == second
+
+
+def test_a_mask_is_right_when_each_instance_share_in_it_is_the_targets_by_hand():
+    labels = np.array([[1, 1, 1, 2],
+                       [1, 1, 1, 2]])
+    cup = np.array([[1, 0, 0, 0],
+                    [1, 0, 0, 0]], dtype=bool)  # the segmenter merged cup and box in 1
+    box = np.array([[0, 1, 1, 0],
+                    [0, 1, 1, 0]], dtype=bool)
+    bottle = labels == 2
+    trues = [cup, box, bottle]
+    assert holds_only(labels, cup, trues, 0)  # the part of instance 1 split off for the cup
+    assert holds_only(labels, box, trues, 1)  # what the box kept of it
+    assert not holds_only(labels, labels == 1, trues, 0)  # the whole instance is the box's
+    assert not holds_only(labels, cup | bottle, trues, 0)  # the bottle's instance joined
+    assert holds_only(labels, bottle, trues, 2)
