@@ -257,6 +257,7 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
             attempt(contest)  # the instance a weak object lacks is often one another took
             chosen = _assign(tries, offered)
         parents: dict[int, int] = {}  # a split-off part's label → the instance it came from
+        sources: dict[int, int] = {}  # the same for every part offered, split off or not
         weak = [o for o in range(len(object_ids))
                 if o not in chosen or tries[o, chosen[o]][1] < config.contest_below]
         parts = _unexplained_parts(estimator, depth, camera, labels, chosen, tries, offered,
@@ -264,9 +265,10 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
         if parts:
             labels = labels.astype(np.int64)  # a copy, with room for the parts' labels
             base = len(offered)
-            for j, (_, _, part) in enumerate(parts):
+            for j, (_, parent, part) in enumerate(parts):
                 offered.append((int(labels.max()) + 1 + j,))
                 masks.append(part)
+                sources[offered[-1][0]] = parent
             trials = [(o, base + j) for j, (owner, _, _) in enumerate(parts) for o in weak
                       if o != owner]
             split_similarity = estimator.retrieval_similarity(
@@ -308,7 +310,7 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
         posed, rerun = [o for o in posed if o in rerun], []
     answers = []
     for o, object_id in enumerate(object_ids):
-        tried = tuple(tuple(parents.get(k, k) for k in offered[m]) for oo, m in tries if oo == o)
+        tried = tuple(tuple(sources.get(k, k) for k in offered[m]) for oo, m in tries if oo == o)
         if o not in chosen:
             answers.append(Identified(object_id, (), PoseEstimate(
                 object_id, "no_instance", timings_ms={"identify": spent_ms[o],
@@ -335,8 +337,8 @@ def _unexplained_parts(estimator: PoseEstimator, depth: np.ndarray, camera: Came
                        tries: dict[tuple[int, int], tuple[PoseEstimate, float]],
                        offered: list[tuple[int, ...]], weak: list[int], config: IdentifyConfig
                        ) -> list[tuple[int, int, np.ndarray]]:
-    """(owner, instance, (H, W) bool part) for each connected part of a chosen mask's instance that
-    its pose leaves unexplained (depth farther than ``outlier_factor`` × d from the render, or
+    """(owner, instance, (H, W) bool part) for each connected part of a chosen mask's instance
+    that its pose leaves unexplained (depth farther than ``outlier_factor`` × d from the render, or
     outside it, by more than :data:`_SPLIT_MARGIN_PX`) and that holds at least ``split_min``
     of the mask: where two objects the segmenter merged into one instance lie (none without
     weak objects, or with ``split_min`` 1)."""
