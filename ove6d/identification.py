@@ -410,8 +410,8 @@ def _grown(estimator: PoseEstimator, depth: np.ndarray, camera: Camera, labels: 
     for o, pixels in zip(estimates, explained):
         instances, unlabelled = masks[o]
         counts = np.bincount(labels[pixels], minlength=len(sizes))
-        extra = [int(k) for k in np.flatnonzero(counts[1:] >= config.grow_share * sizes[1:]) + 1
-                 if k not in taken]
+        extra = [int(k) for k in np.flatnonzero((counts[1:] >= config.grow_share * sizes[1:])
+                                                 & (sizes[1:] > 0)) + 1 if k not in taken]
         more = pixels & (labels == 0)
         if unlabelled is not None:
             more &= ~unlabelled

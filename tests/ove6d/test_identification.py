@@ -238,3 +238,14 @@ def test_two_objects_merged_in_one_instance_are_split_by_the_first_ones_pose(tou
 def test_a_split_share_out_of_range_is_refused():
     with pytest.raises(ValueError, match="split_min"):
         IdentifyConfig(split_min=0.0)
+
+
+def test_a_mask_that_grows_takes_no_label_without_pixels(touching):
+    network, objects, codebooks, frame = touching
+    box = frame.mask(1)
+    stripes = _stripes(box, [0.85])  # its last 15 % in no instance: the mask grows
+    labels = np.where(frame.labels == 1, 1, np.where(stripes == 1, 3, 0))  # no label 2
+    with PoseEstimator(network, codebooks) as estimator:
+        found = identify(estimator, frame.depth_m, CAMERA, labels, [objects[1].name])[0]
+    assert found.unlabelled is not None  # it grew
+    assert found.instances == (3,)
