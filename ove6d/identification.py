@@ -248,18 +248,16 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
                     if o not in chosen and taken.isdisjoint(offered[m])}
             chosen.update(_assign(rest, offered))
         for _ in range(config.contest_rounds):
-            weak = [o for o in range(len(object_ids))
-                    if o not in chosen or tries[o, chosen[o]][1] < config.contest_below]
+            weak = _weak(len(object_ids), chosen, tries, config.contest_below)
             contest = [(o, m) for o in weak for m in
                        [m for _, m in ranked[o] if (o, m) not in tries][: config.candidates]]
             if not contest:
                 break
             attempt(contest)  # the instance a weak object lacks is often one another took
             chosen = _assign(tries, offered)
-        parents: dict[int, int] = {}  # a split-off part's label → the instance it came from
-        sources: dict[int, int] = {}  # the same for every part offered, split off or not
-        weak = [o for o in range(len(object_ids))
-                if o not in chosen or tries[o, chosen[o]][1] < config.contest_below]
+        sources: dict[int, int] = {}  # an offered part's label → the instance it is part of
+        split: set[int] = set()  # the instances parts left
+        weak = _weak(len(object_ids), chosen, tries, config.contest_below)
         parts = _unexplained_parts(estimator, depth, camera, labels, chosen, tries, offered,
                                    weak, config)
         if parts:
@@ -277,16 +275,14 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
             for (o, m), s in zip(trials, split_similarity):
                 if s > -1.0:
                     by_part.setdefault(m, []).append((float(s), o))
+                    ranked[o].append((float(s), m))
             attempt([(o, m) for m, objects in by_part.items()  # the most similar weak objects
                      for _, o in sorted(objects, reverse=True)[: config.candidates]])
-            for (o, m), s in zip(trials, split_similarity):
-                ranked[o].append((float(s), m))
-            chosen = _split_off(tries, chosen, parts, base, weak, labels, offered, parents)
-            masks = [np.isin(labels, instances) for instances in offered]
+            chosen, split = _split_off(tries, chosen, parts, base, weak, labels, offered)
     final = {o: (offered[m], None) for o, m in chosen.items()}  # instances, unlabelled pixels
     rerun = [o for o, m in chosen.items()
              if _differs_with_own_settings(tries[o, m][0], estimator.config, trial["icp"])
-             or any(parent in offered[m] for parent in parents.values())]
+             or not split.isdisjoint(offered[m])]
     posed = sorted(chosen, key=lambda o: -tries[o, chosen[o]][1])  # highest agreement first
     for _ in range(_GROW_ROUNDS):
         begin = time.perf_counter()
@@ -323,8 +319,8 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
         spent = estimate.timings_ms.get("total", 0.0)
         timings = {**estimate.timings_ms, "identify": spent_ms[o] - spent, "total": spent_ms[o]}
         instances, unlabelled = final[o]
-        original = tuple(sorted({parents.get(k, k) for k in instances}))
-        removed = np.isin(given, original) & ~np.isin(labels, instances) if parents else None
+        original = tuple(sorted({sources.get(k, k) for k in instances}))
+        removed = np.isin(given, original) & ~np.isin(labels, instances) if split else None
         answers.append(Identified(object_id, original, replace(estimate, timings_ms=timings),
                                   tried, next(s for s, mm in ranked[o] if mm == m), agreement,
                                   unlabelled, removed if removed is not None and removed.any()
@@ -364,14 +360,15 @@ def _unexplained_parts(estimator: PoseEstimator, depth: np.ndarray, camera: Came
 
 def _split_off(tries: dict[tuple[int, int], tuple[PoseEstimate, float]], chosen: dict[int, int],
                parts: list[tuple[int, int, np.ndarray]], base: int, weak: list[int],
-               labels: np.ndarray, offered: list[tuple[int, ...]], parents: dict[int, int]
-               ) -> dict[int, int]:
+               labels: np.ndarray, offered: list[tuple[int, ...]]
+               ) -> tuple[dict[int, int], set[int]]:
     """The weak objects' best trials on the split-off parts (``offered[base:]``), best first,
     a part to one object, where it agrees more than the object's chosen mask (or it has
     none) and at least half its pixels: the part then gets its own label in ``labels`` (in
-    place; ``parents`` records where it came from) and leaves its instance. Returns the new
-    choice of masks."""
+    place) and leaves its instance. Returns the new choice of masks and the instances parts
+    left."""
     chosen = dict(chosen)
+    split: set[int] = set()
     fits = sorted(((tries[o, m][1], o, m) for o in weak for m in range(base, len(offered))
                    if (o, m) in tries and tries[o, m][0].has_pose
                    and parts[m - base][0] != o), reverse=True)
@@ -382,12 +379,18 @@ def _split_off(tries: dict[tuple[int, int], tuple[PoseEstimate, float]], chosen:
                 o in chosen and chosen[o] >= base):
             continue
         _, parent, part = parts[m - base]
-        label = offered[m][0]
-        labels[part] = label
-        parents[label] = parent
+        labels[part] = offered[m][0]
+        split.add(parent)
         chosen[o] = m
         placed.add(m)
-    return chosen
+    return chosen, split
+
+
+def _weak(count: int, chosen: dict[int, int],
+          tries: dict[tuple[int, int], tuple[PoseEstimate, float]], below: float) -> list[int]:
+    """The objects (of ``count``) without a chosen mask or whose chosen pair agrees less than
+    ``below``."""
+    return [o for o in range(count) if o not in chosen or tries[o, chosen[o]][1] < below]
 
 
 def _grown(estimator: PoseEstimator, depth: np.ndarray, camera: Camera, labels: np.ndarray,
