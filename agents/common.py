@@ -45,7 +45,7 @@ def pose_config(poses: str, views: int | None = None, min_score: float | None = 
     return config
 
 
-def make_env(env_id: str, poses: str, views: int | None = None, objects_max: int | None = None,
+def make_env(env_id: str, poses: str, views: int | None = None, objects_max: int = 0,
              clutter: str = "light", progress: bool = False, min_score: float | None = None,
              every_k_steps: int | None = None, on_change: bool = False,
              target_only: bool = False, **env_kwargs) -> PoseEstimationWrapper:
@@ -53,12 +53,10 @@ def make_env(env_id: str, poses: str, views: int | None = None, objects_max: int
     for ``poses``, estimating at reset (and every ``every_k_steps`` steps when given; with
     ``on_change`` at most that often, once the gripper touched an object since), every
     visible object or with ``target_only`` the target alone. Scenes hold the preset's object
-    counts (light: 6-10); ``objects_max`` caps them (from half of it up)."""
+    counts (light: 6-10); ``objects_max`` caps them (from half of it up; 0: the preset's)."""
     if env_id not in ENV_IDS:
         raise ValueError(f"env_id must be one of {ENV_IDS}, got {env_id!r}")
-    if objects_max is not None and objects_max < 1:
-        raise ValueError(f"objects_max must be >= 1, got {objects_max}")
-    scene = capped_clutter_config(clutter, objects_max or 0)
+    scene = capped_clutter_config(clutter, objects_max)
     config = pose_config(poses, views, min_score)
     if every_k_steps is not None:
         config = replace(config, when="on_change" if on_change else "every_k",

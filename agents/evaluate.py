@@ -58,12 +58,12 @@ class Agent:
 
 
 def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int = 10_000,
-                 views: int | None = None, objects_max: int | None = None,
+                 views: int | None = None, objects_max: int = 0,
                  objects: str = "test", clutter: str = "light", progress: bool = True,
                  min_score: float | None = None, parallel: ParallelConfig | None = None) -> dict:
     """Play ``episodes`` seeded episodes (seeds ``seed``, ``seed + 1``, …); success and the
     pose estimate's statistics at the start of each episode. Scenes of the ``clutter`` preset,
-    their object count capped by ``objects_max`` (None: the preset's); ``min_score`` overrides
+    their object count capped by ``objects_max`` (0: the preset's); ``min_score`` overrides
     the estimator's threshold of a valid pose (None: its default). With Ray (``parallel``),
     parts of the seeds are played by parallel tasks, each with its own environment (an
     episode depends on its seed only)."""
@@ -234,8 +234,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--views", type=int, default=None, help="codebook viewpoints N")
     parser.add_argument("--clutter", choices=get_args(ClutterLevel), default="light",
                         help="clutter preset of the scenes")
-    parser.add_argument("--objects-max", type=int, default=None,
-                        help="objects per scene at most (default: the preset's)")
+    parser.add_argument("--objects-max", type=int, default=0,
+                        help="objects per scene at most, from half of it up (0: the preset's "
+                             "count; as agents.train)")
     parser.add_argument("--min-score", type=float, default=None,
                         help="estimated poses scoring less are not valid (default: the "
                              "estimator's, 0.8; 0: every estimate)")

@@ -195,7 +195,7 @@ def make_policy_env(poses: str, views: int, objects: str = "test", objects_max: 
     """One grasp-primitive env as a learned policy sees it (pose source ``poses``; scenes of
     the ``clutter`` preset, ``objects_max`` 0: its own count)."""
     return GraspFrameWrapper(make_env(GRASP_ENV, poses, views=views, clutter=clutter,
-                                      objects_max=objects_max or None, objects=objects,
+                                      objects_max=objects_max, objects=objects,
                                       reward_type=reward_type))
 
 
@@ -209,7 +209,7 @@ def make_goal_pick_env(poses: str, views: int, objects: str = "test", objects_ma
     as ``goal_config`` says, ``episode_steps`` long; scenes of the ``clutter`` preset,
     ``objects_max`` 0: its own count)."""
     return GoalPickWrapper(make_env(PICK_ENV, poses, views=views, clutter=clutter,
-                                    objects_max=objects_max or None, objects=objects,
+                                    objects_max=objects_max, objects=objects,
                                     every_k_steps=every_k_steps, on_change=on_change,
                                     target_only=True, scene_bank=scene_bank,
                                     max_episode_steps=episode_steps), goal_config)
