@@ -1,12 +1,13 @@
 """``ove6d bench --masks predicted``: the targets' masks from the segmenter, not the simulator.
 
 Each frame is segmented once (:class:`InstanceSegmenter`); which instance is a target's is
-decided by ``--identity``: ``verify`` runs :func:`ove6d.identification.identify` once per frame,
-with the first OVE6D method's estimator (its poses are that method's answers; every other
-method estimates on the instances it chose and is charged its identification time,
-``identify`` in its timings, so that the methods' times stay comparable),
-``overlap`` takes the instance overlapping the target's true mask most
-(what the paper's protocol does to isolate mask quality). Either way every target is scored;
+decided by ``--identity``: ``verify`` runs :func:`ove6d.identification.identify` once per frame
+for each OVE6D method, with its own estimator (its poses are that method's answers, so each
+OVE6D column is the whole loop of that method); the peers estimate on the instances the first
+OVE6D method listed chose and are charged its identification time (``identify`` in their
+timings, so that the methods' times stay comparable); ``overlap`` takes the instance
+overlapping the target's true mask most (what the paper's protocol does to isolate mask
+quality). Either way every target is scored;
 one without an instance gets an empty mask (no pose). The right instance for a target is the
 one overlapping its true visible mask most (none when nothing overlaps it); a target's mask is
 right when it holds its right instance and every instance in it overlaps that target's true
@@ -58,8 +59,9 @@ class PredictedMasks:
 
     def apply(self, frame: Frame, estimators: dict[str, PoseEstimator]
               ) -> tuple[Frame, dict[str, list[PoseEstimate]], list[dict]]:
-        """The frame with predicted target masks, the identifying method's answers (``verify``;
-        none with ``overlap``), and one identity row per target."""
+        """The frame with predicted target masks (the first OVE6D method's with ``verify``), the
+        identifying methods' answers (``verify``: every OVE6D method's; none with
+        ``overlap``), and one identity row per target and identifying method."""
         start = time.perf_counter()
         labels = self.segmenter.segment(frame.depth_m, frame.camera).labels
         self.segment_ms.append(1e3 * (time.perf_counter() - start))
@@ -67,35 +69,39 @@ class PredictedMasks:
         names = [t.name for t in frame.targets]
         trues = [t.mask for t in frame.targets]
         answers: dict[str, list[PoseEstimate]] = {}
+        choices: dict[str, tuple[list[tuple[int, ...]], list[np.ndarray]]] = {}
         if self.config.identity == "overlap":
-            by, chosen = "overlap", [(r,) if r else () for r in right]
-            masks = [np.isin(labels, c) for c in chosen]
+            chosen = [(r,) if r else () for r in right]
+            choices["overlap"] = chosen, [np.isin(labels, c) for c in chosen]
         else:
-            by = next(m for m in self.config.methods if m not in PEERS)
-            found = identify(estimators[by], frame.depth_m, frame.camera, labels, names,
-                             self.config.identify)
-            chosen = [a.instances for a in found]
-            masks = [a.mask(labels) for a in found]
-            answers[by] = [a.estimate for a in found]
+            for by in [m for m in self.config.methods if m not in PEERS]:
+                found = identify(estimators[by], frame.depth_m, frame.camera, labels, names,
+                                 self.config.identify)
+                choices[by] = [a.instances for a in found], [a.mask(labels) for a in found]
+                answers[by] = [a.estimate for a in found]
         rows = [{"scene": frame.scene_id, "im_id": frame.im_id, "object": t.name,
                  "visible_fraction": t.visible, "identified_by": by, "instances": list(c),
                  "right_instance": r,
                  "correct": bool(r and r in c and holds_only(labels, m, trues, i))}
+                for by, (chosen, masks) in choices.items()
                 for i, (t, c, r, m) in enumerate(zip(frame.targets, chosen, right, masks))]
+        _, masks = next(iter(choices.values()))
         targets = [replace(t, mask=m) for t, m in zip(frame.targets, masks)]
         return replace(frame, targets=targets), answers, rows
 
 
 def charge_identification(poses: dict[str, list[PoseEstimate]],
                           found: dict[str, list[PoseEstimate]]) -> None:
-    """Add the identifying method's ``identify`` time, target by target, to every other
-    method's answers in ``poses`` (in place; nothing to do without ``found``)."""
-    for by, answers in found.items():
-        cost = [a.timings_ms.get("identify", 0.0) for a in answers]
-        for method in [m for m in poses if m != by]:
-            poses[method] = [replace(e, timings_ms={**e.timings_ms, "identify": c,
-                                                    "total": e.timings_ms["total"] + c})
-                             for e, c in zip(poses[method], cost)]
+    """Add the ``identify`` time of the first identifying method in ``found``, target by
+    target, to the answers in ``poses`` of every method that did not identify (the peers, on
+    that method's instances; in place; nothing to do without ``found``)."""
+    if not found:
+        return
+    cost = [a.timings_ms.get("identify", 0.0) for a in next(iter(found.values()))]
+    for method in [m for m in poses if m not in found]:
+        poses[method] = [replace(e, timings_ms={**e.timings_ms, "identify": c,
+                                                "total": e.timings_ms["total"] + c})
+                         for e, c in zip(poses[method], cost)]
 
 
 def identity_summary(rows: list[dict]) -> dict:

@@ -93,27 +93,35 @@ def test_the_bench_runs_on_predicted_masks_and_says_how_targets_were_identified(
                                                                                identity):
     config = BenchConfig(out_dir=str(tmp_path / "out"), db_dir=str(tmp_path.parent / "db"),
                          quick=True, scenes=2, per_family=1, overlays=0, masks="predicted",
-                         identity=identity, methods=("ove6d", "centroid+icp"))
+                         identity=identity, methods=("ove6d", "ove6d+icp", "centroid+icp"))
     results = run_bench(config)
     masks = results["masks"]
     assert masks["source"] == "predicted" and masks["identity"] == identity
-    (by, summary), = masks["identity_rows"].items()
-    assert by == ("ove6d" if identity == "verify" else "overlap")
-    assert summary["targets"] == results["targets"] >= 4
+    identifying = ["ove6d", "ove6d+icp"] if identity == "verify" else ["overlap"]
+    assert list(masks["identity_rows"]) == identifying
+    summary = masks["identity_rows"][identifying[0]]
+    assert all(s["targets"] == results["targets"] >= 4
+               for s in masks["identity_rows"].values())
     if identity == "overlap":  # the right instance by definition, wherever one overlaps
         assert summary["correct_of_segmented"] == 1.0
-    else:  # identified once, by ove6d; the peer on its instances is charged that time too
-        for method in ("ove6d", "centroid+icp"):
+    else:  # each OVE6D method identified with itself; the peer, on ove6d's instances, is
+        # charged ove6d's identification
+        for method in ("ove6d", "ove6d+icp", "centroid+icp"):
             assert results["methods"][method]["stage_ms_median"]["identify"] > 0
+        ove6d, peer = (results["methods"][m]["stage_ms_median"]["identify"]
+                       for m in ("ove6d", "centroid+icp"))
+        assert peer == pytest.approx(ove6d)
     assert summary["segmented"] >= 0.75 * summary["targets"]
     assert masks["segment_ms"]["median"] > 0
     recall = results["methods"]["ove6d"]["all"]["add_recall"]
     assert 0.0 <= recall <= 1.0
     with open(tmp_path / "out" / "identity.csv") as f:
         identity_rows = list(csv.DictReader(f))
-    assert len(identity_rows) == results["targets"]
-    share = np.mean([row["correct"] == "True" for row in identity_rows])
-    assert share == pytest.approx(summary["correct"])
+    assert len(identity_rows) == len(identifying) * results["targets"]
+    for by, summary in masks["identity_rows"].items():
+        share = np.mean([row["correct"] == "True" for row in identity_rows
+                         if row["identified_by"] == by])
+        assert share == pytest.approx(summary["correct"])
     assert all(row["correct"] == "False" or str(row["right_instance"]) in
                row["instances"].split("+") for row in identity_rows)
 
