@@ -7,13 +7,12 @@ OVE6D column is the whole loop of that method); the peers estimate on the instan
 OVE6D method listed chose and are charged its identification time (``identify`` in their
 timings, so that the methods' times stay comparable); ``overlap`` takes the instance
 overlapping the target's true mask most (what the paper's protocol does to isolate mask
-quality). Either way every target is scored;
-one without an instance gets an empty mask (no pose). The right instance for a target is the
-one overlapping its true visible mask most (none when nothing overlaps it); a target's mask is
-right when it holds its right instance and every instance in it overlaps that target's true
-mask more than any other's (identification may join two touching instances, and split off
-the part of an instance another object's pose does not explain: a split instance counts its
-part in the mask).
+quality). Either way every target is scored; one without an instance gets an empty mask (no
+pose). The right instance for a target is the one overlapping its true visible mask most (none
+when nothing overlaps it); a target's mask is right when it holds its right instance and every
+instance in it overlaps that target's true mask more than any other's (identification may join
+two touching instances, and split off the part of an instance another object's pose does not
+explain: a split instance counts its part in the mask).
 """
 
 from __future__ import annotations
