@@ -198,134 +198,194 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
             :meth:`PoseEstimator.estimate`).
     """
     config = config or IdentifyConfig()
-    labels = given = np.asarray(labels)
+    labels = np.asarray(labels)
     depth = np.nan_to_num(np.asarray(depth_m, dtype=np.float32), nan=0.0, posinf=0.0)
     if labels.shape != depth.shape:
         raise ValueError(f"labels {labels.shape} and depth {depth.shape} differ in shape")
-    start = time.perf_counter()
-    offered = offered_masks(labels, config.join_touching)
-    masks = [np.isin(labels, instances) for instances in offered]
-    extents = [mask_extent_m(depth, camera, mask) for mask in masks]
-    diameters = [estimator.codebook(o).diameter_m for o in object_ids]
-    pairs = [(o, m) for o in range(len(object_ids)) for m in range(len(offered))
-             if extents[m] <= config.extent_slack * diameters[o]]
-    similarity = estimator.retrieval_similarity(
-        depth, camera, [(object_ids[o], masks[m]) for o, m in pairs])
-    ranked: list[list[tuple[float, int]]] = [[] for _ in object_ids]
-    for (o, m), s in zip(pairs, similarity):
-        if s > -1.0:
-            ranked[o].append((float(s), m))
-    for candidates in ranked:
-        candidates.sort(key=lambda c: -c[0])
-    spent_ms = [1e3 * (time.perf_counter() - start) / max(len(object_ids), 1)] * len(object_ids)
-    tries: dict[tuple[int, int], tuple[PoseEstimate, float]] = {}
+    search = _Search(estimator, depth, camera, labels, list(object_ids), config)
+    with estimator.settings(**search.trial_settings):
+        chosen = search.first_choice()
+        for _ in range(config.contest_rounds):
+            contested = search.contest(chosen)
+            if contested is None:
+                break
+            chosen = contested
+        chosen, split = search.split_merged(chosen)
+    final = search.grow(chosen, split)
+    return search.answers(chosen, final, split)
 
-    def attempt(pairs: list[tuple[int, int]]) -> None:
+
+class _Search:
+    """One frame's identification: the offered masks, each object's ranking of them, the trials
+    run so far (object, mask) → (estimate, agreement), and the time spent per object."""
+
+    def __init__(self, estimator: PoseEstimator, depth: np.ndarray, camera: Camera,
+                 labels: np.ndarray, object_ids: list[str], config: IdentifyConfig) -> None:
+        start = time.perf_counter()
+        self.estimator, self.depth, self.camera = estimator, depth, camera
+        self.given = self.labels = labels  # labels: a copy once split-off parts get labels
+        self.object_ids, self.config = object_ids, config
+        self.offered = offered_masks(labels, config.join_touching)
+        self.masks = [np.isin(labels, instances) for instances in self.offered]
+        self.sources: dict[int, int] = {}  # a split-off part's label → its instance
+        self.tries: dict[tuple[int, int], tuple[PoseEstimate, float]] = {}
+        self.trial_settings = {"icp": "after" if config.refine_trials else "off",
+                               "icp_starts": 1, "top_p_more": 0}
+        extents = [mask_extent_m(depth, camera, mask) for mask in self.masks]
+        diameters = [estimator.codebook(o).diameter_m for o in object_ids]
+        pairs = [(o, m) for o in range(len(object_ids)) for m in range(len(self.offered))
+                 if extents[m] <= config.extent_slack * diameters[o]]
+        self.ranked: list[list[tuple[float, int]]] = [[] for _ in object_ids]
+        for (o, m), s in zip(pairs, self.similarity(pairs)):
+            if s > -1.0:
+                self.ranked[o].append((float(s), m))
+        for candidates in self.ranked:
+            candidates.sort(key=lambda c: -c[0])
+        each_ms = 1e3 * (time.perf_counter() - start) / max(len(object_ids), 1)
+        self.spent_ms = [each_ms] * len(object_ids)
+
+    def similarity(self, pairs: list[tuple[int, int]]) -> np.ndarray:
+        """The retrieval similarity of each (object, mask) pair."""
+        return self.estimator.retrieval_similarity(
+            self.depth, self.camera, [(self.object_ids[o], self.masks[m]) for o, m in pairs])
+
+    def attempt(self, pairs: list[tuple[int, int]]) -> None:
         """The cascade on these (object, mask) pairs, in one batch, and their agreement."""
-        found = estimator.estimate(depth, camera, [(object_ids[o], masks[m]) for o, m in pairs])
+        found = self.estimator.estimate(self.depth, self.camera, [
+            (self.object_ids[o], self.masks[m]) for o, m in pairs])
         begin = time.perf_counter()
-        agreement = estimator.agreements(depth, camera, [(masks[m], e) for (_, m), e
-                                                         in zip(pairs, found)],
-                                         config.inlier_factor)
+        agreement = self.estimator.agreements(
+            self.depth, self.camera, [(self.masks[m], e) for (_, m), e in zip(pairs, found)],
+            self.config.inlier_factor)
         each_ms = 1e3 * (time.perf_counter() - begin) / max(len(pairs), 1)
         for (o, m), estimate, agrees in zip(pairs, found, agreement):
-            tries[o, m] = estimate, float(agrees)
-            spent_ms[o] += estimate.timings_ms.get("total", 0.0) + each_ms
+            self.tries[o, m] = estimate, float(agrees)
+            self.spent_ms[o] += estimate.timings_ms.get("total", 0.0) + each_ms
 
-    trial = {"icp": "after" if config.refine_trials else "off", "icp_starts": 1,
-             "top_p_more": 0}
-    with estimator.settings(**trial):
-        attempt([(o, m) for o, candidates in enumerate(ranked)
-                 for _, m in candidates[: config.candidates]])
-        chosen = _assign(tries, offered)
-        taken = {k for m in chosen.values() for k in offered[m]}
-        retry = [(o, m) for o in range(len(object_ids)) if o not in chosen
-                 for m in [m for _, m in ranked[o] if taken.isdisjoint(offered[m])]
-                 [: config.candidates] if (o, m) not in tries]
+    def first_choice(self) -> dict[int, int]:
+        """Object → mask after trials on each object's ``candidates`` most similar masks; an
+        object whose tried masks all went to others tries its next ones, those still free."""
+        count = self.config.candidates
+        self.attempt([(o, m) for o, candidates in enumerate(self.ranked)
+                      for _, m in candidates[:count]])
+        chosen = _assign(self.tries, self.offered)
+        taken = {k for m in chosen.values() for k in self.offered[m]}
+        retry = [(o, m) for o in range(len(self.object_ids)) if o not in chosen
+                 for m in [m for _, m in self.ranked[o] if taken.isdisjoint(self.offered[m])]
+                 [:count] if (o, m) not in self.tries]
         if retry:
-            attempt(retry)
-            rest = {(o, m): tried for (o, m), tried in tries.items()
-                    if o not in chosen and taken.isdisjoint(offered[m])}
-            chosen.update(_assign(rest, offered))
-        for _ in range(config.contest_rounds):
-            weak = _weak(len(object_ids), chosen, tries, config.contest_below)
-            contest = [(o, m) for o in weak for m in
-                       [m for _, m in ranked[o] if (o, m) not in tries][: config.candidates]]
-            if not contest:
+            self.attempt(retry)
+            rest = {(o, m): tried for (o, m), tried in self.tries.items()
+                    if o not in chosen and taken.isdisjoint(self.offered[m])}
+            chosen.update(_assign(rest, self.offered))
+        return chosen
+
+    def weak(self, chosen: dict[int, int]) -> list[int]:
+        """The objects without a chosen mask or whose chosen pair agrees less than
+        ``contest_below``."""
+        return [o for o in range(len(self.object_ids)) if o not in chosen
+                or self.tries[o, chosen[o]][1] < self.config.contest_below]
+
+    def contest(self, chosen: dict[int, int]) -> dict[int, int] | None:
+        """Every pair assigned again after the weak objects tried their next ``candidates``
+        most similar masks, those others took included (None: nothing left to try)."""
+        contest = [(o, m) for o in self.weak(chosen) for m in
+                   [m for _, m in self.ranked[o] if (o, m) not in self.tries]
+                   [: self.config.candidates]]
+        if not contest:
+            return None
+        self.attempt(contest)  # the instance a weak object lacks is often one another took
+        return _assign(self.tries, self.offered)
+
+    def split_merged(self, chosen: dict[int, int]) -> tuple[dict[int, int], set[int]]:
+        """The choice after the weak objects tried the parts of chosen masks their poses leave
+        unexplained (:func:`_unexplained_parts`, :func:`_split_off`), and the instances parts
+        left."""
+        weak = self.weak(chosen)
+        parts = _unexplained_parts(self.estimator, self.depth, self.camera, self.labels, chosen,
+                                   self.tries, self.offered, weak, self.config)
+        if not parts:
+            return chosen, set()
+        self.labels = self.labels.astype(np.int64)  # a copy, with room for the parts' labels
+        base = len(self.offered)
+        for j, (_, parent, part) in enumerate(parts):
+            self.offered.append((int(self.labels.max()) + 1 + j,))
+            self.masks.append(part)
+            self.sources[self.offered[-1][0]] = parent
+        trials = [(o, base + j) for j, (owner, _, _) in enumerate(parts) for o in weak
+                  if o != owner]
+        by_part: dict[int, list[tuple[float, int]]] = {}
+        for (o, m), s in zip(trials, self.similarity(trials)):
+            if s > -1.0:
+                by_part.setdefault(m, []).append((float(s), o))
+                self.ranked[o].append((float(s), m))
+        self.attempt([(o, m) for m, objects in by_part.items()  # the most similar weak objects
+                      for _, o in sorted(objects, reverse=True)[: self.config.candidates]])
+        return _split_off(self.tries, chosen, parts, base, weak, self.labels, self.offered)
+
+    def grow(self, chosen: dict[int, int], split: set[int]
+             ) -> dict[int, tuple[tuple[int, ...], np.ndarray | None]]:
+        """Object → (instances, unlabelled pixels) of its final mask: the chosen masks grown by
+        what their poses explain (:func:`_grown`), the poses estimated again on the grown
+        masks, and with the estimator's own settings where those could answer otherwise, up
+        to :data:`_GROW_ROUNDS` rounds (``tries`` holds the new poses)."""
+        final = {o: (self.offered[m], None) for o, m in chosen.items()}
+        rerun = [o for o, m in chosen.items()
+                 if _differs_with_own_settings(self.tries[o, m][0], self.estimator.config,
+                                               self.trial_settings["icp"])
+                 or not split.isdisjoint(self.offered[m])]
+        posed = sorted(chosen, key=lambda o: -self.tries[o, chosen[o]][1])  # best agreeing first
+        for _ in range(_GROW_ROUNDS):
+            begin = time.perf_counter()
+            grown = _grown(self.estimator, self.depth, self.camera, self.labels, final,
+                           {o: self.tries[o, chosen[o]][0] for o in posed}, self.config)
+            for o in chosen:
+                self.spent_ms[o] += 1e3 * (time.perf_counter() - begin) / len(chosen)
+            final.update(grown)
+            rerun = sorted(set(rerun) | set(grown))
+            if not rerun:
                 break
-            attempt(contest)  # the instance a weak object lacks is often one another took
-            chosen = _assign(tries, offered)
-        sources: dict[int, int] = {}  # an offered part's label → the instance it is part of
-        split: set[int] = set()  # the instances parts left
-        weak = _weak(len(object_ids), chosen, tries, config.contest_below)
-        parts = _unexplained_parts(estimator, depth, camera, labels, chosen, tries, offered,
-                                   weak, config)
-        if parts:
-            labels = labels.astype(np.int64)  # a copy, with room for the parts' labels
-            base = len(offered)
-            for j, (_, parent, part) in enumerate(parts):
-                offered.append((int(labels.max()) + 1 + j,))
-                masks.append(part)
-                sources[offered[-1][0]] = parent
-            trials = [(o, base + j) for j, (owner, _, _) in enumerate(parts) for o in weak
-                      if o != owner]
-            split_similarity = estimator.retrieval_similarity(
-                depth, camera, [(object_ids[o], masks[m]) for o, m in trials])
-            by_part: dict[int, list[tuple[float, int]]] = {}
-            for (o, m), s in zip(trials, split_similarity):
-                if s > -1.0:
-                    by_part.setdefault(m, []).append((float(s), o))
-                    ranked[o].append((float(s), m))
-            attempt([(o, m) for m, objects in by_part.items()  # the most similar weak objects
-                     for _, o in sorted(objects, reverse=True)[: config.candidates]])
-            chosen, split = _split_off(tries, chosen, parts, base, weak, labels, offered)
-    final = {o: (offered[m], None) for o, m in chosen.items()}  # instances, unlabelled pixels
-    rerun = [o for o, m in chosen.items()
-             if _differs_with_own_settings(tries[o, m][0], estimator.config, trial["icp"])
-             or not split.isdisjoint(offered[m])]
-    posed = sorted(chosen, key=lambda o: -tries[o, chosen[o]][1])  # highest agreement first
-    for _ in range(_GROW_ROUNDS):
-        begin = time.perf_counter()
-        grown = _grown(estimator, depth, camera, labels, final,
-                       {o: tries[o, chosen[o]][0] for o in posed}, config)
-        for o in chosen:
-            spent_ms[o] += 1e3 * (time.perf_counter() - begin) / len(chosen)
-        final.update(grown)
-        rerun = sorted(set(rerun) | set(grown))
-        if not rerun:
-            break
-        estimates = estimator.estimate(depth, camera, [
-            (object_ids[o], _mask_of(labels, *final[o])) for o in rerun])
-        for o, estimate in zip(rerun, estimates):
-            tries[o, chosen[o]] = estimate, tries[o, chosen[o]][1]
-            spent_ms[o] += estimate.timings_ms.get("total", 0.0)
-        if not grown:
-            break
-        # Only a new pose explains more: a mask that did not grow cannot grow on its old pose
-        # (the others only take instances away from it).
-        posed, rerun = [o for o in posed if o in rerun], []
-    answers = []
-    for o, object_id in enumerate(object_ids):
-        tried = tuple(tuple(sources.get(k, k) for k in offered[m]) for oo, m in tries if oo == o)
-        if o not in chosen:
-            answers.append(Identified(object_id, (), PoseEstimate(
-                object_id, "no_instance", timings_ms={"identify": spent_ms[o],
-                                                      "total": spent_ms[o]},
-                message="no predicted instance can be this object (none, or every one wider "
-                "than the object or taken by another)"), tried))
-            continue
-        m = chosen[o]
-        estimate, agreement = tries[o, m]
-        spent = estimate.timings_ms.get("total", 0.0)
-        timings = {**estimate.timings_ms, "identify": spent_ms[o] - spent, "total": spent_ms[o]}
-        instances, unlabelled = final[o]
-        original = tuple(sorted({sources.get(k, k) for k in instances}))
-        removed = np.isin(given, original) & ~np.isin(labels, instances) if split else None
-        answers.append(Identified(object_id, original, replace(estimate, timings_ms=timings),
-                                  tried, next(s for s, mm in ranked[o] if mm == m), agreement,
-                                  unlabelled, removed if removed is not None and removed.any()
-                                  else None))
-    return answers
+            estimates = self.estimator.estimate(self.depth, self.camera, [
+                (self.object_ids[o], _mask_of(self.labels, *final[o])) for o in rerun])
+            for o, estimate in zip(rerun, estimates):
+                self.tries[o, chosen[o]] = estimate, self.tries[o, chosen[o]][1]
+                self.spent_ms[o] += estimate.timings_ms.get("total", 0.0)
+            if not grown:
+                break
+            # Only a new pose explains more: a mask that did not grow cannot grow on its old
+            # pose (the others only take instances away from it).
+            posed, rerun = [o for o in posed if o in rerun], []
+        return final
+
+    def answers(self, chosen: dict[int, int],
+                final: dict[int, tuple[tuple[int, ...], np.ndarray | None]], split: set[int]
+                ) -> list[Identified]:
+        """Each object's :class:`Identified`, in the order of ``object_ids``."""
+        answers = []
+        for o, object_id in enumerate(self.object_ids):
+            tried = tuple(tuple(self.sources.get(k, k) for k in self.offered[m])
+                          for oo, m in self.tries if oo == o)
+            if o not in chosen:
+                answers.append(Identified(object_id, (), PoseEstimate(
+                    object_id, "no_instance", timings_ms={"identify": self.spent_ms[o],
+                                                          "total": self.spent_ms[o]},
+                    message="no predicted instance can be this object (none, or every one "
+                    "wider than the object or taken by another)"), tried))
+                continue
+            m = chosen[o]
+            estimate, agreement = self.tries[o, m]
+            spent = estimate.timings_ms.get("total", 0.0)
+            timings = {**estimate.timings_ms, "identify": self.spent_ms[o] - spent,
+                       "total": self.spent_ms[o]}
+            instances, unlabelled = final[o]
+            original = tuple(sorted({self.sources.get(k, k) for k in instances}))
+            removed = (np.isin(self.given, original) & ~np.isin(self.labels, instances)
+                       if split else None)
+            answers.append(Identified(
+                object_id, original, replace(estimate, timings_ms=timings), tried,
+                next(s for s, mm in self.ranked[o] if mm == m), agreement, unlabelled,
+                removed if removed is not None and removed.any() else None))
+        return answers
 
 
 def _unexplained_parts(estimator: PoseEstimator, depth: np.ndarray, camera: Camera,
@@ -384,13 +444,6 @@ def _split_off(tries: dict[tuple[int, int], tuple[PoseEstimate, float]], chosen:
         chosen[o] = m
         placed.add(m)
     return chosen, split
-
-
-def _weak(count: int, chosen: dict[int, int],
-          tries: dict[tuple[int, int], tuple[PoseEstimate, float]], below: float) -> list[int]:
-    """The objects (of ``count``) without a chosen mask or whose chosen pair agrees less than
-    ``below``."""
-    return [o for o in range(count) if o not in chosen or tries[o, chosen[o]][1] < below]
 
 
 def _grown(estimator: PoseEstimator, depth: np.ndarray, camera: Camera, labels: np.ndarray,
