@@ -36,6 +36,8 @@ from ove6d.config import add_config_arguments, config_from_args
 from ove6d.parallel import ParallelConfig, parallel_map, work_parts
 
 SCRIPTED = "scripted"
+REESTIMATE_KINDS = ("right", "wrong", "not_valid")
+"""The estimates during an episode (after its first) by kind, as the tables count them."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,7 @@ def run_episodes(agent: Agent, env_id: str, poses: str, episodes: int, seed: int
             "success_rate": float(np.mean([e["success"] for e in log])),
             "diverged": sum(e["divergence"] is not None for e in log),
             "pose_errors": pose_statistics(log), "by_family": family_statistics(log),
+            "reestimates": {k: sum(e["reestimates"][k] for e in log) for k in REESTIMATE_KINDS},
             "seconds": time.perf_counter() - start, "per_episode": log}
 
 
@@ -120,20 +123,27 @@ def make_agent_env(agent: Agent, env_id: str, poses: str, progress: bool = False
 
 def play_episode(agent: Agent, policy, env: gym.Env, seed: int) -> dict:
     """One episode from ``reset(seed=seed)`` to its end; its log entry (target, success,
-    divergence, the first estimate's status and errors)."""
+    divergence, the first estimate's status and errors, and the estimates during the episode
+    by kind: valid and right (ADD(-S) within 0.1·d), valid and wrong, not valid)."""
     observation, info = env.reset(seed=seed)
     estimate = info["pose_estimate"]
     if not agent.learned:
         policy.reset(*episode_inputs(env, info))
     done = False
+    reestimates = dict.fromkeys(REESTIMATE_KINDS, 0)
     while not done:
         action = (policy.predict(observation, deterministic=True)[0] if agent.learned
                   else policy(observation))
         observation, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
+        again = info["pose_estimate"]
+        if again["age_steps"] == 0:
+            reestimates["right" if again["valid"] and again["add_correct"] else
+                        "wrong" if again["valid"] else "not_valid"] += 1
     return {"seed": seed, "target": info["target_name"],
             "family": env.unwrapped.target_object.family,
             "success": bool(info["is_success"]), "divergence": info["divergence"],
+            "reestimates": reestimates,
             **{k: estimate.get(k) for k in ("status", "valid", "add_correct",
                                             "translation_error_m", "rotation_error_deg",
                                             "time_ms")}}
@@ -193,15 +203,19 @@ def plot_success(results: list[dict], path: Path) -> None:
 
 def format_table(results: list[dict]) -> str:
     lines = ["| policy | environment | poses | episodes | success | ADD(-S) of poses | "
-             "median t / R error | diverged |", "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+             "median t / R error | diverged | re-estimates right / wrong / not valid |",
+             "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in results:
         p = r["pose_errors"]
         errors = (f"{1000 * p['median_translation_error_m']:.1f} mm / "
                   f"{p['median_rotation_error_deg']:.1f}°" if "add_recall" in p else "–")
         recall = f"{100 * p['add_recall']:.0f} %" if "add_recall" in p else "–"
+        again = r["reestimates"]
+        counts = (" / ".join(str(again[k]) for k in REESTIMATE_KINDS) if any(again.values())
+                  else "–")
         lines.append(f"| {Path(r['policy']).name} | {r['env']} | {r['poses']} | {r['episodes']} "
                      f"| {100 * r['success_rate']:.0f} % | {recall} | {errors} | "
-                     f"{r['diverged']} |")
+                     f"{r['diverged']} | {counts} |")
     return "\n".join(lines)
 
 

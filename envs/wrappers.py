@@ -16,7 +16,8 @@ estimator stands behind (status "ok"), 0 when estimation failed or was "low_conf
 ``pose_age_steps`` (1,) env steps since the pose was estimated (poses go stale as the
 object moves). ``info["pose_estimate"]`` has the status, score and errors against the current
 ground truth of the pose in the observation, and ``time_ms`` in the reset or step that
-estimated it.
+estimated it; with ``masks="predicted"``, ``tracked``: whether the target's instance was the one
+its last valid pose in the episode still explained (``track``) rather than identified afresh.
 
 Rendering: with ``render_mode="rgb_array"`` the frames (Gymnasium's ``RecordVideo`` records
 them) carry the target's outline at its true pose now (green) and at the pose in the
@@ -73,6 +74,10 @@ class PoseEstimationConfig:
                 "verification (ove6d.identification)"})
     segmenter: str = field(default=DEFAULT_SEGMENTER, metadata={
         "help": "with masks=predicted: segmenter weights, shipped name or file"})
+    track: bool = field(default=True, metadata={
+        "help": "with masks=predicted, a re-estimate within an episode keeps the instances "
+                "an object's last valid pose still explains where its pose there agrees "
+                "(ove6d.identification.tracked); off: every estimate identifies afresh"})
     depth_noise: DepthNoiseLevel = field(default="none", metadata={"help": "depth noise level"})
     when: When = field(default="reset", metadata={
         "help": "estimate at reset only; every k steps; on change: at most every k steps, "
@@ -135,12 +140,14 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.frame: SceneFrame | None = None
         self.target_mask: np.ndarray | None = None
         self.scene_poses: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._last_valid: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # the priors to track
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         observation, info = self.env.reset(seed=seed, options=options)
         if seed is not None:  # perception noise: its own stream, seeded with the episode
             self._rng = np.random.default_rng([seed, 0x6D])
+        self._last_valid: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # this episode's
         self._perceive()
         return self._observation(observation), self._info(info)
 
@@ -249,18 +256,25 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._keep_estimates(dict(zip(ids, results)))
 
     def _perceive_predicted(self, ids: list[int]) -> None:
-        """Masks from the segmenter; which instance is which object, by verification. The
-        gripper's own pixels are no readings first (self-filtering: a robot knows where its
-        body is), so that a gripper near the target is neither an instance nor part of one."""
+        """Masks from the segmenter; which instance is which object, by verification, an
+        object's last valid pose in the episode its prior with ``track``. The gripper's own
+        pixels are no readings first (self-filtering: a robot knows where its body is), so
+        that a gripper near the target is neither an instance nor part of one."""
         base, frame = self.env.unwrapped, self.frame
         depth = np.where(frame.gripper_mask, 0.0, frame.depth_m).astype(np.float32)
         labels = self._segmenter.segment(depth, frame.camera).labels
-        found = identify(self._estimator, depth, frame.camera, labels,
-                         [base.scene.objects[i].name for i in ids])
+        names = [base.scene.objects[i].name for i in ids]
+        R_t2c = frame.R_cam2table.T
+        priors = [PoseEstimate(name, "ok", R_t2c @ self._last_valid[i][0],
+                               R_t2c @ (self._last_valid[i][1] - frame.t_cam2table_m))
+                  if self.config.track and i in self._last_valid else None
+                  for i, name in zip(ids, names)]
+        found = identify(self._estimator, depth, frame.camera, labels, names, priors=priors)
         chosen = dict(zip(ids, found))
         target = chosen[base.target]
         self.target_mask = target.mask(labels)
         self._keep_estimates({i: a.estimate for i, a in chosen.items()})
+        self._estimate_info["tracked"] = target.tracked
 
     def _keep_estimates(self, estimates: dict[int, PoseEstimate]) -> None:
         """The target's pose for the observation, every valid pose for ``scene_poses``."""
@@ -270,6 +284,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._estimate_info = {"status": target.status, "score": float(target.score),
                                "time_ms": float(target.timings_ms.get("total", 0.0))}
         self.scene_poses = {i: self._to_table(r) for i, r in estimates.items() if r.ok}
+        self._last_valid.update(self.scene_poses)
         if self.config.estimate_all:
             self._estimate_info["all"] = {
                 base.scene.objects[i].name: {"status": r.status, "score": float(r.score),

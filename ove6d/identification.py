@@ -33,6 +33,14 @@ the winner; a wrong object is exactly the case where none fits); a chosen pair r
 more with the estimator's own settings where those could answer otherwise (another ICP mode,
 or a trial whose selection did not fit).
 
+In a stream (a robot's camera, the env wrapper's re-estimates), an object's last answer is a
+prior for the next frame (``priors``): where the prior still explains an instance (its render
+within ``inlier_factor`` × d of at least ``grow_share`` of the instance's pixels) and the pose
+estimated there agrees at ``track_min`` or more, the object keeps that instance
+(:func:`tracked`); the others are identified as above among the rest, each offered only the
+masks near its prior (``track_radius``): an object does not jump across the table between two
+frames, while a look-alike there fits as well as it does.
+
 Measured on the bench's frames (docs/segmentation.md, "Poses on predicted masks").
 
 Convention: labels (H, W) integer, 0 = not an object; instances are their labels 1..n;
@@ -98,6 +106,15 @@ class IdentifyConfig:
                 "object's pose explains (depth within inlier_factor × d of its render) for at "
                 "least this share, and the unlabelled pixels it explains; the pose is "
                 "estimated again there (a split object's third part; 1: off)"})
+    track_min: float = field(default=0.5, metadata={
+        "help": "with prior poses (a stream's last answers): an object keeps the instances its "
+                "prior explains where its pose there agrees at least this (the instance it "
+                "was on is strong evidence: a hand or a neighbour hiding part of it lowers "
+                "the agreement; 1: only perfect agreement)"})
+    track_radius: float = field(default=1.0, metadata={
+        "help": "with prior poses: an object its prior does not keep is offered only the masks "
+                "whose median point lies within this × its diameter of the prior's position "
+                "(objects do not jump between two frames of a stream; none near: no instance)"})
     split_min: float = field(default=0.1, metadata={
         "help": "a connected part of a chosen mask that its pose leaves unexplained, at least "
                 "this share of the mask, is offered to the objects without a mask or below "
@@ -113,6 +130,8 @@ class IdentifyConfig:
         check_range(self, "grow_share", 0.0, 1.0, low_open=True)
         check_range(self, "split_min", 0.0, 1.0, low_open=True)
         check_range(self, "contest_below", 0.0, 1.0)
+        check_range(self, "track_min", 0.0, 1.0)
+        check_range(self, "track_radius", 0.0, None, low_open=True)
         if self.contest_rounds < 0:
             raise ValueError(f"IdentifyConfig.contest_rounds must be >= 0, got "
                              f"{self.contest_rounds}")
@@ -129,12 +148,14 @@ class Identified:
         estimate: the pose on that mask (status ``no_instance`` when no mask could be the
             object); its ``timings_ms`` add ``identify``, what ranking and the other tries
             cost, to its ``total``. tried: the masks the cascade ran on, as label tuples.
-        similarity: the chosen mask's retrieval similarity (-1 without one).
+        similarity: the chosen mask's retrieval similarity (-1 without one, or ``tracked``).
         agreement: the chosen pair's strict agreement the pairing went by (0 without one).
         unlabelled: (H, W) bool, the pixels of no instance the pose explained, which the mask
             took too (None: none).
         removed: (H, W) bool, the pixels of its instances the mask leaves to another object
             (a merged instance split by the poses, see :func:`identify`; None: none).
+        tracked: the mask is the one its prior pose kept (:func:`tracked`), not one
+            identification chose.
     """
 
     object_id: str
@@ -145,6 +166,7 @@ class Identified:
     agreement: float = 0.0
     unlabelled: np.ndarray | None = None
     removed: np.ndarray | None = None
+    tracked: bool = False
 
     def mask(self, labels: np.ndarray) -> np.ndarray:
         """(H, W) bool: the chosen mask, the instances' pixels in ``labels`` and the unlabelled
@@ -188,21 +210,53 @@ def offered_masks(labels: np.ndarray, join_touching: bool) -> list[tuple[int, ..
 
 
 def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labels: np.ndarray,
-             object_ids: Sequence[str], config: IdentifyConfig | None = None
-             ) -> list[Identified]:
+             object_ids: Sequence[str], config: IdentifyConfig | None = None,
+             priors: Sequence[PoseEstimate | None] | None = None) -> list[Identified]:
     """Choose a mask of ``labels`` for each of ``object_ids`` and estimate its pose there
     (see the module docstring); answers in the order of ``object_ids``.
 
+    ``priors``, one per object (None: none), are poses in this camera's frame known from
+    before, the last frame's answers of a stream: an object whose prior still explains some
+    instances (:func:`tracked`) keeps those when its pose there agrees at ``track_min`` or
+    more; the others are identified among the rest, each among the masks near its prior
+    (``track_radius``; none near: no instance).
+
     Raises:
         ValueError: labels of another shape than the depth image, unknown object ids (as
-            :meth:`PoseEstimator.estimate`).
+            :meth:`PoseEstimator.estimate`), priors not one per object.
     """
     config = config or IdentifyConfig()
     labels = np.asarray(labels)
     depth = np.nan_to_num(np.asarray(depth_m, dtype=np.float32), nan=0.0, posinf=0.0)
     if labels.shape != depth.shape:
         raise ValueError(f"labels {labels.shape} and depth {depth.shape} differ in shape")
-    search = _Search(estimator, depth, camera, labels, list(object_ids), config)
+    if priors is None:
+        return _search(estimator, depth, camera, labels, list(object_ids), config, {})
+    if len(priors) != len(object_ids):
+        raise ValueError(f"priors must be one per object ({len(object_ids)}), got "
+                         f"{len(priors)}")
+    kept = tracked(estimator, depth, camera, labels, object_ids, priors, config)
+    rest = [o for o in range(len(object_ids)) if o not in kept]
+    held = np.isin(labels, [k for answer in kept.values() for k in answer.instances])
+    near = {j: priors[o].t_obj2cam_m for j, o in enumerate(rest)
+            if priors[o] is not None and priors[o].has_pose}
+    found = dict(zip(rest, _search(estimator, depth, camera, np.where(held, 0, labels),
+                                   [object_ids[o] for o in rest], config, near)))
+    for o, answer in found.items():  # the held pixels are no one else's
+        if answer.unlabelled is not None:
+            found[o] = replace(answer, unlabelled=answer.unlabelled & ~held)
+    return [kept[o] if o in kept else found[o] for o in range(len(object_ids))]
+
+
+def _search(estimator: PoseEstimator, depth: np.ndarray, camera: Camera, labels: np.ndarray,
+            object_ids: list[str], config: IdentifyConfig, near: dict[int, np.ndarray]
+            ) -> list[Identified]:
+    """:func:`identify` without priors; an object in ``near`` is offered only the masks whose
+    median point lies within ``track_radius`` × its diameter of that position (metres, this
+    camera's frame)."""
+    if not object_ids:
+        return []
+    search = _Search(estimator, depth, camera, labels, object_ids, config, near)
     with estimator.settings(**search.trial_settings):
         chosen = search.first_choice()
         for _ in range(config.contest_rounds):
@@ -220,7 +274,8 @@ class _Search:
     run so far (object, mask) → (estimate, agreement), and the time spent per object."""
 
     def __init__(self, estimator: PoseEstimator, depth: np.ndarray, camera: Camera,
-                 labels: np.ndarray, object_ids: list[str], config: IdentifyConfig) -> None:
+                 labels: np.ndarray, object_ids: list[str], config: IdentifyConfig,
+                 near: dict[int, np.ndarray]) -> None:
         start = time.perf_counter()
         self.estimator, self.depth, self.camera = estimator, depth, camera
         self.given = self.labels = labels  # labels: a copy once split-off parts get labels
@@ -233,8 +288,12 @@ class _Search:
                                "icp_starts": 1, "top_p_more": 0}
         extents = [mask_extent_m(depth, camera, mask) for mask in self.masks]
         diameters = [estimator.codebook(o).diameter_m for o in object_ids]
+        centres = {m: _median_point(depth, camera, mask) for m, mask in enumerate(self.masks)
+                   if near}
         pairs = [(o, m) for o in range(len(object_ids)) for m in range(len(self.offered))
-                 if extents[m] <= config.extent_slack * diameters[o]]
+                 if extents[m] <= config.extent_slack * diameters[o]
+                 and (o not in near or np.linalg.norm(centres[m] - near[o])
+                      <= config.track_radius * diameters[o])]
         self.ranked: list[list[tuple[float, int]]] = [[] for _ in object_ids]
         for (o, m), s in zip(pairs, self.similarity(pairs)):
             if s > -1.0:
@@ -386,6 +445,60 @@ class _Search:
                 next(s for s, mm in self.ranked[o] if mm == m), agreement, unlabelled,
                 removed if removed is not None and removed.any() else None))
         return answers
+
+
+def tracked(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labels: np.ndarray,
+            object_ids: Sequence[str], priors: Sequence[PoseEstimate | None],
+            config: IdentifyConfig | None = None) -> dict[int, Identified]:
+    """Object index → answer for the objects whose prior pose still holds: the instances of
+    which the prior explains (:meth:`PoseEstimator.explained`, ``inlier_factor``) at least
+    ``grow_share`` of the pixels, where the cascade's pose (the estimator's own settings)
+    agrees at ``track_min`` or more; an instance two priors claim goes to the better
+    agreeing one, and the other is not kept (an object that moved, or was hidden, is
+    identified as usual)."""
+    config = config or IdentifyConfig()
+    start = time.perf_counter()
+    posed = [o for o, prior in enumerate(priors) if prior is not None and prior.has_pose]
+    if not posed:
+        return {}
+    explained = estimator.explained(depth_m, camera, [priors[o] for o in posed],
+                                    config.inlier_factor)
+    sizes = np.bincount(labels.ravel(), minlength=int(labels.max(initial=0)) + 1)
+    claims = {}
+    for o, pixels in zip(posed, explained):
+        counts = np.bincount(labels[pixels], minlength=len(sizes))
+        instances = tuple(int(k) + 1 for k in np.flatnonzero(
+            (counts[1:] >= config.grow_share * sizes[1:]) & (sizes[1:] > 0)))
+        if instances:
+            claims[o] = instances
+    if not claims:
+        return {}
+    masks = {o: np.isin(labels, instances) for o, instances in claims.items()}
+    found = estimator.estimate(depth_m, camera, [(object_ids[o], masks[o]) for o in claims])
+    agreement = estimator.agreements(depth_m, camera, [(masks[o], e) for o, e
+                                                       in zip(claims, found)],
+                                     config.inlier_factor)
+    estimated_ms = sum(e.timings_ms.get("total", 0.0) for e in found)
+    each_ms = max(1e3 * (time.perf_counter() - start) - estimated_ms, 0.0) / len(claims)
+    kept: dict[int, Identified] = {}
+    held: set[int] = set()
+    for agrees, o, estimate in sorted(zip(agreement, claims, found), key=lambda c: -c[0]):
+        if agrees < config.track_min or not held.isdisjoint(claims[o]):
+            continue
+        held.update(claims[o])
+        total = estimate.timings_ms.get("total", 0.0) + each_ms
+        kept[o] = Identified(object_ids[o], claims[o], replace(estimate, timings_ms={
+            **estimate.timings_ms, "identify": each_ms, "total": total}),
+            (claims[o],), -1.0, float(agrees), tracked=True)
+    return kept
+
+
+def _median_point(depth: np.ndarray, camera: Camera, mask: np.ndarray) -> np.ndarray:
+    """(3,) the median of a mask's points in metres (camera frame; inf without a reading)."""
+    valid = mask & (depth > 0)
+    if not valid.any():
+        return np.full(3, np.inf)
+    return np.median(camera.backproject(depth, valid), axis=0)
 
 
 def _unexplained_parts(estimator: PoseEstimator, depth: np.ndarray, camera: Camera,

@@ -21,6 +21,9 @@ def test_scripted_episodes_report_success_and_pose_errors():
     errors = result["pose_errors"]
     assert errors["valid_rate"] == 1.0 and errors["add_recall"] == 1.0
     assert errors["median_translation_error_m"] < 1e-6
+    assert set(result["reestimates"]) == {"right", "wrong", "not_valid"}
+    assert result["reestimates"] == {k: sum(e["reestimates"][k] for e in result["per_episode"])
+                                     for k in result["reestimates"]}
 
 
 def test_pose_statistics_on_a_hand_made_log():

@@ -74,6 +74,23 @@ def test_predicted_masks_find_the_target_without_the_simulator_ids(db_dir):
     env.close()
 
 
+@pytest.mark.parametrize("track", [True, False])
+def test_a_re_estimate_on_predicted_masks_tracks_the_last_valid_pose(db_dir, track):
+    env = _wrapped(db_dir, env_id="OVE6D/ClutterPick-v0", masks="predicted", when="every_k",
+                   every_k_steps=1, track=track)
+    for seed in range(5):  # the first seed whose target gets a valid pose at reset
+        _, info = env.reset(seed=seed)
+        if info["pose_estimate"]["valid"]:
+            break
+    assert info["pose_estimate"]["valid"] and not info["pose_estimate"]["tracked"]
+    _, _, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+    estimate = info["pose_estimate"]
+    assert estimate["age_steps"] == 0 and estimate["tracked"] == track  # re-estimated
+    if track:  # the instance the last pose explains, the pose estimated there again
+        assert estimate["valid"] and estimate["translation_error_m"] < 0.02
+    env.close()
+
+
 def test_ground_truth_source_passes_the_true_pose_through(db_dir):
     env = _wrapped(db_dir, pose_source="ground_truth")
     observation, info = env.reset(seed=1)

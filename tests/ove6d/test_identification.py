@@ -5,7 +5,7 @@ import pytest
 
 from ove6d.camera import Camera
 from ove6d.codebook import build_codebook
-from ove6d.estimator import EstimatorConfig, PoseEstimator
+from ove6d.estimator import EstimatorConfig, PoseEstimate, PoseEstimator
 from ove6d.identification import IdentifyConfig, identify, mask_extent_m, touching_pairs
 from ove6d.metrics import add_or_adds_error
 from ove6d.objects.library import make_object
@@ -23,13 +23,17 @@ def touching():
     objects = [make_object("bottle", 3), make_object("box", 5)]
     codebooks = {o.name: build_codebook(network, o, views=500) for o in objects}
     renderer = MeshRenderer([o.mesh for o in objects])
-    rng = np.random.default_rng(4)
-    R = random_rotations(rng, 2)
-    half = [0.35 * o.diameter_m for o in objects]
-    t = np.array([[-half[0], 0.0, 0.7], [half[1], 0.0, 0.7]])
+    R, t = _touching_poses(objects)
     frame = renderer.render(CAMERA, R, t, [0, 1])
     yield network, objects, codebooks, frame
     renderer.close()
+
+
+def _touching_poses(objects):
+    """(2, 3, 3), (2, 3): the bottle's and the box's poses in the ``touching`` frame."""
+    R = random_rotations(np.random.default_rng(4), 2)
+    half = [0.35 * o.diameter_m for o in objects]
+    return R, np.array([[-half[0], 0.0, 0.7], [half[1], 0.0, 0.7]])
 
 
 def test_the_objects_touch_in_the_image(touching):
@@ -249,3 +253,50 @@ def test_a_mask_that_grows_takes_no_label_without_pixels(touching):
         found = identify(estimator, frame.depth_m, CAMERA, labels, [objects[1].name])[0]
     assert found.unlabelled is not None  # it grew
     assert found.instances == (3,)
+
+
+def test_a_prior_pose_keeps_the_instance_it_explains(touching):
+    network, objects, codebooks, frame = touching
+    R, t = _touching_poses(objects)
+    bottle = objects[0]
+    prior = PoseEstimate(bottle.name, "ok", R[0], t[0] + [0.0, 0.0, 0.002])  # moved 2 mm
+    with PoseEstimator(network, codebooks, EstimatorConfig(icp="after")) as estimator:
+        found, = identify(estimator, frame.depth_m, CAMERA, frame.labels, [bottle.name],
+                          priors=[prior])
+        fresh, = identify(estimator, frame.depth_m, CAMERA, frame.labels, [bottle.name])
+    assert found.instances == (1,) and found.tried == ((1,),) and found.tracked
+    assert not fresh.tracked
+    assert found.agreement >= IdentifyConfig().track_min
+    assert fresh.similarity > 0  # without a prior: ranked and tried as usual
+    error = add_or_adds_error(found.estimate.R_obj2cam, found.estimate.t_obj2cam_m, R[0], t[0],
+                              bottle.mesh.vertices, bottle.symmetry)
+    assert error < 0.1 * bottle.diameter_m
+    assert found.estimate.timings_ms["total"] >= found.estimate.timings_ms["identify"] >= 0
+
+
+def test_an_object_whose_prior_lies_far_from_every_mask_gets_no_instance(touching):
+    network, objects, codebooks, frame = touching
+    R, t = _touching_poses(objects)
+    far = [PoseEstimate(o.name, "ok", R[i], t[i] + [0.5, 0.0, 0.0])
+           for i, o in enumerate(objects)]
+    with PoseEstimator(network, codebooks) as estimator:
+        found = identify(estimator, frame.depth_m, CAMERA, frame.labels,
+                         [o.name for o in objects], priors=[far[0], None])
+    assert found[0].instances == () and found[0].estimate.status == "no_instance"
+    assert found[1].instances == (2,)  # no prior: the box is identified as before
+    with PoseEstimator(network, codebooks) as estimator:
+        near = identify(estimator, frame.depth_m, CAMERA, frame.labels, [objects[0].name],
+                        IdentifyConfig(track_radius=10.0), priors=[far[0]])
+    assert near[0].instances == (1,)  # within 10 diameters: offered, and it fits
+
+
+def test_priors_must_be_one_per_object_and_tracking_settings_in_range(touching):
+    network, objects, codebooks, frame = touching
+    with PoseEstimator(network, codebooks) as estimator, \
+            pytest.raises(ValueError, match="priors must be one per object"):
+        identify(estimator, frame.depth_m, CAMERA, frame.labels, [o.name for o in objects],
+                 priors=[None])
+    with pytest.raises(ValueError, match="track_min"):
+        IdentifyConfig(track_min=1.5)
+    with pytest.raises(ValueError, match="track_radius"):
+        IdentifyConfig(track_radius=0.0)
