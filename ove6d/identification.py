@@ -223,7 +223,7 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
 
     Raises:
         ValueError: labels of another shape than the depth image, unknown object ids (as
-            :meth:`PoseEstimator.estimate`), priors not one per object.
+            :meth:`PoseEstimator.estimate`), priors not one per object or of other objects.
     """
     config = config or IdentifyConfig()
     labels = np.asarray(labels)
@@ -235,6 +235,9 @@ def identify(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, labe
     if len(priors) != len(object_ids):
         raise ValueError(f"priors must be one per object ({len(object_ids)}), got "
                          f"{len(priors)}")
+    for object_id, prior in zip(object_ids, priors):
+        if prior is not None and prior.object_id != object_id:
+            raise ValueError(f"the prior for {object_id!r} is a pose of {prior.object_id!r}")
     kept = tracked(estimator, depth, camera, labels, object_ids, priors, config)
     rest = [o for o in range(len(object_ids)) if o not in kept]
     held = np.isin(labels, [k for answer in kept.values() for k in answer.instances])

@@ -296,6 +296,11 @@ def test_priors_must_be_one_per_object_and_tracking_settings_in_range(touching):
             pytest.raises(ValueError, match="priors must be one per object"):
         identify(estimator, frame.depth_m, CAMERA, frame.labels, [o.name for o in objects],
                  priors=[None])
+    box_pose = PoseEstimate(objects[1].name, "ok", np.eye(3), np.array([0.0, 0.0, 0.7]))
+    with PoseEstimator(network, codebooks) as estimator, \
+            pytest.raises(ValueError, match="is a pose of"):
+        identify(estimator, frame.depth_m, CAMERA, frame.labels, [objects[0].name],
+                 priors=[box_pose])
     with pytest.raises(ValueError, match="track_min"):
         IdentifyConfig(track_min=1.5)
     with pytest.raises(ValueError, match="track_radius"):
