@@ -25,10 +25,13 @@ POSE_SOURCES: dict[str, PoseEstimationConfig] = {
     "estimated": PoseEstimationConfig(estimate_all=True),
     "estimated-masks": PoseEstimationConfig(masks="moderate", estimate_all=True),
     "estimated-predicted-masks": PoseEstimationConfig(masks="predicted", estimate_all=True),
+    "estimated-predicted-masks-tracked": PoseEstimationConfig(masks="predicted",
+                                                              estimate_all=True, track=True),
 }
 """The ``--poses`` choices: true poses; estimates from the simulator's visible masks, from
 those masks degraded (moderate), and from the segmenter's masks with the instances identified
-by OVE6D's verification."""
+by OVE6D's verification (``-tracked``: re-estimates within an episode tracking the last valid
+pose, :class:`envs.wrappers.PoseEstimationConfig` ``track``)."""
 
 
 def pose_config(poses: str, views: int | None = None, min_score: float | None = None

@@ -74,10 +74,12 @@ class PoseEstimationConfig:
                 "verification (ove6d.identification)"})
     segmenter: str = field(default=DEFAULT_SEGMENTER, metadata={
         "help": "with masks=predicted: segmenter weights, shipped name or file"})
-    track: bool = field(default=True, metadata={
+    track: bool = field(default=False, metadata={
         "help": "with masks=predicted, a re-estimate within an episode keeps the instances "
-                "an object's last valid pose still explains where its pose there agrees "
-                "(ove6d.identification.tracked); off: every estimate identifies afresh"})
+                "an object's last valid pose still explains where its pose there agrees, and "
+                "looks only near that pose otherwise (ove6d.identification.tracked): a third "
+                "of the wrong poses, half of the right ones (docs/perception-in-the-loop.md); "
+                "off: every estimate identifies afresh"})
     depth_noise: DepthNoiseLevel = field(default="none", metadata={"help": "depth noise level"})
     when: When = field(default="reset", metadata={
         "help": "estimate at reset only; every k steps; on change: at most every k steps, "
@@ -147,7 +149,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         observation, info = self.env.reset(seed=seed, options=options)
         if seed is not None:  # perception noise: its own stream, seeded with the episode
             self._rng = np.random.default_rng([seed, 0x6D])
-        self._last_valid: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # this episode's
+        self._last_valid = {}  # priors come from this episode only
         self._perceive()
         return self._observation(observation), self._info(info)
 
