@@ -469,9 +469,7 @@ def tracked(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, label
     sizes = np.bincount(labels.ravel(), minlength=int(labels.max(initial=0)) + 1)
     claims = {}
     for o, pixels in zip(posed, explained):
-        counts = np.bincount(labels[pixels], minlength=len(sizes))
-        instances = tuple(int(k) + 1 for k in np.flatnonzero(
-            (counts[1:] >= config.grow_share * sizes[1:]) & (sizes[1:] > 0)))
+        instances = tuple(_explained_instances(labels, sizes, pixels, config.grow_share))
         if instances:
             claims[o] = instances
     if not claims:
@@ -494,6 +492,15 @@ def tracked(estimator: PoseEstimator, depth_m: np.ndarray, camera: Camera, label
             **estimate.timings_ms, "identify": each_ms, "total": total}),
             (claims[o],), -1.0, float(agrees), tracked=True)
     return kept
+
+
+def _explained_instances(labels: np.ndarray, sizes: np.ndarray, pixels: np.ndarray,
+                         share: float) -> list[int]:
+    """The instances of ``labels`` (``sizes``: their pixel counts, by label) of which
+    ``pixels`` hold at least ``share``; labels without pixels are none of them."""
+    counts = np.bincount(labels[pixels], minlength=len(sizes))
+    return [int(k) + 1 for k in np.flatnonzero((counts[1:] >= share * sizes[1:])
+                                               & (sizes[1:] > 0))]
 
 
 def _median_point(depth: np.ndarray, camera: Camera, mask: np.ndarray) -> np.ndarray:
@@ -581,9 +588,8 @@ def _grown(estimator: PoseEstimator, depth: np.ndarray, camera: Camera, labels: 
     grown = {}
     for o, pixels in zip(estimates, explained):
         instances, unlabelled = masks[o]
-        counts = np.bincount(labels[pixels], minlength=len(sizes))
-        extra = [int(k) for k in np.flatnonzero((counts[1:] >= config.grow_share * sizes[1:])
-                                                 & (sizes[1:] > 0)) + 1 if k not in taken]
+        extra = [k for k in _explained_instances(labels, sizes, pixels, config.grow_share)
+                 if k not in taken]
         more = pixels & (labels == 0)
         if unlabelled is not None:
             more &= ~unlabelled
