@@ -176,15 +176,14 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         image = np.ascontiguousarray(image).copy()
         base, frame = self.env.unwrapped, self.frame
         mesh = base.target_object.mesh
-        R_t2c = frame.R_cam2table.T
         R, t = base.scene.object_poses()
         poses = [(R[base.target], t[base.target], TRUE_COLOR, 2)]
         if self._valid():
             poses.append((matrix_from_quat_wxyz(self._pose[3:].astype(np.float64)),
                           self._pose[:3].astype(np.float64), ESTIMATE_COLOR, 1))
         for R_obj, t_obj, color, thickness in poses:
-            draw_outline(image, silhouette(mesh.vertices, mesh.faces, R_t2c @ R_obj,
-                                           R_t2c @ (t_obj - frame.t_cam2table_m), frame.camera),
+            draw_outline(image, silhouette(mesh.vertices, mesh.faces,
+                                           *self._to_camera(R_obj, t_obj), frame.camera),
                          color, thickness)
         for row, (text, color) in enumerate((
                 (f"perceived: {self._estimate_info.get('status', '')}, {self._age} steps old",
@@ -266,9 +265,7 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         depth = np.where(frame.gripper_mask, 0.0, frame.depth_m).astype(np.float32)
         labels = self._segmenter.segment(depth, frame.camera).labels
         names = [base.scene.objects[i].name for i in ids]
-        R_t2c = frame.R_cam2table.T
-        priors = [PoseEstimate(name, "ok", R_t2c @ self._last_valid[i][0],
-                               R_t2c @ (self._last_valid[i][1] - frame.t_cam2table_m))
+        priors = [PoseEstimate(name, "ok", *self._to_camera(*self._last_valid[i]))
                   if self.config.track and i in self._last_valid else None
                   for i, name in zip(ids, names)]
         found = identify(self._estimator, depth, frame.camera, labels, names, priors=priors)
@@ -298,6 +295,13 @@ class PoseEstimationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """An estimate's (R_obj2table, t_obj2table_m)."""
         R_c2t, t_c2t = self.frame.R_cam2table, self.frame.t_cam2table_m
         return R_c2t @ estimate.R_obj2cam, R_c2t @ estimate.t_obj2cam_m + t_c2t
+
+    def _to_camera(self, R_obj2table: np.ndarray, t_obj2table_m: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """A table-frame pose's (R_obj2cam, t_obj2cam_m) in the perceived frame's camera (the
+        inverse of :meth:`_to_table`)."""
+        R_t2c = self.frame.R_cam2table.T
+        return R_t2c @ R_obj2table, R_t2c @ (t_obj2table_m - self.frame.t_cam2table_m)
 
     def _valid(self) -> bool:
         return self._estimate_info.get("status") in ("ok", "ground_truth")
